@@ -1,0 +1,261 @@
+//! `funnel`: thin command-line glue over the funnel libraries.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use funnel_core::seed;
+use funnel_envs::World;
+use funnel_eval::{EvalConfig, evaluate, plot};
+use funnel_experts::demos::{self, DemoSet};
+use indicatif::{ProgressBar, ProgressStyle};
+use tracing::info;
+
+#[derive(Parser)]
+#[command(name = "funnel", version = funnel_core::code_version(), about = "Robust imitation learning from a few demonstrations")]
+struct Cli {
+    /// Directory holding envs/*.toml (default: $FUNNEL_CONFIGS, else the checkout's configs/).
+    #[arg(long, global = true)]
+    configs: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the envs defined in the configs directory.
+    Envs,
+    /// Run an expert from S_0 and write its successful episodes to a demo file.
+    Demos {
+        /// Env id (a file stem of configs/envs/).
+        #[arg(long)]
+        env: String,
+        /// Number of successful episodes to keep.
+        #[arg(long, default_value_t = 20)]
+        episodes: usize,
+        /// Run seed (drives the start states).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Expert name; `expert` = the env's default expert.
+        #[arg(long, default_value = "expert")]
+        expert: String,
+        /// Output file (safetensors).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Check a demo file against an env and summarise it.
+    InspectDemos {
+        /// The demo file.
+        file: PathBuf,
+        /// Env id it must belong to (default: the one it names).
+        #[arg(long)]
+        env: Option<String>,
+    },
+    /// Evaluate an actor: in-distribution success over S_0 and robustness over S_R.
+    Eval {
+        /// Env id (a file stem of configs/envs/).
+        #[arg(long)]
+        env: String,
+        /// The actor: `expert` (the env's default expert) or an expert's name.
+        #[arg(long, default_value = "expert")]
+        actor: String,
+        /// Run seed; start states come from derive(seed, "eval").
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Trials per S_R cell.
+        #[arg(long, default_value_t = 100)]
+        trials: usize,
+        /// Trials from S_0.
+        #[arg(long, default_value_t = 100)]
+        in_dist_trials: usize,
+        /// Output directory for report.json and heatmap.png
+        /// (default: runs/eval/<env>-<actor>-seed<seed>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let configs = cli
+        .configs
+        .clone()
+        .unwrap_or_else(funnel_core::paths::configs_dir);
+    match cli.command {
+        Command::Envs => list_envs(&configs),
+        Command::Demos {
+            env,
+            episodes,
+            seed,
+            expert,
+            out,
+        } => run_demos(&configs, &env, episodes, seed, &expert, &out),
+        Command::InspectDemos { file, env } => inspect_demos(&configs, &file, env.as_deref()),
+        Command::Eval {
+            env,
+            actor,
+            seed,
+            trials,
+            in_dist_trials,
+            out,
+        } => {
+            let out =
+                out.unwrap_or_else(|| PathBuf::from(format!("runs/eval/{env}-{actor}-seed{seed}")));
+            run_eval(&configs, &env, &actor, seed, trials, in_dist_trials, &out)
+        }
+    }
+}
+
+fn load(configs: &Path, env: &str) -> Result<Arc<dyn World>> {
+    funnel_envs::load_world(env, configs).with_context(|| format!("loading env '{env}'"))
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    let template = format!(
+        "{{spinner}} {what} [{{elapsed_precise}}] {{wide_bar}} {{pos}}/{{len}} ({{per_sec}}, ETA {{eta}})"
+    );
+    if let Ok(style) = ProgressStyle::with_template(&template) {
+        pb.set_style(style);
+    }
+    pb
+}
+
+fn list_envs(configs: &Path) -> Result<()> {
+    let ids = funnel_envs::available_envs(configs);
+    if ids.is_empty() {
+        anyhow::bail!("no env configs in {}", configs.join("envs").display());
+    }
+    for id in ids {
+        match funnel_envs::load_world(&id, configs) {
+            Ok(w) => {
+                let s = w.spec();
+                println!(
+                    "{id:<22} obs {:>2}  act {}  horizon {:>4}  {:?}  S_R groups {}",
+                    s.obs_dim,
+                    s.act_dim,
+                    s.horizon,
+                    s.success_rule,
+                    w.robust_groups().len()
+                );
+            }
+            Err(e) => println!("{id:<22} INVALID: {e}"),
+        }
+    }
+    Ok(())
+}
+
+fn run_demos(
+    configs: &Path,
+    env: &str,
+    episodes: usize,
+    seed: u64,
+    expert: &str,
+    out: &Path,
+) -> Result<()> {
+    anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
+    let world = load(configs, env)?;
+    let mut actor = funnel_experts::make_expert(&world, expert)?;
+    info!(
+        env,
+        expert = actor.name(),
+        episodes,
+        seed,
+        "collecting demos"
+    );
+    let pb = bar(episodes as u64, "demos");
+    let set = demos::collect(world.as_ref(), actor.as_mut(), episodes, seed, &|n| {
+        pb.inc(n as u64)
+    })?;
+    pb.finish_and_clear();
+    set.save(out)
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "wrote {}: {} episodes, {} transitions (mean length {:.1}) of env {} by expert {} (seed {seed})",
+        out.display(),
+        set.meta.episodes,
+        set.len(),
+        set.len() as f64 / set.meta.episodes as f64,
+        set.meta.env,
+        set.meta.expert
+    );
+    Ok(())
+}
+
+fn inspect_demos(configs: &Path, file: &Path, env: Option<&str>) -> Result<()> {
+    let set = DemoSet::load(file)?;
+    let id = env.unwrap_or(&set.meta.env).to_string();
+    let world = load(configs, &id)?;
+    set.check_env(world.spec(), file)?;
+    let m = &set.meta;
+    println!(
+        "{}: env {} (config {}), expert {}, seed {}, code {}",
+        file.display(),
+        m.env,
+        m.config_hash,
+        m.expert,
+        m.seed,
+        m.code_version
+    );
+    println!(
+        "  {} episodes, {} transitions, obs_dim {}, act_dim {}: valid for env '{id}'",
+        m.episodes,
+        set.len(),
+        m.obs_dim,
+        m.act_dim
+    );
+    Ok(())
+}
+
+fn run_eval(
+    configs: &Path,
+    env: &str,
+    actor_name: &str,
+    run_seed: u64,
+    trials: usize,
+    in_dist: usize,
+    out: &Path,
+) -> Result<()> {
+    let world = load(configs, env)?;
+    let mut actor = funnel_experts::make_expert(&world, actor_name)?;
+    let cfg = EvalConfig {
+        seed: seed::derive(run_seed, "eval"),
+        trials_per_group: trials,
+        in_distribution_trials: in_dist,
+        ..EvalConfig::new(0)
+    };
+    let total = in_dist + trials * world.robust_groups().len();
+    info!(
+        env,
+        actor = actor.name(),
+        run_seed,
+        eval_seed = cfg.seed,
+        total,
+        "evaluating"
+    );
+    let pb = bar(total as u64, "episodes");
+    let report = evaluate(world.as_ref(), actor.as_mut(), &cfg, &|n| pb.inc(n as u64))?;
+    pb.finish_and_clear();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let json_path = out.join("report.json");
+    let json = serde_json::to_string_pretty(&report)?;
+    let tmp = out.join(".report.json.tmp");
+    std::fs::write(&tmp, json + "\n").with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, &json_path)
+        .with_context(|| format!("writing {}", json_path.display()))?;
+    print!("{}", report.table());
+    println!("  wrote {}", json_path.display());
+    if let Some(task) = world.maze_task() {
+        let png = out.join("heatmap.png");
+        plot::maze_heatmap(task, &report, &png)?;
+        println!("  wrote {}", png.display());
+    }
+    Ok(())
+}

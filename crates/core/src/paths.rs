@@ -1,0 +1,26 @@
+//! Where funnel finds its configs and the assets `just setup` unpacked.
+//!
+//! Resolution order for each: an explicit environment variable, then the directory of the
+//! checkout this binary was built from.
+
+use std::path::PathBuf;
+
+fn workspace_root() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
+}
+
+/// The `configs/` directory: `$FUNNEL_CONFIGS`, else `<checkout>/configs`.
+pub fn configs_dir() -> PathBuf {
+    match std::env::var_os("FUNNEL_CONFIGS") {
+        Some(dir) => PathBuf::from(dir),
+        None => workspace_root().join("configs"),
+    }
+}
+
+/// The `.deps/` directory that setup fills: `$FUNNEL_DEPS_DIR`, else `<checkout>/.deps`.
+pub fn deps_dir() -> PathBuf {
+    match std::env::var_os("FUNNEL_DEPS_DIR") {
+        Some(dir) => PathBuf::from(dir),
+        None => workspace_root().join(".deps"),
+    }
+}

@@ -1,0 +1,453 @@
+//! The Point agent in a maze (`kind = "point-maze"`).
+//!
+//! Kinematic dynamics as in the reference maze package: per step the heading turns by
+//! `turn_step * a1` (wrapped to [-pi, pi]), the position moves `forward_step * a0` along the
+//! new heading, velocities are clipped to `velocity_limit`, and MuJoCo takes one physics step.
+//! Walls are handled by hand: if the new position lies within `agent.radius` of a wall, the
+//! move is not taken (the position returns to where it was).
+//!
+//! Observation (7): `[x, y, heading, vx, vy, vheading, 0.001 * t]`.
+
+use std::f64::consts::PI;
+use std::path::Path;
+use std::sync::Arc;
+
+use funnel_core::seed::Rng;
+use mujoco_rs::prelude::{MjData, MjModel};
+use rand::Rng as _;
+use rand_distr::StandardNormal;
+use serde::Deserialize;
+
+use crate::maze::{GoalConfig, Maze, MazeTask};
+use crate::registry::{BuildContext, parse_toml};
+use crate::{Env, EnvError, EnvSpec, StartGroup, StartState, Step, SuccessRule, World};
+
+/// The config file of a point maze (`configs/envs/point-*.toml`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PointMazeConfig {
+    pub kind: String,
+    /// Free text shown in listings.
+    #[serde(default)]
+    pub description: String,
+    /// Metres per grid cell.
+    pub scale: f64,
+    /// The grid, one string per row, tokens `B`, `E`, `R` separated by spaces.
+    pub layout: Vec<String>,
+    pub goal: GoalConfig,
+    #[serde(default = "default_horizon")]
+    pub horizon: usize,
+    #[serde(default)]
+    pub agent: PointAgentConfig,
+    #[serde(default)]
+    pub start: StartNoiseConfig,
+}
+
+fn default_horizon() -> usize {
+    400
+}
+
+/// Point agent dynamics; the defaults are those of envs.md.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PointAgentConfig {
+    /// Collision radius against walls.
+    pub radius: f64,
+    /// Distance moved per step at `a0 = 1`.
+    pub forward_step: f64,
+    /// Heading change per step at `a1 = 1` (radians).
+    pub turn_step: f64,
+    /// MuJoCo timestep (one physics step per env step).
+    pub timestep: f64,
+    /// |qvel| is clipped to this before each physics step.
+    pub velocity_limit: f64,
+}
+
+impl Default for PointAgentConfig {
+    fn default() -> Self {
+        Self {
+            radius: 0.4,
+            forward_step: 0.2,
+            turn_step: 0.25,
+            timestep: 0.02,
+            velocity_limit: 10.0,
+        }
+    }
+}
+
+/// Start noise of S_0 and S_R; the defaults are those of envs.md.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StartNoiseConfig {
+    /// Half-width of the uniform noise added to every qpos component.
+    pub qpos_noise: f64,
+    /// Std of the Gaussian noise added to every qvel component.
+    pub qvel_noise: f64,
+    /// S_R cells are shrunk by this much on every side that touches a wall.
+    pub cell_margin: f64,
+}
+
+impl Default for StartNoiseConfig {
+    fn default() -> Self {
+        Self {
+            qpos_noise: 0.1,
+            qvel_noise: 0.1,
+            cell_margin: 1.0,
+        }
+    }
+}
+
+const OBS_LABELS: [&str; 7] = ["x", "y", "heading", "vx", "vy", "vheading", "time"];
+/// Scale of the time feature in the observation.
+pub const TIME_FEATURE_SCALE: f32 = 0.001;
+
+struct Shared {
+    spec: EnvSpec,
+    task: MazeTask,
+    agent: PointAgentConfig,
+    model: Arc<MjModel>,
+}
+
+/// A point maze world: compiled model, layout, goal and start distributions.
+pub struct PointMazeWorld {
+    shared: Arc<Shared>,
+    noise: StartNoiseConfig,
+    groups: Vec<StartGroup>,
+    cells: Vec<(usize, usize)>,
+}
+
+fn invalid(path: &Path, field: &str, message: impl Into<String>) -> EnvError {
+    EnvError::Invalid {
+        path: path.to_path_buf(),
+        field: field.to_string(),
+        message: message.into(),
+    }
+}
+
+/// Builds a point maze world from its config text (registry entry for `point-maze`).
+pub fn build(ctx: &BuildContext) -> Result<Arc<dyn World>, EnvError> {
+    let cfg: PointMazeConfig = parse_toml(ctx.path, ctx.text)?;
+    Ok(Arc::new(PointMazeWorld::new(
+        ctx.id,
+        ctx.path,
+        &cfg,
+        ctx.config_hash.clone(),
+    )?))
+}
+
+impl PointMazeWorld {
+    pub fn new(
+        id: &str,
+        path: &Path,
+        cfg: &PointMazeConfig,
+        config_hash: String,
+    ) -> Result<Self, EnvError> {
+        let maze = Maze::parse(&cfg.layout, cfg.scale).map_err(|m| invalid(path, "layout", m))?;
+        let goal = cfg.goal.build().map_err(|(f, m)| invalid(path, &f, m))?;
+        if cfg.horizon == 0 {
+            return Err(invalid(path, "horizon", "must be at least 1"));
+        }
+        let a = &cfg.agent;
+        for (field, v) in [
+            ("agent.radius", a.radius),
+            ("agent.forward_step", a.forward_step),
+            ("agent.turn_step", a.turn_step),
+            ("agent.timestep", a.timestep),
+            ("agent.velocity_limit", a.velocity_limit),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(invalid(
+                    path,
+                    field,
+                    format!("must be a positive number, got {v}"),
+                ));
+            }
+        }
+        let n = &cfg.start;
+        for (field, v) in [
+            ("start.qpos_noise", n.qpos_noise),
+            ("start.qvel_noise", n.qvel_noise),
+            ("start.cell_margin", n.cell_margin),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(
+                    path,
+                    field,
+                    format!("must be a non-negative number, got {v}"),
+                ));
+            }
+        }
+        if 2.0 * n.cell_margin >= cfg.scale {
+            return Err(invalid(
+                path,
+                "start.cell_margin",
+                format!(
+                    "a margin of {} leaves nothing of a {}-wide cell",
+                    n.cell_margin, cfg.scale
+                ),
+            ));
+        }
+        let task = MazeTask {
+            maze,
+            goal,
+            agent_radius: a.radius,
+            cell_margin: n.cell_margin,
+        };
+        if task.goal_target().is_none() {
+            return Err(invalid(
+                path,
+                "goal",
+                "the goal region overlaps no free cell",
+            ));
+        }
+        let xml = mjcf(id, &task, a);
+        let model = MjModel::from_xml_string(&xml).map_err(|e| EnvError::Mujoco {
+            id: id.to_string(),
+            message: e.to_string(),
+        })?;
+        let spec = EnvSpec {
+            id: id.to_string(),
+            obs_dim: OBS_LABELS.len(),
+            act_dim: 2,
+            horizon: cfg.horizon,
+            success_rule: SuccessRule::FirstHit,
+            obs_labels: OBS_LABELS.iter().map(|s| s.to_string()).collect(),
+            config_hash,
+        };
+        let cells = task.maze.free_cells();
+        let groups = cells
+            .iter()
+            .map(|&(r, c)| StartGroup {
+                label: format!("r{r}c{c}"),
+                cell: Some((r, c)),
+            })
+            .collect();
+        Ok(Self {
+            shared: Arc::new(Shared {
+                spec,
+                task,
+                agent: a.clone(),
+                model: Arc::new(model),
+            }),
+            noise: cfg.start.clone(),
+            groups,
+            cells,
+        })
+    }
+
+    /// The agent's dynamics parameters.
+    pub fn agent(&self) -> &PointAgentConfig {
+        &self.shared.agent
+    }
+
+    /// The MuJoCo model shared by all episodes (for benchmarks and inspection).
+    pub fn model(&self) -> Arc<MjModel> {
+        self.shared.model.clone()
+    }
+
+    fn noisy_start(&self, xy: [f64; 2], rng: &mut Rng) -> StartState {
+        let q = self.noise.qpos_noise;
+        let u = |rng: &mut Rng| {
+            if q > 0.0 {
+                rng.random_range(-q..=q)
+            } else {
+                0.0
+            }
+        };
+        let qpos = vec![xy[0] + u(rng), xy[1] + u(rng), u(rng)];
+        let qvel = (0..3)
+            .map(|_| self.noise.qvel_noise * rng.sample::<f64, _>(StandardNormal))
+            .collect();
+        StartState { qpos, qvel }
+    }
+}
+
+impl World for PointMazeWorld {
+    fn spec(&self) -> &EnvSpec {
+        &self.shared.spec
+    }
+
+    fn make_env(&self) -> Box<dyn Env> {
+        Box::new(PointMazeEnv {
+            data: MjData::new(self.shared.model.clone()),
+            shared: self.shared.clone(),
+            t: 0,
+        })
+    }
+
+    fn sample_train_start(&self, rng: &mut Rng) -> StartState {
+        let (r, c) = self.shared.task.maze.start_cell();
+        let origin = self.shared.task.maze.cell_center(r, c);
+        self.noisy_start(origin, rng)
+    }
+
+    fn robust_groups(&self) -> &[StartGroup] {
+        &self.groups
+    }
+
+    fn sample_robust_start(&self, group: usize, rng: &mut Rng) -> StartState {
+        let (r, c) = self.cells[group];
+        let b = self
+            .shared
+            .task
+            .maze
+            .shrunk_cell(r, c, self.noise.cell_margin);
+        let xy = [rng.random_range(b.x0..=b.x1), rng.random_range(b.y0..=b.y1)];
+        let mut s = self.noisy_start([0.0, 0.0], rng);
+        // xy comes from the cell box; the heading keeps its S_0 noise.
+        s.qpos[0] = xy[0];
+        s.qpos[1] = xy[1];
+        s
+    }
+
+    fn maze_task(&self) -> Option<&MazeTask> {
+        Some(&self.shared.task)
+    }
+
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}
+
+/// One point-maze episode.
+pub struct PointMazeEnv {
+    shared: Arc<Shared>,
+    data: MjData<Arc<MjModel>>,
+    t: usize,
+}
+
+fn wrap_angle(a: f64) -> f64 {
+    if a < -PI {
+        a + 2.0 * PI
+    } else if a > PI {
+        a - 2.0 * PI
+    } else {
+        a
+    }
+}
+
+fn clip_action(a: f32) -> f64 {
+    if a.is_finite() {
+        f64::from(a.clamp(-1.0, 1.0))
+    } else {
+        0.0
+    }
+}
+
+impl PointMazeEnv {
+    fn xy(&self) -> [f64; 2] {
+        let q = self.data.qpos();
+        [q[0], q[1]]
+    }
+}
+
+impl Env for PointMazeEnv {
+    fn spec(&self) -> &EnvSpec {
+        &self.shared.spec
+    }
+
+    fn reset(&mut self, start: &StartState) -> Vec<f32> {
+        self.data.reset();
+        self.data.qpos_mut().copy_from_slice(&start.qpos);
+        self.data.qvel_mut().copy_from_slice(&start.qvel);
+        self.data.forward();
+        self.t = 0;
+        self.observe()
+    }
+
+    fn step(&mut self, action: &[f32]) -> Step {
+        let a = &self.shared.agent;
+        let a0 = action.first().copied().map_or(0.0, clip_action);
+        let a1 = action.get(1).copied().map_or(0.0, clip_action);
+        let old = self.xy();
+        {
+            let q = self.data.qpos_mut();
+            let heading = wrap_angle(q[2] + a.turn_step * a1);
+            q[2] = heading;
+            q[0] += a.forward_step * a0 * heading.cos();
+            q[1] += a.forward_step * a0 * heading.sin();
+        }
+        for v in self.data.qvel_mut().iter_mut() {
+            *v = v.clamp(-a.velocity_limit, a.velocity_limit);
+        }
+        self.data.step();
+        if self.shared.task.maze.collides(self.xy(), a.radius) {
+            let q = self.data.qpos_mut();
+            q[0] = old[0];
+            q[1] = old[1];
+        }
+        self.t += 1;
+        let success = self.success();
+        Step {
+            obs: self.observe(),
+            success,
+            done: success || self.t >= self.shared.spec.horizon,
+        }
+    }
+
+    fn success(&self) -> bool {
+        self.shared.task.goal.contains(self.xy())
+    }
+
+    fn observe(&self) -> Vec<f32> {
+        let q = self.data.qpos();
+        let v = self.data.qvel();
+        vec![
+            q[0] as f32,
+            q[1] as f32,
+            q[2] as f32,
+            v[0] as f32,
+            v[1] as f32,
+            v[2] as f32,
+            TIME_FEATURE_SCALE * self.t as f32,
+        ]
+    }
+
+    fn t(&self) -> usize {
+        self.t
+    }
+}
+
+/// The MJCF world: a floor, one box per wall cell (visual only: collisions are manual) and
+/// the point agent on slide-x, slide-y and hinge-z joints, resting on the floor.
+fn mjcf(id: &str, task: &MazeTask, agent: &PointAgentConfig) -> String {
+    let maze = &task.maze;
+    let b = maze.bounds();
+    let c = b.center();
+    let half = [(b.x1 - b.x0) / 2.0, (b.y1 - b.y0) / 2.0];
+    let mut walls = String::new();
+    let h = maze.scale() / 2.0;
+    for (i, w) in maze.wall_rects().iter().enumerate() {
+        let [x, y] = w.center();
+        walls.push_str(&format!(
+            "    <geom name=\"wall{i}\" type=\"box\" pos=\"{x} {y} {h}\" size=\"{h} {h} {h}\" \
+             contype=\"0\" conaffinity=\"0\" rgba=\"0.4 0.4 0.4 1\"/>\n"
+        ));
+    }
+    format!(
+        r#"<mujoco model="{id}">
+  <compiler angle="radian" inertiafromgeom="true"/>
+  <option timestep="{ts}" integrator="RK4"/>
+  <default>
+    <joint armature="0" damping="0" limited="false"/>
+    <geom condim="3" density="100" friction="1 0.5 0.5" conaffinity="0"/>
+  </default>
+  <worldbody>
+    <geom name="floor" type="plane" pos="{cx} {cy} 0" size="{hx} {hy} 1" conaffinity="1" rgba="0.8 0.9 0.8 1"/>
+{walls}    <body name="agent" pos="0 0 0">
+      <joint name="x" type="slide" axis="1 0 0"/>
+      <joint name="y" type="slide" axis="0 1 0"/>
+      <joint name="heading" type="hinge" axis="0 0 1"/>
+      <geom name="body" type="sphere" pos="0 0 0.5" size="0.5" rgba="0.8 0.4 0.1 1"/>
+      <geom name="nose" type="box" pos="0.6 0 0.5" size="0.5 0.1 0.1" contype="0" rgba="0.8 0.4 0.1 1"/>
+    </body>
+  </worldbody>
+</mujoco>
+"#,
+        ts = agent.timestep,
+        cx = c[0],
+        cy = c[1],
+        hx = half[0] + 1.0,
+        hy = half[1] + 1.0,
+    )
+}

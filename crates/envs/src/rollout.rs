@@ -1,0 +1,155 @@
+//! Running many episodes in lockstep: all live envs step in parallel (rayon) and the actor is
+//! called ONCE per step with the observations of every live episode.
+
+use rayon::prelude::*;
+
+use crate::{ActError, Actor, Batch, Env, StartState, SuccessRule, World};
+
+/// How a batch of episodes is run.
+#[derive(Debug, Clone, Copy)]
+pub struct RolloutOptions {
+    /// Keep every transition (for demos); evaluation does not need them.
+    pub record: bool,
+    /// Episodes simulated at once (bounds memory; each holds its own simulation data).
+    pub chunk: usize,
+}
+
+impl Default for RolloutOptions {
+    fn default() -> Self {
+        Self {
+            record: false,
+            chunk: 2048,
+        }
+    }
+}
+
+/// The transitions of one episode, row-major.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trace {
+    pub obs: Vec<f32>,
+    pub act: Vec<f32>,
+    pub next_obs: Vec<f32>,
+}
+
+/// The outcome of one episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeResult {
+    /// Success under the env's rule (first hit at any `t <= horizon`, or at the last step).
+    pub success: bool,
+    /// Steps taken.
+    pub steps: usize,
+    /// Transitions, when recording.
+    pub trace: Option<Trace>,
+}
+
+/// Why a batch of episodes could not be run.
+#[derive(Debug, thiserror::Error)]
+pub enum RolloutError {
+    #[error("actor '{actor}' failed: {source}")]
+    Actor { actor: String, source: ActError },
+    #[error(
+        "actor '{actor}' returned a {got_rows}x{got_cols} action batch for {rows} observations; expected {rows}x{cols}"
+    )]
+    Shape {
+        actor: String,
+        rows: usize,
+        cols: usize,
+        got_rows: usize,
+        got_cols: usize,
+    },
+}
+
+struct Slot {
+    env: Box<dyn Env>,
+    obs: Vec<f32>,
+    done: bool,
+    result: EpisodeResult,
+}
+
+/// Runs one episode from each start, in order; `progress(n)` is told every time `n` more
+/// episodes have finished.
+pub fn run_episodes(
+    world: &dyn World,
+    actor: &mut dyn Actor,
+    starts: &[StartState],
+    opts: RolloutOptions,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<Vec<EpisodeResult>, RolloutError> {
+    let spec = world.spec();
+    let first_hit = spec.success_rule == SuccessRule::FirstHit;
+    let mut out = Vec::with_capacity(starts.len());
+    for chunk in starts.chunks(opts.chunk.max(1)) {
+        let mut slots: Vec<Slot> = chunk
+            .par_iter()
+            .map(|start| {
+                let mut env = world.make_env();
+                let obs = env.reset(start);
+                let at_goal = env.success();
+                Slot {
+                    env,
+                    obs,
+                    done: first_hit && at_goal,
+                    result: EpisodeResult {
+                        success: first_hit && at_goal,
+                        steps: 0,
+                        trace: opts.record.then(Trace::default),
+                    },
+                }
+            })
+            .collect();
+        progress(slots.iter().filter(|s| s.done).count());
+        loop {
+            let live: Vec<usize> = (0..slots.len()).filter(|&i| !slots[i].done).collect();
+            if live.is_empty() {
+                break;
+            }
+            let mut obs = Batch::zeros(live.len(), spec.obs_dim);
+            for (row, &i) in live.iter().enumerate() {
+                obs.row_mut(row).copy_from_slice(&slots[i].obs);
+            }
+            let actions = actor.act(&obs).map_err(|source| RolloutError::Actor {
+                actor: actor.name().to_string(),
+                source,
+            })?;
+            if actions.rows != live.len() || actions.cols != spec.act_dim {
+                return Err(RolloutError::Shape {
+                    actor: actor.name().to_string(),
+                    rows: live.len(),
+                    cols: spec.act_dim,
+                    got_rows: actions.rows,
+                    got_cols: actions.cols,
+                });
+            }
+            let mut row_of = vec![usize::MAX; slots.len()];
+            for (row, &i) in live.iter().enumerate() {
+                row_of[i] = row;
+            }
+            let finished: usize = slots
+                .par_iter_mut()
+                .zip(row_of.par_iter())
+                .filter(|(slot, _)| !slot.done)
+                .map(|(slot, &row)| {
+                    let action = actions.row(row);
+                    let step = slot.env.step(action);
+                    if let Some(trace) = slot.result.trace.as_mut() {
+                        trace.obs.extend_from_slice(&slot.obs);
+                        trace.act.extend_from_slice(action);
+                        trace.next_obs.extend_from_slice(&step.obs);
+                    }
+                    slot.result.steps += 1;
+                    slot.obs = step.obs;
+                    slot.done = step.done;
+                    if first_hit {
+                        slot.result.success |= step.success;
+                    } else if step.done {
+                        slot.result.success = step.success;
+                    }
+                    usize::from(step.done)
+                })
+                .sum();
+            progress(finished);
+        }
+        out.extend(slots.into_iter().map(|s| s.result));
+    }
+    Ok(out)
+}

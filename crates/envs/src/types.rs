@@ -1,0 +1,172 @@
+//! The interfaces between worlds, episodes and agents.
+
+use funnel_core::seed::Rng;
+
+use crate::maze::MazeTask;
+
+/// When an episode counts as a success.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SuccessRule {
+    /// Success as soon as the goal is reached at any step `t <= horizon` (including the start
+    /// state); the episode ends there.
+    FirstHit,
+    /// Success only if the goal holds at the last step of the horizon.
+    FinalStep,
+}
+
+/// Static facts about an env.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvSpec {
+    /// The env id (the stem of its config file), e.g. `point-umaze`.
+    pub id: String,
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension; every action component lives in [-1, 1].
+    pub act_dim: usize,
+    /// Maximum number of steps of an episode.
+    pub horizon: usize,
+    /// How success is judged.
+    pub success_rule: SuccessRule,
+    /// One short name per observation component, in order.
+    pub obs_labels: Vec<String>,
+    /// Content hash of the config file the env was built from.
+    pub config_hash: String,
+}
+
+/// The physical state an episode starts from (MuJoCo `qpos`/`qvel`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StartState {
+    pub qpos: Vec<f64>,
+    pub qvel: Vec<f64>,
+}
+
+/// What one step returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// Observation after the step.
+    pub obs: Vec<f32>,
+    /// Whether the state after the step is in the goal.
+    pub success: bool,
+    /// Whether the episode is over (horizon reached, or first-hit success).
+    pub done: bool,
+}
+
+/// A group of S_R starts that is reported on its own (a maze cell, or all Fetch starts).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StartGroup {
+    /// Human label, e.g. `r3c5`.
+    pub label: String,
+    /// Grid cell `(row, col)` for maze worlds.
+    pub cell: Option<(usize, usize)>,
+}
+
+/// Shared, immutable part of an environment: compiled model, start distributions, goal.
+pub trait World: Send + Sync {
+    fn spec(&self) -> &EnvSpec;
+
+    /// A fresh episode instance (own simulation data, shared model).
+    fn make_env(&self) -> Box<dyn Env>;
+
+    /// One draw from the training start distribution S_0.
+    fn sample_train_start(&self, rng: &mut Rng) -> StartState;
+
+    /// The groups S_R is split into for reporting (cells for mazes).
+    fn robust_groups(&self) -> &[StartGroup];
+
+    /// One draw from the part of S_R that belongs to `group`.
+    ///
+    /// # Panics
+    /// If `group >= self.robust_groups().len()`.
+    fn sample_robust_start(&self, group: usize, rng: &mut Rng) -> StartState;
+
+    /// The maze layout and goal, for maze worlds (planners and heat maps use it).
+    fn maze_task(&self) -> Option<&MazeTask> {
+        None
+    }
+
+    /// The concrete world, for components specific to one kind (e.g. a kind's expert).
+    fn as_any(&self) -> &dyn std::any::Any;
+}
+
+/// One running episode.
+pub trait Env: Send {
+    fn spec(&self) -> &EnvSpec;
+
+    /// Puts the simulation into `start` at step 0 and returns the observation.
+    fn reset(&mut self, start: &StartState) -> Vec<f32>;
+
+    /// Applies `action` (clipped to [-1, 1]; non-finite components count as 0).
+    fn step(&mut self, action: &[f32]) -> Step;
+
+    /// Whether the current state is in the goal.
+    fn success(&self) -> bool;
+
+    /// The current observation.
+    fn observe(&self) -> Vec<f32>;
+
+    /// Steps taken since the last reset.
+    fn t(&self) -> usize;
+}
+
+/// A row-major matrix of `f32`: a batch of observations or actions.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Batch {
+    pub rows: usize,
+    pub cols: usize,
+    pub data: Vec<f32>,
+}
+
+impl Batch {
+    pub fn zeros(rows: usize, cols: usize) -> Self {
+        Self {
+            rows,
+            cols,
+            data: vec![0.0; rows * cols],
+        }
+    }
+
+    /// Builds a batch from rows of equal length.
+    ///
+    /// # Panics
+    /// If the rows differ in length from `cols`.
+    pub fn from_rows<R: AsRef<[f32]>>(cols: usize, rows: &[R]) -> Self {
+        let mut data = Vec::with_capacity(rows.len() * cols);
+        for r in rows {
+            let r = r.as_ref();
+            assert_eq!(
+                r.len(),
+                cols,
+                "Batch::from_rows: row of length {} != {cols}",
+                r.len()
+            );
+            data.extend_from_slice(r);
+        }
+        Self {
+            rows: rows.len(),
+            cols,
+            data,
+        }
+    }
+
+    pub fn row(&self, i: usize) -> &[f32] {
+        &self.data[i * self.cols..(i + 1) * self.cols]
+    }
+
+    pub fn row_mut(&mut self, i: usize) -> &mut [f32] {
+        &mut self.data[i * self.cols..(i + 1) * self.cols]
+    }
+}
+
+/// Error an [`Actor`] may return (a network failure, a shape mismatch).
+pub type ActError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Anything that maps a batch of observations to a batch of actions: experts, learned
+/// policies. Evaluation steps many envs and calls `act` ONCE per step for all of them.
+pub trait Actor: Send {
+    /// A short name for reports (`expert`, `bc`, `bmil`, ...).
+    fn name(&self) -> &str;
+
+    /// Actions for each observation row; the result has one row per input row.
+    fn act(&mut self, obs: &Batch) -> Result<Batch, ActError>;
+}

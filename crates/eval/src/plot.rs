@@ -1,0 +1,267 @@
+//! Region-of-attraction heat maps: the maze drawn as written, each free cell coloured by the
+//! success rate of the starts drawn from it (the paper's Figure 4), the start cell and the
+//! goal marked. Labels need a TrueType font: `$FUNNEL_FONT`, else DejaVu Sans from the usual
+//! system locations; without one the map is drawn without text.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use funnel_envs::maze::{Cell, Goal, MazeTask};
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use crate::report::EvalReport;
+
+/// Why a plot could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    #[error("cannot draw {path}: {message}")]
+    Draw { path: PathBuf, message: String },
+    #[error("cannot write {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+const FONT: &str = "funnel-sans";
+const FONT_CANDIDATES: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+];
+
+/// Registers a font once; returns whether text can be drawn.
+fn font_available() -> bool {
+    static READY: OnceLock<bool> = OnceLock::new();
+    *READY.get_or_init(|| {
+        let env = std::env::var_os("FUNNEL_FONT").map(PathBuf::from);
+        let candidates = env
+            .into_iter()
+            .chain(FONT_CANDIDATES.iter().map(PathBuf::from));
+        for path in candidates {
+            if let Ok(bytes) = std::fs::read(&path) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font(FONT, FontStyle::Normal, bytes).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    })
+}
+
+/// Red (0) -> yellow (0.5) -> green (1).
+pub fn rate_color(rate: f64) -> RGBColor {
+    let t = rate.clamp(0.0, 1.0);
+    let lerp = |a: f64, b: f64, u: f64| (a + (b - a) * u).round() as u8;
+    let (red, yellow, green) = (
+        (215.0, 48.0, 39.0),
+        (254.0, 224.0, 139.0),
+        (26.0, 152.0, 80.0),
+    );
+    let (a, b, u) = if t < 0.5 {
+        (red, yellow, t * 2.0)
+    } else {
+        (yellow, green, (t - 0.5) * 2.0)
+    };
+    RGBColor(lerp(a.0, b.0, u), lerp(a.1, b.1, u), lerp(a.2, b.2, u))
+}
+
+/// Writes the per-cell heat map of `report` (an evaluation on the maze `task`) to `path` (PNG),
+/// through a temporary file renamed into place.
+pub fn maze_heatmap(task: &MazeTask, report: &EvalReport, path: &Path) -> Result<(), PlotError> {
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|source| PlotError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.{}.tmp.png", std::process::id()));
+    let result = draw(task, report, &tmp).map_err(|message| PlotError::Draw {
+        path: path.to_path_buf(),
+        message,
+    });
+    match result {
+        Ok(()) => std::fs::rename(&tmp, path).map_err(|source| PlotError::Io {
+            path: path.to_path_buf(),
+            source,
+        }),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e)
+        }
+    }
+}
+
+fn draw(task: &MazeTask, report: &EvalReport, file: &Path) -> Result<(), String> {
+    let maze = &task.maze;
+    let cell_px: i32 = if maze.rows().max(maze.cols()) > 9 {
+        56
+    } else {
+        72
+    };
+    let (left, top, bar_w, gap) = (20, 64, 24, 36);
+    let grid_w = cell_px * maze.cols() as i32;
+    let grid_h = cell_px * maze.rows() as i32;
+    let width = ((left + grid_w + gap + bar_w + 64) as u32).max(620);
+    let height = (top + grid_h + 24).max(top + 240) as u32;
+    let text = font_available();
+    let root = BitMapBackend::new(file, (width, height)).into_drawing_area();
+    let e = |x: DrawingAreaErrorKind<_>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let font = |size: f64| (FONT, size).into_font();
+
+    let rate_of = |r: usize, c: usize| {
+        report
+            .groups
+            .iter()
+            .find(|g| g.cell == Some((r, c)))
+            .map(|g| g.counts.rate)
+    };
+    let b = maze.bounds();
+    let to_px = |x: f64, y: f64| {
+        (
+            left + ((x - b.x0) / maze.scale() * cell_px as f64).round() as i32,
+            top + ((y - b.y0) / maze.scale() * cell_px as f64).round() as i32,
+        )
+    };
+    for r in 0..maze.rows() {
+        for c in 0..maze.cols() {
+            let (x0, y0) = (left + c as i32 * cell_px, top + r as i32 * cell_px);
+            let corners = [(x0, y0), (x0 + cell_px, y0 + cell_px)];
+            let fill = match (maze.cell(r, c), rate_of(r, c)) {
+                (Cell::Wall, _) => RGBColor(70, 70, 70),
+                (_, Some(rate)) => rate_color(rate),
+                (_, None) => RGBColor(230, 230, 230),
+            };
+            root.draw(&Rectangle::new(corners, fill.filled()))
+                .map_err(e)?;
+            root.draw(&Rectangle::new(
+                corners,
+                RGBColor(255, 255, 255).stroke_width(1),
+            ))
+            .map_err(e)?;
+            if text {
+                if let (Cell::Free | Cell::Start, Some(rate)) = (maze.cell(r, c), rate_of(r, c)) {
+                    let label = format!("{:.0}", 100.0 * rate);
+                    let style = font(cell_px as f64 * 0.3)
+                        .color(&BLACK)
+                        .pos(text_anchor(true));
+                    // keep clear of a point-goal marker in the middle of its cell
+                    let goal_here = matches!(&task.goal, Goal::Point { xy, .. } if maze.locate(*xy) == (r as i64, c as i64));
+                    let ly = if goal_here {
+                        y0 + cell_px / 4
+                    } else {
+                        y0 + cell_px / 2
+                    };
+                    root.draw(&Text::new(label, (x0 + cell_px / 2, ly), style))
+                        .map_err(e)?;
+                }
+            }
+        }
+    }
+    // start cell: a blue frame; goal: a circle of its radius, or its overlap with free cells
+    let (sr, sc) = maze.start_cell();
+    let (sx, sy) = (left + sc as i32 * cell_px, top + sr as i32 * cell_px);
+    root.draw(&Rectangle::new(
+        [(sx + 3, sy + 3), (sx + cell_px - 3, sy + cell_px - 3)],
+        BLUE.stroke_width(4),
+    ))
+    .map_err(e)?;
+    match &task.goal {
+        Goal::Point { xy, radius } => {
+            let p = to_px(xy[0], xy[1]);
+            let rad = ((radius / maze.scale()) * cell_px as f64).round().max(5.0) as i32;
+            root.draw(&Circle::new(p, rad, BLACK.stroke_width(3)))
+                .map_err(e)?;
+            root.draw(&Cross::new(p, 5, BLACK.stroke_width(2)))
+                .map_err(e)?;
+        }
+        Goal::Region(region) => {
+            for (r, c) in maze.free_cells() {
+                let cell = maze.cell_rect(r, c);
+                let (x0, x1) = (cell.x0.max(region.x0), cell.x1.min(region.x1));
+                let (y0, y1) = (cell.y0.max(region.y0), cell.y1.min(region.y1));
+                if x0 < x1 && y0 < y1 {
+                    root.draw(&Rectangle::new(
+                        [to_px(x0, y0), to_px(x1, y1)],
+                        BLACK.stroke_width(3),
+                    ))
+                    .map_err(e)?;
+                }
+            }
+        }
+    }
+    // colour bar
+    let bx = left + grid_w + gap;
+    let (by0, by1) = (top, top + 200);
+    for i in 0..200 {
+        let rate = 1.0 - i as f64 / 199.0;
+        root.draw(&Rectangle::new(
+            [(bx, by0 + i), (bx + bar_w, by0 + i + 1)],
+            rate_color(rate).filled(),
+        ))
+        .map_err(e)?;
+    }
+    root.draw(&Rectangle::new(
+        [(bx, by0), (bx + bar_w, by1)],
+        BLACK.stroke_width(1),
+    ))
+    .map_err(e)?;
+    if text {
+        for (frac, label) in [(0.0, "100%"), (0.5, "50%"), (1.0, "0%")] {
+            let y = by0 + (frac * 200.0) as i32;
+            root.draw(&Text::new(
+                label,
+                (bx + bar_w + 6, y),
+                font(14.0).color(&BLACK).pos(text_anchor_left()),
+            ))
+            .map_err(e)?;
+        }
+        let title = format!(
+            "{} / {}: robustness {:.1}% [{:.1}, {:.1}], in-dist {:.1}%",
+            report.env,
+            report.actor,
+            100.0 * report.robustness.rate,
+            100.0 * report.robustness.ci_low,
+            100.0 * report.robustness.ci_high,
+            100.0 * report.in_distribution.rate
+        );
+        root.draw(&Text::new(title, (left, 14), font(18.0).color(&BLACK)))
+            .map_err(e)?;
+        let sub = format!(
+            "per-cell success % ({} trials/cell, eval seed {}); blue frame: start cell, black: goal",
+            report.groups.first().map_or(0, |g| g.counts.trials),
+            report.eval_seed
+        );
+        root.draw(&Text::new(
+            sub,
+            (left, 38),
+            font(13.0).color(&RGBColor(60, 60, 60)),
+        ))
+        .map_err(e)?;
+    }
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+fn text_anchor(centre: bool) -> plotters::style::text_anchor::Pos {
+    use plotters::style::text_anchor::{HPos, Pos, VPos};
+    if centre {
+        Pos::new(HPos::Center, VPos::Center)
+    } else {
+        Pos::new(HPos::Left, VPos::Center)
+    }
+}
+
+fn text_anchor_left() -> plotters::style::text_anchor::Pos {
+    text_anchor(false)
+}

@@ -1,0 +1,140 @@
+//! Robustness evaluation exactly as evaluation.md describes.
+//!
+//! Start states depend only on the eval seed, the group and the trial index:
+//! S_0 trial `i` draws from `derive_indexed(seed, "s0", i)`, S_R group `g` trial `i` from
+//! `derive_indexed(derive_indexed(seed, "sr", g), "trial", i)`. Two actors evaluated with the
+//! same seed therefore face the SAME starts (paired comparison), whatever they do.
+
+use std::time::Instant;
+
+use funnel_core::seed;
+use funnel_envs::rollout::{RolloutError, RolloutOptions, run_episodes};
+use funnel_envs::{Actor, StartState, World};
+
+use crate::report::{Counts, EvalReport, GroupCounts};
+
+/// How much to evaluate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EvalConfig {
+    /// The seed of the start states (use `derive(run_seed, "eval")` for a run).
+    pub seed: u64,
+    /// Trials per S_R group (per maze cell); 100 for mazes.
+    pub trials_per_group: usize,
+    /// Trials from S_0; 100 for mazes.
+    pub in_distribution_trials: usize,
+    /// Episodes simulated at once.
+    pub chunk: usize,
+}
+
+impl EvalConfig {
+    /// The maze defaults of evaluation.md: 100 trials per cell and 100 from S_0.
+    pub fn new(seed: u64) -> Self {
+        Self {
+            seed,
+            trials_per_group: 100,
+            in_distribution_trials: 100,
+            chunk: 4096,
+        }
+    }
+}
+
+/// Why an evaluation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error("evaluation needs at least one trial (got {what} = 0)")]
+    NoTrials { what: &'static str },
+    #[error(transparent)]
+    Rollout(#[from] RolloutError),
+}
+
+/// The S_0 starts of an evaluation.
+pub fn train_starts(world: &dyn World, cfg: &EvalConfig) -> Vec<StartState> {
+    (0..cfg.in_distribution_trials)
+        .map(|i| {
+            world.sample_train_start(&mut seed::rng(seed::derive_indexed(
+                cfg.seed, "s0", i as u64,
+            )))
+        })
+        .collect()
+}
+
+/// The S_R starts of group `group`.
+pub fn robust_starts(world: &dyn World, cfg: &EvalConfig, group: usize) -> Vec<StartState> {
+    let group_seed = seed::derive_indexed(cfg.seed, "sr", group as u64);
+    (0..cfg.trials_per_group)
+        .map(|i| {
+            world.sample_robust_start(
+                group,
+                &mut seed::rng(seed::derive_indexed(group_seed, "trial", i as u64)),
+            )
+        })
+        .collect()
+}
+
+/// Evaluates `actor`: in-distribution success over S_0 and robustness over S_R.
+/// `progress(n)` is told whenever `n` more episodes have finished.
+pub fn evaluate(
+    world: &dyn World,
+    actor: &mut dyn Actor,
+    cfg: &EvalConfig,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<EvalReport, EvalError> {
+    if cfg.trials_per_group == 0 {
+        return Err(EvalError::NoTrials {
+            what: "trials_per_group",
+        });
+    }
+    if cfg.in_distribution_trials == 0 {
+        return Err(EvalError::NoTrials {
+            what: "in_distribution_trials",
+        });
+    }
+    let started = Instant::now();
+    let groups = world.robust_groups();
+    let mut starts = train_starts(world, cfg);
+    for g in 0..groups.len() {
+        starts.extend(robust_starts(world, cfg, g));
+    }
+    let opts = RolloutOptions {
+        record: false,
+        chunk: cfg.chunk,
+    };
+    let results = run_episodes(world, actor, &starts, opts, progress)?;
+    let successes =
+        |rs: &[funnel_envs::EpisodeResult]| rs.iter().filter(|r| r.success).count() as u64;
+    let n0 = cfg.in_distribution_trials;
+    let in_distribution = Counts::new(successes(&results[..n0]), n0 as u64);
+    let per_group: Vec<GroupCounts> = groups
+        .iter()
+        .enumerate()
+        .map(|(g, info)| {
+            let rs = &results[n0 + g * cfg.trials_per_group..n0 + (g + 1) * cfg.trials_per_group];
+            GroupCounts {
+                label: info.label.clone(),
+                cell: info.cell,
+                counts: Counts::new(successes(rs), rs.len() as u64),
+            }
+        })
+        .collect();
+    let pooled_s: u64 = per_group.iter().map(|g| g.counts.successes).sum();
+    let pooled_n: u64 = per_group.iter().map(|g| g.counts.trials).sum();
+    let mut robustness = Counts::new(pooled_s, pooled_n);
+    // The definition: the unweighted mean over groups (equal to the pooled rate here).
+    robustness.rate =
+        per_group.iter().map(|g| g.counts.rate).sum::<f64>() / per_group.len().max(1) as f64;
+    let spec = world.spec();
+    Ok(EvalReport {
+        env: spec.id.clone(),
+        config_hash: spec.config_hash.clone(),
+        actor: actor.name().to_string(),
+        eval_seed: cfg.seed,
+        code_version: funnel_core::code_version().to_string(),
+        horizon: spec.horizon,
+        in_distribution,
+        robustness,
+        groups: per_group,
+        episodes: results.len() as u64,
+        env_steps: results.iter().map(|r| r.steps as u64).sum(),
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}

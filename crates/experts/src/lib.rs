@@ -1,0 +1,62 @@
+//! Experts (the demonstrators), demo collection and the demo file format.
+//!
+//! * [`maze`]: BFS shortest path on the maze grid + a waypoint controller for the Point
+//!   agent. It answers "what would you do here?" for any observation, so it also serves as
+//!   the query expert for interactive methods later.
+//! * [`demos`]: running an expert from S_0, keeping only successful episodes, and the
+//!   safetensors demo file (with metadata) that every method trains from.
+//!
+//! Invariant: experts act from observations only; nothing here learns from demos.
+
+pub mod demos;
+pub mod maze;
+
+use std::sync::Arc;
+
+use funnel_envs::{Actor, World};
+
+/// Why an expert could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum ExpertError {
+    #[error("env '{env}' has no expert named '{name}'; available: {available}")]
+    Unknown {
+        env: String,
+        name: String,
+        available: String,
+    },
+    #[error("cannot plan in env '{env}': {message}")]
+    Plan { env: String, message: String },
+}
+
+/// Names of the experts available for `world`.
+pub fn expert_names(world: &dyn World) -> Vec<&'static str> {
+    let mut names = Vec::new();
+    if maze::PointMazeExpert::supports(world) {
+        names.push(maze::PointMazeExpert::NAME);
+    }
+    names
+}
+
+/// Builds the expert `name` for `world`; `"expert"` picks the env's default expert.
+pub fn make_expert(world: &Arc<dyn World>, name: &str) -> Result<Box<dyn Actor>, ExpertError> {
+    let names = expert_names(world.as_ref());
+    let chosen = if name == "expert" {
+        names.first().copied()
+    } else {
+        names.iter().copied().find(|n| *n == name)
+    };
+    match chosen {
+        Some(maze::PointMazeExpert::NAME) => {
+            Ok(Box::new(maze::PointMazeExpert::new(world.as_ref())?))
+        }
+        _ => Err(ExpertError::Unknown {
+            env: world.spec().id.clone(),
+            name: name.to_string(),
+            available: if names.is_empty() {
+                "none".into()
+            } else {
+                names.join(", ")
+            },
+        }),
+    }
+}

@@ -1,0 +1,289 @@
+//! Demo collection and the demo file: round trip, determinism and every bad-file error.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use funnel_envs::{World, load_world};
+use funnel_experts::demos::{DemoError, DemoSet, FORMAT, collect};
+use funnel_experts::make_expert;
+use safetensors::tensor::{Dtype, TensorView};
+
+fn configs() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
+}
+
+fn world(id: &str) -> Arc<dyn World> {
+    load_world(id, &configs()).unwrap_or_else(|e| panic!("{id}: {e}"))
+}
+
+fn demos(id: &str, n: usize, seed: u64) -> DemoSet {
+    let w = world(id);
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    collect(w.as_ref(), expert.as_mut(), n, seed, &|_| {}).expect("collect")
+}
+
+#[test]
+fn collected_demos_are_successful_episodes() {
+    let w = world("point-umaze");
+    let set = demos("point-umaze", 5, 0);
+    assert_eq!(set.meta.episodes, 5);
+    assert_eq!(set.meta.env, "point-umaze");
+    assert_eq!(set.meta.expert, "planner");
+    assert_eq!(set.meta.config_hash, w.spec().config_hash);
+    assert_eq!(set.obs.len(), set.len() * 7);
+    assert_eq!(set.act.len(), set.len() * 2);
+    assert_eq!(set.done.iter().filter(|d| **d).count(), 5);
+    let task = w.maze_task().expect("maze");
+    for i in 0..set.len() {
+        // next_obs of a transition is the obs of the next one within an episode
+        if !set.done[i] {
+            assert_eq!(
+                &set.next_obs[i * 7..(i + 1) * 7],
+                &set.obs[(i + 1) * 7..(i + 2) * 7]
+            );
+        } else {
+            let xy = [
+                f64::from(set.next_obs[i * 7]),
+                f64::from(set.next_obs[i * 7 + 1]),
+            ];
+            assert!(
+                task.goal.contains(xy),
+                "episode must end in the goal, ended at {xy:?}"
+            );
+        }
+        assert!(set.act[i * 2..(i + 1) * 2].iter().all(|a| a.abs() <= 1.0));
+    }
+}
+
+#[test]
+fn same_seed_same_demos() {
+    assert_eq!(
+        demos("point-corridor7x7", 3, 4),
+        demos("point-corridor7x7", 3, 4)
+    );
+    assert_ne!(
+        demos("point-corridor7x7", 3, 4).obs,
+        demos("point-corridor7x7", 3, 5).obs
+    );
+}
+
+#[test]
+fn round_trip_through_a_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("sub").join("umaze.safetensors");
+    let set = demos("point-umaze", 3, 1);
+    set.save(&path).expect("save");
+    let back = DemoSet::load(&path).expect("load");
+    assert_eq!(back, set);
+    back.check_env(world("point-umaze").spec(), &path)
+        .expect("valid for umaze");
+    // no temp file left behind
+    let names: Vec<_> = std::fs::read_dir(path.parent().expect("dir"))
+        .expect("ls")
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert_eq!(names.len(), 1, "{names:?}");
+}
+
+fn saved(dir: &Path) -> (PathBuf, DemoSet) {
+    let path = dir.join("d.safetensors");
+    let set = demos("point-umaze", 2, 2);
+    set.save(&path).expect("save");
+    (path, set)
+}
+
+#[test]
+fn truncated_and_garbage_files_are_reported() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (path, _) = saved(dir.path());
+    let bytes = std::fs::read(&path).expect("read");
+    for cut in [0, 5, 40, bytes.len() / 2, bytes.len() - 1] {
+        std::fs::write(&path, &bytes[..cut]).expect("write");
+        match DemoSet::load(&path) {
+            Err(DemoError::Corrupt { path: p, .. }) => assert_eq!(p, path),
+            other => panic!("cut at {cut}: expected Corrupt, got {other:?}"),
+        }
+    }
+    std::fs::write(&path, b"this is not a demo file at all, just text").expect("write");
+    assert!(matches!(
+        DemoSet::load(&path),
+        Err(DemoError::Corrupt { .. })
+    ));
+    let missing = dir.path().join("nope.safetensors");
+    assert!(matches!(
+        DemoSet::load(&missing),
+        Err(DemoError::Read { .. })
+    ));
+}
+
+#[test]
+fn wrong_env_and_dims_are_reported() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (path, set) = saved(dir.path());
+    let err = set
+        .check_env(world("point-room5x11").spec(), &path)
+        .expect_err("wrong env");
+    assert!(matches!(err, DemoError::WrongEnv { .. }), "{err}");
+    assert!(err.to_string().contains("point-umaze") && err.to_string().contains("point-room5x11"));
+    let mut spec = world("point-umaze").spec().clone();
+    spec.obs_dim = 30;
+    let err = set.check_env(&spec, &path).expect_err("wrong dims");
+    assert!(
+        matches!(
+            err,
+            DemoError::WrongDims {
+                what: "observation",
+                expected: 30,
+                found: 7,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    let mut spec = world("point-umaze").spec().clone();
+    spec.config_hash = "0000000000000000".into();
+    assert!(matches!(
+        set.check_env(&spec, &path),
+        Err(DemoError::WrongConfig { .. })
+    ));
+}
+
+/// Writes a file with the given tensors and metadata (to forge broken demo files).
+fn forge(path: &Path, tensors: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)>, meta: &[(&str, &str)]) {
+    let views: Vec<(&str, TensorView)> = tensors
+        .iter()
+        .map(|(n, d, s, b)| (*n, TensorView::new(*d, s.clone(), b).expect("view")))
+        .collect();
+    let info = meta
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect();
+    std::fs::write(
+        path,
+        safetensors::serialize(views, Some(info)).expect("serialize"),
+    )
+    .expect("write");
+}
+
+fn good_meta(n_episodes: &str) -> Vec<(&'static str, String)> {
+    vec![
+        ("format", FORMAT.to_string()),
+        ("env", "point-umaze".into()),
+        ("config_hash", "x".into()),
+        ("seed", "0".into()),
+        ("expert", "planner".into()),
+        ("code_version", "test".into()),
+        ("obs_dim", "7".into()),
+        ("act_dim", "2".into()),
+        ("episodes", n_episodes.into()),
+    ]
+}
+
+fn f32s(n: usize) -> Vec<u8> {
+    (0..n)
+        .flat_map(|i| (i as f32 * 0.01).to_le_bytes())
+        .collect()
+}
+
+#[test]
+fn malformed_contents_are_reported() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("f.safetensors");
+    let n = 3;
+    let ok = || {
+        vec![
+            ("obs", Dtype::F32, vec![n, 7], f32s(n * 7)),
+            ("act", Dtype::F32, vec![n, 2], f32s(n * 2)),
+            ("next_obs", Dtype::F32, vec![n, 7], f32s(n * 7)),
+            ("done", Dtype::U8, vec![n], vec![0, 0, 1]),
+            (
+                "episode",
+                Dtype::I64,
+                vec![n],
+                [0i64, 0, 0].iter().flat_map(|e| e.to_le_bytes()).collect(),
+            ),
+        ]
+    };
+    let meta = good_meta("1");
+    let meta_ref: Vec<(&str, &str)> = meta.iter().map(|(k, v)| (*k, v.as_str())).collect();
+    forge(&path, ok(), &meta_ref);
+    DemoSet::load(&path).expect("the forged baseline is valid");
+
+    // missing tensor
+    let mut t = ok();
+    t.retain(|x| x.0 != "act");
+    forge(&path, t, &meta_ref);
+    assert!(
+        matches!(DemoSet::load(&path), Err(DemoError::MissingTensor { ref name, .. }) if name == "act")
+    );
+    // wrong dtype
+    let mut t = ok();
+    t[3] = ("done", Dtype::F32, vec![n], f32s(n));
+    forge(&path, t, &meta_ref);
+    assert!(
+        matches!(DemoSet::load(&path), Err(DemoError::WrongDtype { ref name, .. }) if name == "done")
+    );
+    // wrong width vs metadata
+    let mut t = ok();
+    t[1] = ("act", Dtype::F32, vec![n, 3], f32s(n * 3));
+    forge(&path, t, &meta_ref);
+    let err = DemoSet::load(&path).expect_err("wrong width");
+    assert!(
+        matches!(err, DemoError::WrongShape { ref name, .. } if name == "act"),
+        "{err}"
+    );
+    assert!(err.to_string().contains("[n, 2]"), "{err}");
+    // row counts disagree
+    let mut t = ok();
+    t[2] = ("next_obs", Dtype::F32, vec![n - 1, 7], f32s((n - 1) * 7));
+    forge(&path, t, &meta_ref);
+    assert!(
+        matches!(DemoSet::load(&path), Err(DemoError::WrongShape { ref name, .. }) if name == "next_obs")
+    );
+    // metadata missing / malformed / unsupported format
+    for (key, value) in [
+        ("env", None),
+        ("seed", Some("minus one")),
+        ("format", Some("other/9")),
+    ] {
+        let meta: Vec<(&str, &str)> = meta_ref
+            .iter()
+            .filter(|(k, _)| *k != key)
+            .copied()
+            .chain(value.map(|v| (key, v)))
+            .collect();
+        forge(&path, ok(), &meta);
+        let err = DemoSet::load(&path).expect_err("bad metadata");
+        assert!(
+            matches!(err, DemoError::Metadata { key: ref k, .. } if k == key),
+            "{key}: {err}"
+        );
+    }
+    // episode bookkeeping disagrees with the metadata
+    let meta2 = good_meta("2");
+    let meta2: Vec<(&str, &str)> = meta2.iter().map(|(k, v)| (*k, v.as_str())).collect();
+    forge(&path, ok(), &meta2);
+    assert!(matches!(
+        DemoSet::load(&path),
+        Err(DemoError::Inconsistent { .. })
+    ));
+    // last transition not ending an episode
+    let mut t = ok();
+    t[3] = ("done", Dtype::U8, vec![n], vec![0, 0, 0]);
+    forge(&path, t, &meta_ref);
+    assert!(matches!(
+        DemoSet::load(&path),
+        Err(DemoError::Inconsistent { .. })
+    ));
+    // non-finite values
+    let mut t = ok();
+    let mut obs = f32s(n * 7);
+    obs[..4].copy_from_slice(&f32::NAN.to_le_bytes());
+    t[0] = ("obs", Dtype::F32, vec![n, 7], obs);
+    forge(&path, t, &meta_ref);
+    assert!(matches!(
+        DemoSet::load(&path),
+        Err(DemoError::Inconsistent { .. })
+    ));
+}
