@@ -52,6 +52,12 @@ enum Command {
         #[arg(long)]
         env: Option<String>,
     },
+    /// One line per evaluation report (report.json files written by `funnel eval`).
+    Summarize {
+        /// The report.json files.
+        #[arg(required = true)]
+        reports: Vec<PathBuf>,
+    },
     /// Evaluate an actor: in-distribution success over S_0 and robustness over S_R.
     Eval {
         /// Env id (a file stem of configs/envs/).
@@ -76,7 +82,17 @@ enum Command {
     },
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
@@ -98,6 +114,7 @@ fn main() -> Result<()> {
             out,
         } => run_demos(&configs, &env, episodes, seed, &expert, &out),
         Command::InspectDemos { file, env } => inspect_demos(&configs, &file, env.as_deref()),
+        Command::Summarize { reports } => summarize(&reports),
         Command::Eval {
             env,
             actor,
@@ -211,6 +228,43 @@ fn inspect_demos(configs: &Path, file: &Path, env: Option<&str>) -> Result<()> {
         m.obs_dim,
         m.act_dim
     );
+    Ok(())
+}
+
+fn summarize(paths: &[PathBuf]) -> Result<()> {
+    let mut reports = Vec::new();
+    for path in paths {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let r: funnel_eval::EvalReport = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not an evaluation report", path.display()))?;
+        reports.push(r);
+    }
+    let row = |cells: [&str; 6]| {
+        println!(
+            "{:<22} {:<10} {:>6} {:>26} {:>26} {:>12}",
+            cells[0], cells[1], cells[2], cells[3], cells[4], cells[5]
+        )
+    };
+    row([
+        "env",
+        "actor",
+        "seed",
+        "in-distribution [95% CI]",
+        "robustness [95% CI]",
+        "successes",
+    ]);
+    for r in &reports {
+        row([
+            &r.env,
+            &r.actor,
+            &format!("{:x}", r.eval_seed >> 48),
+            &r.in_distribution.display(),
+            &r.robustness.display(),
+            &format!("{}/{}", r.robustness.successes, r.robustness.trials),
+        ]);
+    }
+    println!("(seed: leading hex digits of the eval seed; equal seeds mean paired start states)");
     Ok(())
 }
 

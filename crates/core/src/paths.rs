@@ -6,7 +6,11 @@
 use std::path::PathBuf;
 
 fn workspace_root() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
+    let core = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    // crates/core -> the checkout
+    core.parent()
+        .and_then(|crates| crates.parent())
+        .map_or_else(|| core.join("../.."), PathBuf::from)
 }
 
 /// The `configs/` directory: `$FUNNEL_CONFIGS`, else `<checkout>/configs`.

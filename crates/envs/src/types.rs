@@ -94,6 +94,9 @@ pub trait Env: Send {
     fn spec(&self) -> &EnvSpec;
 
     /// Puts the simulation into `start` at step 0 and returns the observation.
+    ///
+    /// # Panics
+    /// If `start` does not have the world's `qpos`/`qvel` lengths (a start from another world).
     fn reset(&mut self, start: &StartState) -> Vec<f32>;
 
     /// Applies `action` (clipped to [-1, 1]; non-finite components count as 0).

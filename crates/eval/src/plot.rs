@@ -149,22 +149,22 @@ fn draw(task: &MazeTask, report: &EvalReport, file: &Path) -> Result<(), String>
                 RGBColor(255, 255, 255).stroke_width(1),
             ))
             .map_err(e)?;
-            if text {
-                if let (Cell::Free | Cell::Start, Some(rate)) = (maze.cell(r, c), rate_of(r, c)) {
-                    let label = format!("{:.0}", 100.0 * rate);
-                    let style = font(cell_px as f64 * 0.3)
-                        .color(&BLACK)
-                        .pos(text_anchor(true));
-                    // keep clear of a point-goal marker in the middle of its cell
-                    let goal_here = matches!(&task.goal, Goal::Point { xy, .. } if maze.locate(*xy) == (r as i64, c as i64));
-                    let ly = if goal_here {
-                        y0 + cell_px / 4
-                    } else {
-                        y0 + cell_px / 2
-                    };
-                    root.draw(&Text::new(label, (x0 + cell_px / 2, ly), style))
-                        .map_err(e)?;
-                }
+            if let (true, Cell::Free | Cell::Start, Some(rate)) =
+                (text, maze.cell(r, c), rate_of(r, c))
+            {
+                let label = format!("{:.0}", 100.0 * rate);
+                let style = font(cell_px as f64 * 0.3)
+                    .color(&BLACK)
+                    .pos(text_anchor(true));
+                // keep clear of a point-goal marker in the middle of its cell
+                let goal_here = matches!(&task.goal, Goal::Point { xy, .. } if maze.locate(*xy) == (r as i64, c as i64));
+                let ly = if goal_here {
+                    y0 + cell_px / 4
+                } else {
+                    y0 + cell_px / 2
+                };
+                root.draw(&Text::new(label, (x0 + cell_px / 2, ly), style))
+                    .map_err(e)?;
             }
         }
     }

@@ -1,1 +1,116 @@
+//! Neural networks of funnel, on libtorch through `tch` (CPU).
+//!
+//! Today: the MLP builder every network is made of. The methods issue adds the policy heads,
+//! probabilistic nets, backward/forward dynamics models, value nets and checkpoints.
+//!
+//! Invariant: this crate never steps an environment.
 
+use tch::nn::{self, Module};
+
+/// Hidden-layer nonlinearity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Activation {
+    Relu,
+    Tanh,
+}
+
+/// A multi-layer perceptron: `input -> hidden[0] -> ... -> output`, with `activation` after
+/// every hidden layer and none after the output layer. Parameters live under `path`.
+pub fn mlp(
+    path: &nn::Path,
+    input: i64,
+    hidden: &[i64],
+    output: i64,
+    activation: Activation,
+) -> nn::Sequential {
+    let mut seq = nn::seq();
+    let mut width = input;
+    for (i, &h) in hidden.iter().enumerate() {
+        seq = seq.add(nn::linear(
+            path / format!("l{i}"),
+            width,
+            h,
+            Default::default(),
+        ));
+        seq = match activation {
+            Activation::Relu => seq.add_fn(|x| x.relu()),
+            Activation::Tanh => seq.add_fn(|x| x.tanh()),
+        };
+        width = h;
+    }
+    seq.add(nn::linear(
+        path / format!("l{}", hidden.len()),
+        width,
+        output,
+        Default::default(),
+    ))
+}
+
+/// Number of scalar parameters in a var store.
+pub fn parameter_count(vs: &nn::VarStore) -> i64 {
+    vs.trainable_variables()
+        .iter()
+        .map(|t| t.numel() as i64)
+        .sum()
+}
+
+/// Runs `net` on a `[rows, cols]` batch of `f32` values and returns the flat output.
+pub fn forward_f32(
+    net: &impl Module,
+    rows: usize,
+    cols: usize,
+    data: &[f32],
+) -> Result<(Vec<f32>, usize), tch::TchError> {
+    let x = tch::Tensor::from_slice(data).f_reshape([rows as i64, cols as i64])?;
+    let y = tch::no_grad(|| net.forward(&x));
+    let width = y.size().last().copied().unwrap_or(0) as usize;
+    let out = Vec::<f32>::try_from(y.f_flatten(0, -1)?)?;
+    Ok((out, width))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind, Tensor, nn::OptimizerConfig};
+
+    #[test]
+    fn mlp_shapes_and_parameter_count() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = mlp(&vs.root(), 7, &[256, 256, 256], 2, Activation::Relu);
+        // (7*256 + 256) + 2 * (256*256 + 256) + (256*2 + 2)
+        assert_eq!(
+            parameter_count(&vs),
+            7 * 256 + 256 + 2 * (256 * 256 + 256) + 256 * 2 + 2
+        );
+        let (out, width) = forward_f32(&net, 5, 7, &[0.5; 35]).expect("forward");
+        assert_eq!((out.len(), width), (10, 2));
+    }
+
+    #[test]
+    fn same_seed_same_init_and_training_reduces_loss() {
+        let run = |seed: i64| {
+            tch::manual_seed(seed);
+            let vs = nn::VarStore::new(Device::Cpu);
+            let net = mlp(&vs.root(), 3, &[32, 32], 1, Activation::Tanh);
+            let mut opt = nn::Adam::default().build(&vs, 1e-2).expect("adam");
+            let x = Tensor::rand([64, 3], (Kind::Float, Device::Cpu));
+            let y = x.sum_dim_intlist([1i64].as_slice(), true, Kind::Float);
+            let mut losses = Vec::new();
+            for _ in 0..200 {
+                let loss = net.forward(&x).mse_loss(&y, tch::Reduction::Mean);
+                opt.backward_step(&loss);
+                losses.push(loss.double_value(&[]));
+            }
+            losses
+        };
+        let a = run(1);
+        assert_eq!(a, run(1), "same seed, same losses");
+        assert_ne!(a, run(2));
+        assert!(
+            a[199] < 0.1 * a[0],
+            "fitting a sum must cut the loss tenfold: {} -> {}",
+            a[0],
+            a[199]
+        );
+    }
+}

@@ -1,0 +1,139 @@
+//! The `funnel` binary end to end: demos, inspect-demos, eval, and its error messages.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn funnel(args: &[&str], cwd: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_funnel"))
+        .args(args)
+        .current_dir(cwd)
+        .env("RUST_LOG", "warn")
+        .output()
+        .expect("funnel runs")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn demos_then_inspect() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = funnel(
+        &[
+            "demos",
+            "--env",
+            "point-umaze",
+            "--episodes",
+            "3",
+            "--seed",
+            "0",
+            "--out",
+            "d/umaze.safetensors",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("3 episodes"), "{}", text(&out));
+    let file = dir.path().join("d/umaze.safetensors");
+    assert!(file.is_file());
+    let out = funnel(&["inspect-demos", file.to_str().expect("utf8")], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains("valid for env 'point-umaze'"),
+        "{}",
+        text(&out)
+    );
+    let out = funnel(
+        &[
+            "inspect-demos",
+            file.to_str().expect("utf8"),
+            "--env",
+            "point-room5x11",
+        ],
+        dir.path(),
+    );
+    assert!(!out.status.success());
+    assert!(
+        text(&out).contains("made for env 'point-umaze', not 'point-room5x11'"),
+        "{}",
+        text(&out)
+    );
+}
+
+#[test]
+fn eval_writes_report_and_heat_map() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = funnel(
+        &[
+            "eval",
+            "--env",
+            "point-umaze",
+            "--actor",
+            "expert",
+            "--trials",
+            "5",
+            "--in-dist-trials",
+            "5",
+            "--out",
+            "ev",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    assert!(
+        t.contains("in-distribution") && t.contains("robustness") && t.contains("%"),
+        "{t}"
+    );
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("ev/report.json")).expect("report"),
+    )
+    .expect("json");
+    assert_eq!(json["env"], "point-umaze");
+    assert_eq!(json["robustness"]["trials"], 65);
+    assert_eq!(json["groups"].as_array().map(Vec::len), Some(13));
+    assert!(dir.path().join("ev/heatmap.png").is_file());
+}
+
+#[test]
+fn errors_name_what_is_wrong() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = funnel(&["eval", "--env", "point-nowhere"], dir.path());
+    assert!(!out.status.success());
+    assert!(
+        text(&out).contains("unknown env 'point-nowhere'") && text(&out).contains("point-umaze"),
+        "{}",
+        text(&out)
+    );
+    std::fs::write(dir.path().join("junk.safetensors"), b"junk").expect("write");
+    let out = funnel(&["inspect-demos", "junk.safetensors"], dir.path());
+    assert!(!out.status.success());
+    assert!(
+        text(&out).contains("not a valid demo file"),
+        "{}",
+        text(&out)
+    );
+    let out = funnel(
+        &[
+            "demos",
+            "--env",
+            "point-umaze",
+            "--expert",
+            "oracle",
+            "--out",
+            "x.safetensors",
+        ],
+        dir.path(),
+    );
+    assert!(!out.status.success());
+    assert!(
+        text(&out).contains("no expert named 'oracle'"),
+        "{}",
+        text(&out)
+    );
+}

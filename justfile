@@ -1,0 +1,52 @@
+# funnel: robust imitation learning from a few demonstrations.
+# `just setup` fetches the native libraries; every recipe that builds depends on it.
+
+set shell := ["bash", "-euo", "pipefail", "-c"]
+
+mazes := "point-umaze point-room5x11 point-corridor7x7"
+
+# List the recipes.
+default:
+    @just --list
+
+# Fetch libtorch 2.13.0, MuJoCo 3.17.0 and the gymnasium-robotics assets into .deps/ (idempotent).
+setup:
+    @python3 scripts/setup.py
+
+# Build the binaries (release).
+build: setup
+    cargo build --release --workspace --bins
+
+# fmt check + clippy -D warnings + the whole workspace test suite.
+test: setup
+    cargo fmt --all -- --check
+    cargo clippy --workspace --all-targets -- -D warnings
+    cargo test --workspace
+
+# The main job. Until training and sweeps land: expert demos and the expert's robustness on the three point mazes.
+sweep seed="0": build
+    #!/usr/bin/env bash
+    set -euo pipefail
+    for env in {{mazes}}; do
+        ./target/release/funnel demos --env "$env" --episodes 20 --seed {{seed}} --out "runs/demos/$env-seed{{seed}}.safetensors"
+        ./target/release/funnel eval --env "$env" --actor expert --seed {{seed}} --out "runs/eval/$env-expert-seed{{seed}}"
+    done
+    echo
+    ./target/release/funnel summarize $(for env in {{mazes}}; do echo "runs/eval/$env-expert-seed{{seed}}/report.json"; done)
+
+# Collect demos with an env's expert.
+demos env="point-umaze" episodes="20" seed="0": build
+    ./target/release/funnel demos --env {{env}} --episodes {{episodes}} --seed {{seed}} --out runs/demos/{{env}}-seed{{seed}}.safetensors
+
+# Evaluate an actor (in-distribution success, robustness, heat map).
+eval env="point-umaze" actor="expert" seed="0": build
+    ./target/release/funnel eval --env {{env}} --actor {{actor}} --seed {{seed}}
+
+# Env step throughput against raw mj_step (criterion + side-by-side ratio).
+bench: setup
+    cargo bench -p funnel-envs --bench step
+
+# Remove build outputs and run results (keeps .deps/).
+clean:
+    cargo clean
+    rm -rf runs
