@@ -119,6 +119,7 @@ def install_part(name: str, build) -> None:
     """Build one part of .deps in a temp dir next to it and rename it into place."""
     final = DEPS / name
     tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=DEPS))
+    os.chmod(tmp, 0o755)
     try:
         build(tmp)
         if final.exists():

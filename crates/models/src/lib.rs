@@ -1,9 +1,22 @@
 //! Neural networks of funnel, on libtorch through `tch` (CPU).
 //!
-//! Today: the MLP builder every network is made of. The methods issue adds the policy heads,
-//! probabilistic nets, backward/forward dynamics models, value nets and checkpoints.
+//! * [`mlp`]: the MLP builder every network is made of.
+//! * [`policy`]: the policy network with its `deterministic` (tanh + MSE) or `gaussian`
+//!   (diagonal, negative log-likelihood) head.
+//! * [`prob`]: the probabilistic net (mean + soft-bounded log-variance) and its loss.
+//! * [`dynamics`]: the backwards model B = B_A * B_S and the forwards model, trained to
+//!   convergence with holdout early stopping.
+//! * [`checkpoint`]: var stores saved as safetensors with metadata, loadable from Python.
+//! * [`random`]: seeded initialisation and noise (never libtorch's global generator).
 //!
 //! Invariant: this crate never steps an environment.
+
+pub mod checkpoint;
+pub mod dynamics;
+pub mod policy;
+pub mod prob;
+pub mod random;
+pub mod tensor;
 
 use tch::nn::{self, Module};
 
@@ -71,7 +84,7 @@ pub fn forward_f32(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tch::{Device, Kind, Tensor, nn::OptimizerConfig};
+    use tch::{Device, Kind, nn::OptimizerConfig};
 
     #[test]
     fn mlp_shapes_and_parameter_count() {
@@ -88,12 +101,13 @@ mod tests {
 
     #[test]
     fn same_seed_same_init_and_training_reduces_loss() {
-        let run = |seed: i64| {
-            tch::manual_seed(seed);
+        let run = |seed: u64| {
+            let mut rng = funnel_core::seed::rng(seed);
             let vs = nn::VarStore::new(Device::Cpu);
             let net = mlp(&vs.root(), 3, &[32, 32], 1, Activation::Tanh);
+            crate::random::init_var_store(&vs, &mut rng);
             let mut opt = nn::Adam::default().build(&vs, 1e-2).expect("adam");
-            let x = Tensor::rand([64, 3], (Kind::Float, Device::Cpu));
+            let x = crate::random::uniform(&mut rng, &[64, 3], 0.0, 1.0);
             let y = x.sum_dim_intlist([1i64].as_slice(), true, Kind::Float);
             let mut losses = Vec::new();
             for _ in 0..200 {

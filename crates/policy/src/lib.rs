@@ -1,7 +1,194 @@
-//! Training algorithms (BC, BMIL, BMIL-forwards, VINS; later DART, DAgger, RIME) behind one
-//! `Trainer` interface whose result is a [`funnel_envs::Actor`]-implementing policy.
+//! Training algorithms behind one interface: a [`Trainer`] turns demonstrations into a
+//! [`TorchPolicy`] (an [`Actor`]) plus a training log.
 //!
-//! This crate is filled by the methods issue; today it holds no code. Each algorithm will be
-//! one file that reads like its algorithm box; it never computes evaluation statistics.
+//! * [`bc`]: behaviour cloning.
+//! * [`bmil`]: BMIL, Algorithm 1 of the paper (backwards model + backwards traces).
+//! * [`bmil_fwd`]: the forwards-model ablation (paper Table 2).
+//!
+//! Every method trains the same policy network for the same number of gradient steps
+//! (`policy.epochs * policy.steps_per_epoch`) on batches of `policy.batch_size`.
+//! Adding a method = one file with a `Trainer` + one line in [`METHODS`].
+//!
+//! Invariant: trainers see only demonstrations (no env interaction) and never compute
+//! evaluation statistics.
 
+pub mod actor;
+pub mod bc;
+pub mod bmil;
+pub mod bmil_fwd;
+pub mod config;
+pub mod data;
+
+use std::time::Instant;
+
+pub use actor::TorchPolicy;
+pub use config::{ConfigError, ExperimentConfig};
 pub use funnel_envs::Actor;
+
+use funnel_experts::demos::DemoSet;
+use funnel_models::dynamics::{FitLog, ModelError};
+use serde::{Deserialize, Serialize};
+
+/// What a trainer is given.
+pub struct TrainInput<'a> {
+    pub demos: &'a DemoSet,
+    /// Lower/upper observation bounds of the env (for clamping model predictions).
+    pub obs_low: Vec<f32>,
+    pub obs_high: Vec<f32>,
+    /// The run seed; every random stream of training is derived from it.
+    pub seed: u64,
+}
+
+/// One epoch of training, as reported to the progress callback and kept in the log.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpochLog {
+    pub epoch: usize,
+    pub epochs: usize,
+    /// Mean policy loss over the epoch's gradient steps.
+    pub policy_loss: f64,
+    pub policy_steps: usize,
+    /// The dynamics model's training this epoch (model-based methods).
+    pub model: Option<FitLog>,
+    /// Trace length and number of model samples this epoch.
+    pub trace_length: Option<usize>,
+    pub model_samples: Option<usize>,
+    pub seconds: f64,
+}
+
+/// The whole training log.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainLog {
+    pub method: String,
+    pub epochs: Vec<EpochLog>,
+    pub policy_steps: usize,
+    pub model_steps: usize,
+    pub seconds: f64,
+}
+
+impl TrainLog {
+    fn new(method: &str) -> Self {
+        Self {
+            method: method.to_string(),
+            ..Default::default()
+        }
+    }
+
+    fn push(&mut self, e: EpochLog) {
+        self.policy_steps += e.policy_steps;
+        self.model_steps += e.model.as_ref().map_or(0, |m| m.grad_steps);
+        self.seconds += e.seconds;
+        self.epochs.push(e);
+    }
+
+    /// Mean policy loss of the last epoch.
+    pub fn final_policy_loss(&self) -> Option<f64> {
+        self.epochs.last().map(|e| e.policy_loss)
+    }
+}
+
+/// Why training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(
+        "policy loss became {value} at epoch {epoch}, step {step}: training diverged (lower the learning rate or check the demos)"
+    )]
+    Diverged {
+        value: f64,
+        epoch: usize,
+        step: usize,
+    },
+    #[error("dynamics model: {0}")]
+    Model(#[from] ModelError),
+    #[error(transparent)]
+    Torch(#[from] tch::TchError),
+    #[error("{0}")]
+    Data(String),
+}
+
+/// A trained policy and how it was trained.
+pub struct Trained {
+    pub policy: TorchPolicy,
+    pub log: TrainLog,
+}
+
+/// A learning method.
+pub trait Trainer {
+    /// The method's name (`bc`, `bmil`, ...).
+    fn name(&self) -> &'static str;
+
+    /// Trains from `input.demos`; `progress` is told after every epoch.
+    fn fit(
+        &self,
+        input: &TrainInput,
+        progress: &mut dyn FnMut(&EpochLog),
+    ) -> Result<Trained, TrainError>;
+}
+
+type MakeTrainer = fn(&ExperimentConfig) -> Box<dyn Trainer>;
+
+/// Every method: config `method` value -> constructor.
+pub const METHODS: &[(&str, MakeTrainer)] = &[
+    ("bc", |c| Box::new(bc::Bc::new(c))),
+    ("bmil", |c| Box::new(bmil::Bmil::new(c))),
+    ("bmil-fwd", |c| Box::new(bmil_fwd::BmilForward::new(c))),
+];
+
+/// The trainer for a validated config.
+pub fn trainer(cfg: &ExperimentConfig) -> Option<Box<dyn Trainer>> {
+    METHODS
+        .iter()
+        .find(|(m, _)| *m == cfg.method)
+        .map(|(_, make)| make(cfg))
+}
+
+pub(crate) fn elapsed(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64()
+}
+
+/// Algorithm 1, lines 4-7 (and all of BC): `steps` gradient steps of the policy loss on
+/// batches mixing `round(p_d * B)` demo samples with model samples (demos only without them).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn policy_epoch(
+    policy: &TorchPolicy,
+    opt: &mut tch::nn::Optimizer,
+    demos: &data::DemoTensors,
+    model: Option<&funnel_rollout_gen::Traces>,
+    p_d: f64,
+    cfg: &config::PolicyConfig,
+    rng: &mut funnel_core::seed::Rng,
+    epoch: usize,
+) -> Result<f64, TrainError> {
+    use funnel_models::tensor::{rows, scalar};
+    let n_model = model.map_or(0, |m| m.len());
+    let mut total = 0.0;
+    for step in 0..cfg.steps_per_epoch {
+        let (di, mi) = data::mixed_indices(cfg.batch_size, p_d, demos.n, n_model, rng);
+        let (mut obs, mut act) = (rows(&demos.obs, &di), rows(&demos.act, &di));
+        if let (Some(m), false) = (model, mi.is_empty()) {
+            obs = tch::Tensor::cat(&[obs, rows(&m.obs, &mi)], 0);
+            act = tch::Tensor::cat(&[act, rows(&m.act, &mi)], 0);
+        }
+        let loss = policy.net.loss(&obs, &act);
+        let value = scalar(&loss);
+        if !value.is_finite() {
+            return Err(TrainError::Diverged { value, epoch, step });
+        }
+        opt.backward_step(&loss);
+        total += value;
+    }
+    Ok(total / cfg.steps_per_epoch as f64)
+}
+
+/// The policy and its Adam optimizer, initialised from the run seed.
+pub(crate) fn new_policy(
+    name: &str,
+    cfg: &config::PolicyConfig,
+    input: &TrainInput,
+) -> Result<(TorchPolicy, tch::nn::Optimizer), TrainError> {
+    use tch::nn::OptimizerConfig;
+    let m = &input.demos.meta;
+    let mut rng = funnel_core::seed::rng(funnel_core::seed::derive(input.seed, "policy-init"));
+    let policy = TorchPolicy::new(name, m.obs_dim, m.act_dim, &cfg.hidden, cfg.head, &mut rng);
+    let opt = tch::nn::Adam::default().build(&policy.vs, cfg.lr)?;
+    Ok((policy, opt))
+}

@@ -1,6 +1,118 @@
-//! Backward (BMIL) and forward (ablation) traces generated from learned dynamics models,
-//! the perturbation strategies for a trace's first action, and rollout-length schedules.
+//! Model traces for BMIL and its forwards ablation.
 //!
-//! This crate is filled by the methods issue; today it holds no code. It depends only on
-//! crates to its left in the data flow (envs, experts, models) and never chooses batches for
-//! the policy.
+//! * [`schedule::LengthSchedule`]: the trace length L per epoch, a linear schedule that
+//!   reaches its end value exactly.
+//! * [`perturb::FirstAction`]: how the FIRST action of each trace is drawn (`none`,
+//!   `scale(c)`, `resample(b)`); later actions are plain samples.
+//! * [`backward_traces`]: from every demo state s', K traces of L steps backwards in time
+//!   (a ~ B_A(. | s'), s ~ B_S(. | a, s'), then s' := s).
+//! * [`forward_traces`]: from every demo state, L steps forwards with the current policy's
+//!   own action (the ablation; no perturbation, as in the reference).
+//!
+//! Invariant: this crate generates samples; it never chooses batches for the policy.
+//! Randomness comes from the caller's seeded [`Rng`] (never libtorch's global generator).
+
+pub mod perturb;
+pub mod schedule;
+
+use funnel_core::seed::Rng;
+use funnel_models::dynamics::{BackwardModel, ForwardModel};
+use funnel_models::random::normal;
+use tch::{Kind, Tensor};
+
+pub use perturb::FirstAction;
+pub use schedule::LengthSchedule;
+
+/// Generated transitions `(s, a, s')`, flattened to `[n, d]`.
+#[derive(Debug)]
+pub struct Traces {
+    pub obs: Tensor,
+    pub act: Tensor,
+    pub next_obs: Tensor,
+}
+
+impl Traces {
+    pub fn len(&self) -> usize {
+        self.obs.size()[0] as usize
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+fn gaussian(mu: &Tensor, std: &Tensor, rng: &mut Rng) -> Tensor {
+    mu + std * normal(rng, &mu.size())
+}
+
+/// Backwards traces: `k` per start state, `length` steps each (methods.md, Algorithm 1 line 3).
+///
+/// Step t of a trace draws `a ~ B_A(. | s')` (the first with `first`, later ones from
+/// N(mu, exp(logvar)) with the std `exp(logvar / 2)`), clips it to [-1, 1] as the env would,
+/// then `s = s' + delta`, `delta ~ N(mu_S, exp(logvar_S))`, records `(s, a, s')` and continues
+/// from `s`. `act_std` is the per-dimension std of the demo actions (for `resample`).
+pub fn backward_traces(
+    model: &BackwardModel,
+    starts: &Tensor,
+    k: usize,
+    length: usize,
+    first: &FirstAction,
+    act_std: &Tensor,
+    rng: &mut Rng,
+) -> Traces {
+    tch::no_grad(|| {
+        let mut s_next = starts.repeat([k as i64, 1]);
+        let (mut obs, mut act, mut next) = (Vec::new(), Vec::new(), Vec::new());
+        for t in 0..length {
+            let (amu, alv) = model.action_dist(&s_next);
+            let a = if t == 0 {
+                first.sample(&amu, &alv, act_std, rng)
+            } else {
+                gaussian(&amu, &(&alv * 0.5).exp(), rng)
+            };
+            let a = a.clamp(-1.0, 1.0);
+            let (smu, slv) = model.state_dist(&s_next, &a);
+            let s = &s_next + gaussian(&smu, &(&slv * 0.5).exp(), rng);
+            obs.push(s.shallow_clone());
+            act.push(a);
+            next.push(s_next);
+            s_next = s;
+        }
+        Traces {
+            obs: Tensor::cat(&obs, 0),
+            act: Tensor::cat(&act, 0),
+            next_obs: Tensor::cat(&next, 0),
+        }
+    })
+}
+
+/// Forwards traces (the ablation, as in the reference): from every start, `length` steps with
+/// `policy`'s own action, `s' = s + delta`, `delta ~ N(mu_F, exp(logvar_F))`; each sample is
+/// labelled with the action the policy took. Diversity comes only from the model's noise.
+pub fn forward_traces(
+    model: &ForwardModel,
+    policy: &dyn Fn(&Tensor) -> Tensor,
+    starts: &Tensor,
+    k: usize,
+    length: usize,
+    rng: &mut Rng,
+) -> Traces {
+    tch::no_grad(|| {
+        let mut s = starts.repeat([k as i64, 1]);
+        let (mut obs, mut act, mut next) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..length {
+            let a = policy(&s).to_kind(Kind::Float).clamp(-1.0, 1.0);
+            let (mu, lv) = model.state_dist(&s, &a);
+            let s_next = &s + gaussian(&mu, &(&lv * 0.5).exp(), rng);
+            obs.push(s.shallow_clone());
+            act.push(a);
+            next.push(s_next.shallow_clone());
+            s = s_next;
+        }
+        Traces {
+            obs: Tensor::cat(&obs, 0),
+            act: Tensor::cat(&act, 0),
+            next_obs: Tensor::cat(&next, 0),
+        }
+    })
+}

@@ -1,0 +1,110 @@
+//! Checkpoints: every variable of a var store as an F32 safetensors tensor, plus string
+//! metadata (env, config hash, seed, code version, ...). Readable from Python with
+//! `safetensors.torch.load_file`; written to a temp file and renamed.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use tch::nn::VarStore;
+
+use crate::tensor::to_vec;
+
+/// Why a checkpoint could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("cannot write checkpoint {path}: {message}")]
+    Write { path: PathBuf, message: String },
+    #[error("cannot read checkpoint {path}: {message}")]
+    Read { path: PathBuf, message: String },
+    #[error("checkpoint {path} does not match the network: {message}")]
+    Mismatch { path: PathBuf, message: String },
+}
+
+/// Saves every variable of `vs` with `metadata`.
+pub fn save(
+    vs: &VarStore,
+    path: &Path,
+    metadata: &BTreeMap<String, String>,
+) -> Result<(), CheckpointError> {
+    let werr = |message: String| CheckpointError::Write {
+        path: path.to_path_buf(),
+        message,
+    };
+    let vars: BTreeMap<String, tch::Tensor> = vs.variables().into_iter().collect();
+    let data: Vec<(String, Vec<usize>, Vec<u8>)> = vars
+        .iter()
+        .map(|(name, t)| {
+            let shape = t.size().iter().map(|&d| d as usize).collect();
+            let bytes = to_vec(t).iter().flat_map(|x| x.to_le_bytes()).collect();
+            (name.clone(), shape, bytes)
+        })
+        .collect();
+    let views = data
+        .iter()
+        .map(|(n, s, b)| TensorView::new(Dtype::F32, s.clone(), b).map(|v| (n.clone(), v)))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| werr(e.to_string()))?;
+    let info: HashMap<String, String> = metadata.clone().into_iter().collect();
+    let bytes = safetensors::serialize(views, Some(info)).map_err(|e| werr(e.to_string()))?;
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| werr(e.to_string()))?;
+    let tmp = dir.join(format!(
+        ".{}.{}.tmp",
+        path.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        std::process::id()
+    ));
+    std::fs::write(&tmp, &bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            werr(e.to_string())
+        })
+}
+
+/// Loads a checkpoint into `vs` (every variable must be present with its shape) and returns
+/// its metadata.
+pub fn load(vs: &mut VarStore, path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
+    let rerr = |message: String| CheckpointError::Read {
+        path: path.to_path_buf(),
+        message,
+    };
+    let bytes = std::fs::read(path).map_err(|e| rerr(e.to_string()))?;
+    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| rerr(e.to_string()))?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| rerr(e.to_string()))?;
+    let mismatch = |message: String| CheckpointError::Mismatch {
+        path: path.to_path_buf(),
+        message,
+    };
+    for (name, mut var) in vs.variables() {
+        let t = st
+            .tensor(&name)
+            .map_err(|_| mismatch(format!("variable `{name}` is missing")))?;
+        let want: Vec<usize> = var.size().iter().map(|&d| d as usize).collect();
+        if t.dtype() != Dtype::F32 || t.shape() != want.as_slice() {
+            return Err(mismatch(format!(
+                "`{name}` is {:?} {:?}, the network has F32 {want:?}",
+                t.dtype(),
+                t.shape()
+            )));
+        }
+        let values: Vec<f32> = t
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        let src = tch::Tensor::from_slice(&values).view(var.size().as_slice());
+        tch::no_grad(|| var.copy_(&src));
+    }
+    Ok(header
+        .metadata()
+        .clone()
+        .unwrap_or_default()
+        .into_iter()
+        .collect())
+}

@@ -1,0 +1,121 @@
+//! The probabilistic net: an MLP trunk whose last hidden layer is linear, then a mean head and
+//! a log-variance head soft-bounded between two learnable limits.
+//!
+//! `logvar = max - softplus(max - raw)`, then `logvar = min + softplus(logvar - min)`
+//! (limits initialised to `max = 0.5`, `min = -10`). The reference code writes the second
+//! line as `min - softplus(...)`, which does not bound from below; we use the bounding form.
+
+use tch::Tensor;
+use tch::nn::{self, Module};
+
+use crate::{Activation, mlp};
+
+/// Initial upper limit of the log-variance.
+pub const INIT_MAX_LOGVAR: f64 = 0.5;
+/// Initial lower limit of the log-variance.
+pub const INIT_MIN_LOGVAR: f64 = -10.0;
+/// Weight of the limits' penalty in the loss.
+pub const LOGVAR_BOUNDS_WEIGHT: f64 = 0.01;
+
+/// Mean and bounded log-variance for each input row.
+#[derive(Debug)]
+pub struct ProbabilisticNet {
+    trunk: nn::Sequential,
+    mu: nn::Linear,
+    logvar: nn::Linear,
+    pub max_logvar: Tensor,
+    pub min_logvar: Tensor,
+    pub in_dim: i64,
+    pub out_dim: i64,
+}
+
+impl ProbabilisticNet {
+    /// `hidden` lists every hidden width; the trunk is `in -> hidden[..n-1] (ReLU) -> hidden[n-1]`
+    /// with no nonlinearity after its last layer, as in the reference.
+    pub fn new(path: &nn::Path, in_dim: i64, out_dim: i64, hidden: &[i64]) -> Self {
+        let (last, inner) = hidden
+            .split_last()
+            .map_or((in_dim, &[][..]), |(l, i)| (*l, i));
+        let trunk = if hidden.is_empty() {
+            nn::seq()
+        } else {
+            mlp(&(path / "trunk"), in_dim, inner, last, Activation::Relu)
+        };
+        let width = if hidden.is_empty() { in_dim } else { last };
+        Self {
+            trunk,
+            mu: nn::linear(path / "mu", width, out_dim, Default::default()),
+            logvar: nn::linear(path / "logvar", width, out_dim, Default::default()),
+            max_logvar: path.var(
+                "max_logvar",
+                &[1, out_dim],
+                nn::Init::Const(INIT_MAX_LOGVAR),
+            ),
+            min_logvar: path.var(
+                "min_logvar",
+                &[1, out_dim],
+                nn::Init::Const(INIT_MIN_LOGVAR),
+            ),
+            in_dim,
+            out_dim,
+        }
+    }
+
+    /// `(mu, logvar)`, each `[rows, out_dim]`.
+    pub fn forward(&self, x: &Tensor) -> (Tensor, Tensor) {
+        let h = self.trunk.forward(x);
+        let mu = self.mu.forward(&h);
+        let raw = self.logvar.forward(&h);
+        let lv = &self.max_logvar - (&self.max_logvar - raw).softplus();
+        let lv = &self.min_logvar + (lv - &self.min_logvar).softplus();
+        (mu, lv)
+    }
+
+    /// `mean((mu - y)^2 * exp(-logvar)) + mean(logvar) + 0.01 * (sum max - sum min)`.
+    pub fn loss(&self, mu: &Tensor, logvar: &Tensor, y: &Tensor) -> Tensor {
+        let mse = ((mu - y).square() * (-logvar).exp()).mean(tch::Kind::Float);
+        let var = logvar.mean(tch::Kind::Float);
+        let bounds = self.max_logvar.sum(tch::Kind::Float) - self.min_logvar.sum(tch::Kind::Float);
+        mse + var + bounds * LOGVAR_BOUNDS_WEIGHT
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tch::{Device, Kind, nn::OptimizerConfig};
+
+    #[test]
+    fn logvar_stays_within_the_limits() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = ProbabilisticNet::new(&vs.root(), 3, 2, &[16, 16]);
+        let x = crate::random::normal(&mut funnel_core::seed::rng(0), &[100, 3]) * 1000.0;
+        let (mu, lv) = net.forward(&x);
+        assert_eq!(mu.size(), [100, 2]);
+        let (lo, hi) = (lv.min().double_value(&[]), lv.max().double_value(&[]));
+        assert!(
+            lo >= INIT_MIN_LOGVAR - 1e-4 && hi <= INIT_MAX_LOGVAR + 1e-4,
+            "{lo} {hi}"
+        );
+    }
+
+    #[test]
+    fn learns_mean_and_noise_level() {
+        let mut rng = funnel_core::seed::rng(1);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = ProbabilisticNet::new(&vs.root(), 1, 1, &[32, 32]);
+        crate::random::init_var_store(&vs, &mut rng);
+        let mut opt = nn::Adam::default().build(&vs, 3e-3).expect("adam");
+        let x = crate::random::uniform(&mut rng, &[512, 1], 0.0, 1.0);
+        let y = &x * 2.0 + crate::random::normal(&mut rng, &[512, 1]) * 0.1;
+        for _ in 0..1500 {
+            let (mu, lv) = net.forward(&x);
+            opt.backward_step(&net.loss(&mu, &lv, &y));
+        }
+        let (mu, lv) = tch::no_grad(|| net.forward(&x));
+        let err = (&mu - &x * 2.0).abs().mean(Kind::Float).double_value(&[]);
+        let std = lv.exp().sqrt().mean(Kind::Float).double_value(&[]);
+        assert!(err < 0.05, "mean error {err}");
+        assert!((std - 0.1).abs() < 0.05, "learned std {std}, true 0.1");
+    }
+}

@@ -1,0 +1,86 @@
+//! A trained policy network as an [`Actor`], with checkpoint save/load.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use funnel_core::seed::Rng;
+use funnel_envs::{ActError, Actor, Batch};
+use funnel_models::checkpoint::{self, CheckpointError};
+use funnel_models::policy::{PolicyHead, PolicyNet};
+use funnel_models::random::init_var_store;
+use funnel_models::tensor::{matrix, to_vec};
+use tch::Device;
+use tch::nn::VarStore;
+
+/// A policy network and its parameters.
+pub struct TorchPolicy {
+    name: String,
+    pub vs: VarStore,
+    pub net: PolicyNet,
+    obs_dim: usize,
+    act_dim: usize,
+}
+
+impl TorchPolicy {
+    /// A freshly initialised policy with weights drawn from `rng`.
+    pub fn new(
+        name: &str,
+        obs_dim: usize,
+        act_dim: usize,
+        hidden: &[i64],
+        head: PolicyHead,
+        rng: &mut Rng,
+    ) -> Self {
+        let vs = VarStore::new(Device::Cpu);
+        let net = PolicyNet::new(
+            &(vs.root() / "policy"),
+            obs_dim as i64,
+            act_dim as i64,
+            hidden,
+            head,
+        );
+        init_var_store(&vs, rng);
+        Self {
+            name: name.to_string(),
+            vs,
+            net,
+            obs_dim,
+            act_dim,
+        }
+    }
+
+    pub fn save(
+        &self,
+        path: &Path,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<(), CheckpointError> {
+        checkpoint::save(&self.vs, path, metadata)
+    }
+
+    pub fn load(&mut self, path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
+        checkpoint::load(&mut self.vs, path)
+    }
+}
+
+impl Actor for TorchPolicy {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
+        if obs.cols != self.obs_dim {
+            return Err(format!(
+                "policy '{}' expects {} observation columns, got {}",
+                self.name, self.obs_dim, obs.cols
+            )
+            .into());
+        }
+        let x = matrix(&obs.data, obs.rows, obs.cols);
+        let a = tch::no_grad(|| self.net.act(&x));
+        Ok(Batch {
+            rows: obs.rows,
+            cols: self.act_dim,
+            data: to_vec(&a),
+        })
+    }
+}

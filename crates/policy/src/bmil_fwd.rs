@@ -1,0 +1,103 @@
+//! BMIL-forwards (the ablation of the paper's Table 2): Algorithm 1 with a FORWARDS model.
+//!
+//! ```text
+//! for N epochs:
+//!     train the forwards model p(s' | s, a) on the demos to convergence
+//!     from every demo state roll L(epoch) steps forwards with the current policy's action
+//!     for M steps: policy step on a batch mixing demos and these samples at p_d
+//! ```
+
+use std::time::Instant;
+
+use funnel_core::seed;
+use funnel_models::dynamics::{ForwardModel, StateBounds};
+use funnel_rollout_gen::forward_traces;
+
+use crate::config::{BmilConfig, ExperimentConfig, PolicyConfig};
+use crate::data::DemoTensors;
+use crate::{
+    EpochLog, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed, new_policy, policy_epoch,
+};
+
+pub struct BmilForward {
+    policy: PolicyConfig,
+    bmil: BmilConfig,
+}
+
+impl BmilForward {
+    /// # Panics
+    /// If the config has no `[bmil]` section (validation guarantees it does).
+    pub fn new(cfg: &ExperimentConfig) -> Self {
+        Self {
+            policy: cfg.policy.clone(),
+            bmil: cfg.bmil.clone().expect("validated: bmil section present"),
+        }
+    }
+}
+
+impl Trainer for BmilForward {
+    fn name(&self) -> &'static str {
+        "bmil-fwd"
+    }
+
+    fn fit(
+        &self,
+        input: &TrainInput,
+        progress: &mut dyn FnMut(&EpochLog),
+    ) -> Result<Trained, TrainError> {
+        let b = &self.bmil;
+        let demos = DemoTensors::new(input.demos);
+        let (policy, mut opt) = new_policy(self.name(), &self.policy, input)?;
+        let m = &input.demos.meta;
+        let bounds = StateBounds::new(&input.obs_low, &input.obs_high);
+        let mut init = seed::rng(seed::derive(input.seed, "model-init"));
+        let mut model = ForwardModel::new(
+            m.obs_dim as i64,
+            m.act_dim as i64,
+            bounds,
+            &b.model,
+            &mut init,
+        )?;
+        let mut noise = seed::rng(seed::derive(input.seed, "traces"));
+        let mut batches = seed::rng(seed::derive(input.seed, "batches"));
+        let mut splits = seed::rng(seed::derive(input.seed, "model-splits"));
+        let mut log = TrainLog::new(self.name());
+        for epoch in 0..self.policy.epochs {
+            let t = Instant::now();
+            let fit = model.fit(&demos.transitions(), &mut splits)?;
+            let length = b.rollout_length.at(epoch);
+            let act = |s: &tch::Tensor| policy.net.act(s);
+            let traces = forward_traces(
+                &model,
+                &act,
+                &demos.obs,
+                b.traces_per_state,
+                length,
+                &mut noise,
+            );
+            let loss = policy_epoch(
+                &policy,
+                &mut opt,
+                &demos,
+                Some(&traces),
+                b.demo_ratio,
+                &self.policy,
+                &mut batches,
+                epoch,
+            )?;
+            let e = EpochLog {
+                epoch,
+                epochs: self.policy.epochs,
+                policy_loss: loss,
+                policy_steps: self.policy.steps_per_epoch,
+                model: Some(fit),
+                trace_length: Some(length),
+                model_samples: Some(traces.len()),
+                seconds: elapsed(t),
+            };
+            progress(&e);
+            log.push(e);
+        }
+        Ok(Trained { policy, log })
+    }
+}

@@ -1,0 +1,64 @@
+//! How the first action of a backwards trace is drawn (the paper's action selection strategy).
+
+use funnel_core::seed::Rng;
+use funnel_models::random::{normal, uniform};
+use serde::{Deserialize, Serialize};
+use tch::Tensor;
+
+/// Strategy for the FIRST action of each trace, given B_A's `(mu, logvar)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum FirstAction {
+    /// Sample N(mu, exp(logvar)) as is.
+    None,
+    /// SC: std = c * (-logvar) * exp(logvar), floored at 1e-6: wider for peakier
+    /// distributions (the entropy-scaled strategy). The reference passed this value as the
+    /// std of its Normal; so do we.
+    Scale { c: f64 },
+    /// RS: a' = a + U(-b, b) * (per-dimension std of the demo actions), a ~ N(mu, exp(logvar)).
+    Resample { b: f64 },
+}
+
+/// Floor of the scaled std.
+pub const MIN_STD: f64 = 1e-6;
+
+impl FirstAction {
+    /// One action per row.
+    pub fn sample(
+        &self,
+        mu: &Tensor,
+        logvar: &Tensor,
+        demo_act_std: &Tensor,
+        rng: &mut Rng,
+    ) -> Tensor {
+        let noise = normal(rng, &mu.size());
+        match self {
+            FirstAction::None => mu + (logvar * 0.5).exp() * noise,
+            FirstAction::Scale { c } => {
+                let std = (-logvar * logvar.exp() * *c).clamp_min(MIN_STD);
+                mu + std * noise
+            }
+            FirstAction::Resample { b } => {
+                let a = mu + (logvar * 0.5).exp() * noise;
+                let u = uniform(rng, &mu.size(), -1.0, 1.0) * *b;
+                a + u * demo_act_std
+            }
+        }
+    }
+
+    /// Checks the parameter; errors are `(field, message)`.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        match self {
+            FirstAction::None => Ok(()),
+            FirstAction::Scale { c } if c.is_finite() && *c > 0.0 => Ok(()),
+            FirstAction::Scale { c } => {
+                Err(("c".into(), format!("must be a positive number, got {c}")))
+            }
+            FirstAction::Resample { b } if b.is_finite() && *b >= 0.0 => Ok(()),
+            FirstAction::Resample { b } => Err((
+                "b".into(),
+                format!("must be a non-negative number, got {b}"),
+            )),
+        }
+    }
+}
