@@ -3,11 +3,9 @@ use std::process::Command;
 
 fn main() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    // (a path that does not exist makes cargo rerun this script on every build: cheap)
     for p in [".git/HEAD", ".git/index"] {
-        let path = root.join(p);
-        if path.exists() {
-            println!("cargo:rerun-if-changed={}", path.display());
-        }
+        println!("cargo:rerun-if-changed={}", root.join(p).display());
     }
     let describe = Command::new("git")
         .args(["describe", "--always", "--dirty", "--abbrev=12"])

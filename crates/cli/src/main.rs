@@ -58,6 +58,27 @@ enum Command {
         #[arg(required = true)]
         reports: Vec<PathBuf>,
     },
+    /// Train a method from an experiment config, save the policy, evaluate it and the expert.
+    Train {
+        /// Experiment config (configs/experiments/<method>/<env>.toml).
+        #[arg(long)]
+        config: PathBuf,
+        /// Run seed: drives demos, initialisation, batches, traces and evaluation starts.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory (default: runs/<method>-<env>-seed<seed>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Scale every epoch count by this factor (e.g. 0.05 for a smoke run).
+        #[arg(long, default_value_t = 1.0)]
+        budget: f64,
+        /// Override trials per S_R group.
+        #[arg(long)]
+        trials: Option<usize>,
+        /// Override trials from S_0.
+        #[arg(long)]
+        in_dist_trials: Option<usize>,
+    },
     /// Evaluate an actor: in-distribution success over S_0 and robustness over S_R.
     Eval {
         /// Env id (a file stem of configs/envs/).
@@ -115,6 +136,14 @@ fn run() -> Result<()> {
         } => run_demos(&configs, &env, episodes, seed, &expert, &out),
         Command::InspectDemos { file, env } => inspect_demos(&configs, &file, env.as_deref()),
         Command::Summarize { reports } => summarize(&reports),
+        Command::Train {
+            config,
+            seed,
+            out,
+            budget,
+            trials,
+            in_dist_trials,
+        } => run_train(&configs, &config, seed, out, budget, trials, in_dist_trials),
         Command::Eval {
             env,
             actor,
@@ -227,6 +256,115 @@ fn inspect_demos(configs: &Path, file: &Path, env: Option<&str>) -> Result<()> {
         set.len(),
         m.obs_dim,
         m.act_dim
+    );
+    Ok(())
+}
+
+/// Progress bars for the phases of a job.
+struct Bars {
+    bar: std::sync::Mutex<Option<ProgressBar>>,
+}
+
+impl Bars {
+    fn with<F: FnOnce(&ProgressBar)>(&self, f: F) {
+        if let Ok(guard) = self.bar.lock()
+            && let Some(pb) = guard.as_ref()
+        {
+            f(pb);
+        }
+    }
+}
+
+impl funnel_worker::job::Progress for Bars {
+    fn phase(&self, name: &str, total: u64) {
+        if let Ok(mut guard) = self.bar.lock() {
+            *guard = Some(bar(total, name));
+        }
+    }
+    fn advance(&self, n: u64) {
+        self.with(|pb| pb.inc(n));
+    }
+    fn epoch(&self, e: &funnel_policy::EpochLog) {
+        let model = e.model.as_ref().map_or(String::new(), |m| {
+            format!(" | model {} passes, holdout {:.4}", m.passes, m.holdout_mse)
+        });
+        let traces = e.trace_length.map_or(String::new(), |l| {
+            format!(" | L={l}, {} samples", e.model_samples.unwrap_or(0))
+        });
+        let msg = format!(
+            "epoch {}/{} policy loss {:.5}{model}{traces}",
+            e.epoch + 1,
+            e.epochs,
+            e.policy_loss
+        );
+        self.with(|pb| pb.set_message(msg.clone()));
+        if (e.epoch + 1).is_multiple_of(50) || e.epoch + 1 == e.epochs {
+            info!("{msg}");
+        }
+    }
+    fn done(&self) {
+        if let Ok(mut guard) = self.bar.lock()
+            && let Some(pb) = guard.take()
+        {
+            pb.finish_and_clear();
+        }
+    }
+}
+
+fn run_train(
+    configs: &Path,
+    config: &Path,
+    seed: u64,
+    out: Option<PathBuf>,
+    budget: f64,
+    trials: Option<usize>,
+    in_dist_trials: Option<usize>,
+) -> Result<()> {
+    anyhow::ensure!(
+        budget > 0.0 && budget.is_finite(),
+        "--budget must be a positive number, got {budget}"
+    );
+    let mut cfg = funnel_policy::ExperimentConfig::load(config)?.with_budget(budget);
+    if let Some(t) = trials {
+        anyhow::ensure!(t > 0, "--trials must be at least 1");
+        cfg.eval.trials_per_group = t;
+    }
+    if let Some(t) = in_dist_trials {
+        anyhow::ensure!(t > 0, "--in-dist-trials must be at least 1");
+        cfg.eval.in_distribution_trials = t;
+    }
+    let out =
+        out.unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-seed{seed}", cfg.method, cfg.env)));
+    info!(config = %config.display(), method = %cfg.method, env = %cfg.env, seed, budget, epochs = cfg.policy.epochs, policy_steps = cfg.policy_steps(), "training");
+    let bars = Bars {
+        bar: std::sync::Mutex::new(None),
+    };
+    let spec = funnel_worker::job::JobSpec {
+        config: &cfg,
+        seed,
+        configs_dir: configs,
+        out_dir: &out,
+    };
+    let r = funnel_worker::job::run(&spec, &bars)?;
+    println!(
+        "{} on {} (seed {seed}): {} demo episodes, {} policy steps, {} model steps, {:.1} s",
+        r.method, r.env, r.demos.episodes, r.train.policy_steps, r.train.model_steps, r.seconds
+    );
+    println!(
+        "  {:<8} {:>26} {:>26}",
+        "", "in-distribution [95% CI]", "robustness [95% CI]"
+    );
+    for (name, rep) in [(r.method.as_str(), &r.policy), ("expert", &r.expert)] {
+        println!(
+            "  {:<8} {:>26} {:>26}",
+            name,
+            rep.in_distribution.display(),
+            rep.robustness.display()
+        );
+    }
+    println!(
+        "  wrote {}/{{result.json, train_log.json, policy.safetensors}}",
+        out.display()
     );
     Ok(())
 }

@@ -2,7 +2,8 @@
 //!
 //! Kinematic dynamics as in the reference maze package: per step the heading turns by
 //! `turn_step * a1` (wrapped to [-pi, pi]), the position moves `forward_step * a0` along the
-//! new heading, velocities are clipped to `velocity_limit`, and MuJoCo takes one physics step.
+//! new heading, velocities are clipped to `velocity_limit`, and MuJoCo takes one physics step
+//! (after which the heading is wrapped again, so observed headings stay in [-pi, pi]).
 //! Walls are handled by hand: if the new position lies within `agent.radius` of a wall, the
 //! move is not taken (the position returns to where it was).
 //!
@@ -300,6 +301,25 @@ impl World for PointMazeWorld {
         s
     }
 
+    /// x and y within the free cells' bounding box, heading in [-pi, pi], velocities within
+    /// the velocity limit, time in [0, 0.001 * horizon].
+    fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        let maze = &self.shared.task.maze;
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for (r, c) in maze.free_cells() {
+            let b = maze.cell_rect(r, c);
+            lo = [lo[0].min(b.x0), lo[1].min(b.y0)];
+            hi = [hi[0].max(b.x1), hi[1].max(b.y1)];
+        }
+        let v = self.shared.agent.velocity_limit as f32;
+        let t = TIME_FEATURE_SCALE * self.shared.spec.horizon as f32;
+        let pi = std::f32::consts::PI;
+        (
+            vec![lo[0] as f32, lo[1] as f32, -pi, -v, -v, -v, 0.0],
+            vec![hi[0] as f32, hi[1] as f32, pi, v, v, v, t],
+        )
+    }
+
     fn maze_task(&self) -> Option<&MazeTask> {
         Some(&self.shared.task)
     }
@@ -371,11 +391,14 @@ impl Env for PointMazeEnv {
             *v = v.clamp(-a.velocity_limit, a.velocity_limit);
         }
         self.data.step();
-        if self.shared.task.maze.collides(self.xy(), a.radius) {
-            let q = self.data.qpos_mut();
+        let collided = self.shared.task.maze.collides(self.xy(), a.radius);
+        let q = self.data.qpos_mut();
+        if collided {
             q[0] = old[0];
             q[1] = old[1];
         }
+        // the physics step integrates the heading velocity too: keep it in [-pi, pi]
+        q[2] = wrap_angle(q[2]);
         self.t += 1;
         let success = self.success();
         Step {

@@ -80,6 +80,10 @@ pub trait World: Send + Sync {
     /// If `group >= self.robust_groups().len()`.
     fn sample_robust_start(&self, group: usize, rng: &mut Rng) -> StartState;
 
+    /// Per-dimension lower and upper bounds of observations (learned models clamp their
+    /// predicted states to them). Unbounded components use +-f32::MAX.
+    fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>);
+
     /// The maze layout and goal, for maze worlds (planners and heat maps use it).
     fn maze_task(&self) -> Option<&MazeTask> {
         None

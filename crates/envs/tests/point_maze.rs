@@ -288,6 +288,36 @@ fn robust_starts_lie_in_their_shrunk_cells() {
 }
 
 #[test]
+fn observations_stay_within_the_bounds() {
+    let w = world("point-umaze");
+    let (lo, hi) = w.obs_bounds();
+    assert_eq!((lo.len(), hi.len()), (7, 7));
+    assert_eq!((lo[0], hi[0], lo[1], hi[1]), (-4.0, 20.0, -4.0, 36.0));
+    let mut rng = seed::rng(2);
+    let mut env = w.make_env();
+    for g in 0..w.robust_groups().len() {
+        let mut obs = env.reset(&w.sample_robust_start(g, &mut rng));
+        for _ in 0..400 {
+            assert!(
+                obs.iter()
+                    .zip(&lo)
+                    .zip(&hi)
+                    .all(|((o, l), h)| o >= l && o <= h),
+                "{obs:?}"
+            );
+            let step = env.step(&[
+                rng.random_range(-1.0f32..=1.0),
+                rng.random_range(-1.0f32..=1.0),
+            ]);
+            if step.done {
+                break;
+            }
+            obs = step.obs;
+        }
+    }
+}
+
+#[test]
 fn train_starts_are_the_noisy_origin() {
     let w = world("point-room5x11");
     let mut rng = seed::rng(1);

@@ -1,14 +1,17 @@
-//! The Point-maze expert: BFS on the grid + a waypoint controller.
+//! The Point-maze expert: BFS on the grid + a pure-pursuit waypoint controller.
 //!
 //! 1. Once, at construction: BFS (4-neighbour) from the goal cell gives every free cell its
 //!    grid distance to the goal.
-//! 2. Each step, from the agent's cell, follow decreasing distance to get the cell path; its
-//!    waypoints are the centres of the cells after the current one, the last replaced by a
-//!    point inside the goal. The agent aims at the FARTHEST waypoint it can reach in a
-//!    straight line with `clearance` to every wall (cutting corners where it is safe); if
-//!    none is in sight it first returns to the centre of its own cell.
-//! 3. Controller: turn towards the aim (the env turns before it moves), move forward only
-//!    when the heading error after the turn is small, slowing down on arrival.
+//! 2. Each step, from the agent's cell, follow decreasing distance to get the cell path. The
+//!    path is the polyline through the centres of its cells, ending at a point inside the
+//!    goal. The agent aims at the point of that polyline `lookahead` ahead of it (where a
+//!    circle of that radius around the agent last crosses the polyline: pure pursuit), or at
+//!    the nearest point of the polyline when it is farther away than that. With a lookahead
+//!    above half a cell the aim moves continuously as the agent passes from cell to cell, so
+//!    the expert's actions are a smooth function of its observation: learnable from few demos.
+//! 3. Controller: turn towards the aim in proportion to the heading error (the env turns
+//!    before it moves), and move forward at a speed that falls smoothly with the remaining
+//!    error (`cos^2`, zero beyond 90 degrees) and on arrival.
 
 use std::collections::VecDeque;
 use std::f64::consts::PI;
@@ -20,14 +23,9 @@ use rayon::prelude::*;
 
 use crate::ExpertError;
 
-/// Extra distance kept from walls beyond the agent's collision radius when cutting corners.
-const CLEARANCE_MARGIN: f64 = 0.35;
-/// Largest heading error (radians, after this step's turn) at which the agent moves forward.
-const MAX_MOVING_HEADING_ERROR: f64 = 0.6;
-/// Spacing of the collision checks along a line of sight.
-const SIGHT_STEP: f64 = 0.1;
-/// How many waypoints ahead the line-of-sight test looks.
-const LOOKAHEAD: usize = 8;
+/// Pure-pursuit lookahead in cells: above 0.5 for a continuous aim, small enough that cut
+/// corners stay far from walls (the aim never leaves the cells' centre lines).
+const LOOKAHEAD_CELLS: f64 = 0.75;
 
 /// Shortest-path planner on a maze grid.
 #[derive(Debug, Clone)]
@@ -36,7 +34,7 @@ pub struct GridPlanner {
     /// Grid distance to the goal cell; `None` for walls and unreachable cells.
     dist: Vec<Option<u32>>,
     target: [f64; 2],
-    clearance: f64,
+    lookahead: f64,
 }
 
 impl GridPlanner {
@@ -83,11 +81,12 @@ impl GridPlanner {
                 "free cell r{r}c{c} cannot reach the goal"
             )));
         }
+        let lookahead = LOOKAHEAD_CELLS * maze.scale();
         Ok(Self {
             maze,
             dist,
             target,
-            clearance: task.agent_radius + CLEARANCE_MARGIN,
+            lookahead,
         })
     }
 
@@ -120,42 +119,80 @@ impl GridPlanner {
         path
     }
 
-    /// The point the agent at `xy` should head for now.
-    pub fn aim(&self, xy: [f64; 2]) -> [f64; 2] {
+    /// The polyline the agent at `xy` follows: its cell's centre, the centres of the next
+    /// cells on a shortest path, and the goal target.
+    pub fn polyline(&self, xy: [f64; 2]) -> Vec<[f64; 2]> {
         let (r, c) = self.maze.locate(xy);
         if self.maze.is_wall(r, c) {
-            return self.target;
+            return vec![self.target];
         }
-        let (r, c) = (r as usize, c as usize);
-        let path = self.path(r, c);
-        let mut waypoints: Vec<[f64; 2]> = path
+        let mut line: Vec<[f64; 2]> = self
+            .path(r as usize, c as usize)
             .iter()
-            .skip(1)
             .map(|&(r, c)| self.maze.cell_center(r, c))
             .collect();
-        match waypoints.last_mut() {
-            Some(last) => *last = self.target,
-            None => waypoints.push(self.target),
-        }
-        waypoints.truncate(LOOKAHEAD);
-        waypoints
-            .iter()
-            .rev()
-            .find(|wp| self.in_sight(xy, **wp))
-            .copied()
-            .unwrap_or_else(|| self.maze.cell_center(r, c))
+        line.push(self.target);
+        line
     }
 
-    /// Whether the straight segment `a -> b` keeps `clearance` from every wall.
-    fn in_sight(&self, a: [f64; 2], b: [f64; 2]) -> bool {
-        let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
-        let n = (len / SIGHT_STEP).ceil().max(1.0) as usize;
-        (0..=n).all(|i| {
-            let t = i as f64 / n as f64;
-            let p = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
-            !self.maze.collides(p, self.clearance)
+    /// The point the agent at `xy` should head for now (pure pursuit on [`Self::polyline`]).
+    pub fn aim(&self, xy: [f64; 2]) -> [f64; 2] {
+        let line = self.polyline(xy);
+        let Some(&last) = line.last() else {
+            return self.target;
+        };
+        if dist(xy, last) <= self.lookahead || line.len() == 1 {
+            return last;
+        }
+        // the last crossing of the lookahead circle along the polyline
+        let mut best = None;
+        for seg in line.windows(2) {
+            if let Some(p) = last_circle_crossing(seg[0], seg[1], xy, self.lookahead) {
+                best = Some(p);
+            }
+        }
+        best.unwrap_or_else(|| {
+            // farther than the lookahead from the path: head for its nearest point
+            line.windows(2)
+                .map(|seg| closest_on_segment(seg[0], seg[1], xy))
+                .min_by(|a, b| dist(xy, *a).total_cmp(&dist(xy, *b)))
+                .unwrap_or(last)
         })
     }
+}
+
+fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+fn closest_on_segment(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> [f64; 2] {
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let len2 = d[0] * d[0] + d[1] * d[1];
+    if len2 == 0.0 {
+        return a;
+    }
+    let t = (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0);
+    [a[0] + t * d[0], a[1] + t * d[1]]
+}
+
+/// The point of segment `a -> b` farthest along it at distance `r` from `p`, if any.
+fn last_circle_crossing(a: [f64; 2], b: [f64; 2], p: [f64; 2], r: f64) -> Option<[f64; 2]> {
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let f = [a[0] - p[0], a[1] - p[1]];
+    let qa = d[0] * d[0] + d[1] * d[1];
+    if qa == 0.0 {
+        return None;
+    }
+    let qb = 2.0 * (f[0] * d[0] + f[1] * d[1]);
+    let qc = f[0] * f[0] + f[1] * f[1] - r * r;
+    let disc = qb * qb - 4.0 * qa * qc;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = (-qb + disc.sqrt()) / (2.0 * qa);
+    (0.0..=1.0)
+        .contains(&t)
+        .then(|| [a[0] + t * d[0], a[1] + t * d[1]])
 }
 
 fn wrap(a: f64) -> f64 {
@@ -216,11 +253,7 @@ impl PointMazeExpert {
         let error = wrap(dy.atan2(dx) - heading);
         let turn = (error / self.agent.turn_step).clamp(-1.0, 1.0);
         let after = wrap(error - turn * self.agent.turn_step);
-        let forward = if after.abs() <= MAX_MOVING_HEADING_ERROR {
-            (dist / self.agent.forward_step).min(1.0) * after.cos()
-        } else {
-            0.0
-        };
+        let forward = (dist / self.agent.forward_step).min(1.0) * after.cos().max(0.0).powi(2);
         [forward as f32, turn as f32]
     }
 }

@@ -1,5 +1,9 @@
-//! The sweep worker: leases a job from the coordinator, runs train + eval, heartbeats, and
-//! reports the robustness counts.
+//! Running funnel jobs. A job is one experiment config + one seed: collect (or load) the
+//! demos, train the method, save the policy, evaluate it and the expert on the same start
+//! states, and write the result ([`job::run`]). `funnel train` runs one job; the sweep worker
+//! (with the coordinator, later) leases jobs and reports their counts.
 //!
-//! This crate is filled by the sweeps issue; today it holds no code. It never decides what
-//! to run.
+//! Invariant: a job decides nothing about what to run; everything comes from its config and
+//! seed, and the same config + seed give the same numbers.
+
+pub mod job;

@@ -1,0 +1,169 @@
+//! Experiment configs: the shipped files load; bad files are refused with file and field named.
+
+use std::path::{Path, PathBuf};
+
+use funnel_policy::ExperimentConfig;
+
+fn experiments() -> PathBuf {
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/experiments"
+    ))
+}
+
+#[test]
+fn every_shipped_config_loads() {
+    let mut n = 0;
+    for method in std::fs::read_dir(experiments())
+        .expect("configs/experiments")
+        .flatten()
+    {
+        for file in std::fs::read_dir(method.path())
+            .expect("method dir")
+            .flatten()
+        {
+            let cfg = ExperimentConfig::load(&file.path()).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(
+                method.file_name().to_string_lossy(),
+                cfg.method,
+                "{}",
+                file.path().display()
+            );
+            assert_eq!(
+                file.path()
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned()),
+                Some(cfg.env.clone())
+            );
+            n += 1;
+        }
+    }
+    assert!(
+        n >= 9,
+        "expected configs for bc, bmil, bmil-fwd on three mazes, found {n}"
+    );
+}
+
+#[test]
+fn equal_policy_steps_across_methods() {
+    for env in ["point-umaze", "point-room5x11", "point-corridor7x7"] {
+        let steps: Vec<usize> = ["bc", "bmil", "bmil-fwd"]
+            .iter()
+            .map(|m| {
+                ExperimentConfig::load(&experiments().join(m).join(format!("{env}.toml")))
+                    .expect("config")
+                    .policy_steps()
+            })
+            .collect();
+        assert!(steps.iter().all(|&s| s == 200_000), "{env}: {steps:?}");
+    }
+}
+
+#[test]
+fn methods_md_defaults() {
+    let c = ExperimentConfig::load(&experiments().join("bmil/point-umaze.toml")).expect("config");
+    let b = c.bmil.as_ref().expect("bmil section");
+    assert_eq!(
+        (
+            c.policy.batch_size,
+            c.policy.epochs,
+            c.policy.steps_per_epoch
+        ),
+        (256, 800, 250)
+    );
+    assert_eq!(b.demo_ratio, 0.8);
+    assert_eq!(
+        b.first_action,
+        funnel_rollout_gen::FirstAction::Scale { c: 40.0 }
+    );
+    assert_eq!(
+        (
+            b.rollout_length.start,
+            b.rollout_length.end,
+            b.rollout_length.from_epoch
+        ),
+        (1, 10, 100)
+    );
+    assert_eq!(b.model.hidden, vec![256, 256, 256, 256]);
+    let room =
+        ExperimentConfig::load(&experiments().join("bmil/point-room5x11.toml")).expect("config");
+    assert_eq!(
+        room.bmil.expect("bmil").first_action,
+        funnel_rollout_gen::FirstAction::Scale { c: 1.0 }
+    );
+}
+
+#[test]
+fn budget_scales_epochs_and_schedule() {
+    let c = ExperimentConfig::load(&experiments().join("bmil/point-umaze.toml")).expect("config");
+    let small = c.with_budget(0.05);
+    assert_eq!(small.policy.epochs, 40);
+    let sched = small.bmil.expect("bmil").rollout_length;
+    assert_eq!((sched.from_epoch, sched.to_epoch), (5, 40));
+    assert_eq!(sched.at(39), 10);
+    assert_eq!(c.with_budget(1.0), c);
+}
+
+const BASE: &str = r#"
+method = "bmil"
+env = "point-umaze"
+[demos]
+episodes = 20
+[bmil]
+demo_ratio = 0.8
+first_action = { kind = "scale", c = 40.0 }
+rollout_length = { start = 1, end = 10, from_epoch = 100, to_epoch = 800 }
+"#;
+
+fn refused(text: &str) -> String {
+    let path = Path::new("configs/experiments/bmil/test.toml");
+    ExperimentConfig::parse(text, path)
+        .expect_err("must be refused")
+        .to_string()
+}
+
+#[test]
+fn bad_configs_name_file_and_field() {
+    ExperimentConfig::parse(BASE, Path::new("x.toml")).expect("the base config is valid");
+    let cases = [
+        (BASE.replace("demo_ratio", "demo_raito"), "demo_raito"),
+        (BASE.replace("0.8", "1.5"), "bmil.demo_ratio"),
+        (BASE.replace("\"bmil\"", "\"bmi\""), "unknown method 'bmi'"),
+        (
+            BASE.replace("method = \"bmil\"", "method = \"bc\""),
+            "does not use a [bmil] section",
+        ),
+        (BASE.replace("c = 40.0", "c = -1.0"), "bmil.first_action.c"),
+        (
+            BASE.replace("kind = \"scale\"", "kind = \"stretch\""),
+            "stretch",
+        ),
+        (
+            BASE.replace("to_epoch = 800", "to_epoch = 50"),
+            "bmil.rollout_length.to_epoch",
+        ),
+        (
+            BASE.replace("episodes = 20", "episodes = 0"),
+            "demos.episodes",
+        ),
+        (BASE.replace("episodes = 20", "episodes = -3"), "episodes"),
+        (format!("{BASE}\n[policy]\nlr = 0.0\n"), "policy.lr"),
+        (format!("{BASE}\n[policy]\nhidden = []\n"), "policy.hidden"),
+    ];
+    for (text, needle) in cases {
+        let msg = refused(&text);
+        assert!(msg.contains(needle), "`{msg}` should mention `{needle}`");
+        assert!(
+            msg.contains("configs/experiments/bmil/test.toml"),
+            "`{msg}` should name the file"
+        );
+    }
+    let bc_without = BASE
+        .split("[bmil]")
+        .next()
+        .expect("head")
+        .replace("\"bmil\"", "\"bc\"");
+    ExperimentConfig::parse(&bc_without, Path::new("x.toml")).expect("bc needs no bmil section");
+    let msg = refused(BASE.split("[bmil]").next().expect("head"));
+    assert!(msg.contains("needs a [bmil] section"), "{msg}");
+}

@@ -1,0 +1,109 @@
+//! Backward and forward traces: shapes, chaining, ends on demo states, perturbations.
+
+use funnel_core::seed;
+use funnel_models::dynamics::{BackwardModel, ForwardModel, ModelTrainConfig, StateBounds};
+use funnel_models::random::uniform;
+use funnel_models::tensor::to_vec;
+use funnel_rollout_gen::{FirstAction, backward_traces, forward_traces};
+use tch::{Kind, Tensor};
+
+fn cfg() -> ModelTrainConfig {
+    ModelTrainConfig {
+        hidden: vec![32, 32],
+        ..Default::default()
+    }
+}
+
+fn bounds() -> StateBounds {
+    StateBounds::new(&[-5.0, -5.0, -5.0], &[5.0, 5.0, 5.0])
+}
+
+fn starts(n: i64) -> Tensor {
+    uniform(&mut seed::rng(1), &[n, 3], -1.0, 1.0)
+}
+
+#[test]
+fn backward_traces_chain_back_to_the_demo_states() {
+    let model = BackwardModel::new(3, 2, bounds(), &cfg(), &mut seed::rng(0)).expect("model");
+    let (n, k, l) = (7usize, 3usize, 4usize);
+    let s = starts(n as i64);
+    let act_std = Tensor::from_slice(&[0.3f32, 0.3]);
+    let t = backward_traces(
+        &model,
+        &s,
+        k,
+        l,
+        &FirstAction::Scale { c: 3.0 },
+        &act_std,
+        &mut seed::rng(2),
+    );
+    assert_eq!(t.len(), n * k * l);
+    assert_eq!(t.obs.size(), [(n * k * l) as i64, 3]);
+    assert_eq!(t.act.size(), [(n * k * l) as i64, 2]);
+    assert_eq!(t.next_obs.size(), [(n * k * l) as i64, 3]);
+    let rows = (n * k) as i64;
+    // step 0 of every trace ends on a demo state (each start repeated k times)
+    let first = t.next_obs.narrow(0, 0, rows);
+    assert_eq!(to_vec(&first), to_vec(&s.repeat([k as i64, 1])));
+    // step t+1 ends where step t started: following a trace forwards leads onto the demo
+    for step in 0..l as i64 - 1 {
+        let prev_start = t.obs.narrow(0, step * rows, rows);
+        let next_end = t.next_obs.narrow(0, (step + 1) * rows, rows);
+        assert_eq!(to_vec(&prev_start), to_vec(&next_end), "step {step}");
+    }
+    // actions are clipped to the action bounds, states stay inside the state bounds
+    assert!(t.act.abs().max().double_value(&[]) <= 1.0);
+    assert!(to_vec(&t.obs).iter().all(|v| v.is_finite()));
+    // same generator seed, same traces
+    let again = backward_traces(
+        &model,
+        &s,
+        k,
+        l,
+        &FirstAction::Scale { c: 3.0 },
+        &act_std,
+        &mut seed::rng(2),
+    );
+    assert_eq!(to_vec(&t.obs), to_vec(&again.obs));
+}
+
+#[test]
+fn first_action_strategies_change_the_spread() {
+    let model = BackwardModel::new(3, 2, bounds(), &cfg(), &mut seed::rng(0)).expect("model");
+    let s = starts(2000);
+    let act_std = Tensor::from_slice(&[0.5f32, 0.5]);
+    let spread = |first: FirstAction| {
+        let t = backward_traces(&model, &s, 1, 1, &first, &act_std, &mut seed::rng(3));
+        let (mu, _) = tch::no_grad(|| model.action_dist(&s));
+        (t.act - mu).abs().mean(Kind::Float).double_value(&[])
+    };
+    let none = spread(FirstAction::None);
+    let resample = spread(FirstAction::Resample { b: 1.0 });
+    assert!(
+        resample > none,
+        "resample must add spread: {resample} vs {none}"
+    );
+    // scale(c): std = c * (-logvar) * exp(logvar); bigger c -> wider
+    let (small, big) = (
+        spread(FirstAction::Scale { c: 0.1 }),
+        spread(FirstAction::Scale { c: 10.0 }),
+    );
+    assert!(big > small, "{big} vs {small}");
+}
+
+#[test]
+fn forward_traces_follow_the_policy() {
+    let model = ForwardModel::new(3, 2, bounds(), &cfg(), &mut seed::rng(0)).expect("model");
+    let s = starts(5);
+    let policy = |x: &Tensor| x.narrow(1, 0, 2).tanh() * 0.5;
+    let t = forward_traces(&model, &policy, &s, 2, 3, &mut seed::rng(4));
+    assert_eq!(t.len(), 5 * 2 * 3);
+    // each sample is labelled with the policy's own action in its state
+    assert_eq!(to_vec(&t.act), to_vec(&policy(&t.obs).clamp(-1.0, 1.0)));
+    // traces start on the demo states and chain forwards
+    assert_eq!(to_vec(&t.obs.narrow(0, 0, 10)), to_vec(&s.repeat([2, 1])));
+    assert_eq!(
+        to_vec(&t.next_obs.narrow(0, 0, 10)),
+        to_vec(&t.obs.narrow(0, 10, 10))
+    );
+}

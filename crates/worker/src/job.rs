@@ -1,0 +1,268 @@
+//! One job: demos -> train -> checkpoint -> evaluate (policy and expert, paired) -> result.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use funnel_core::{hash, seed};
+use funnel_envs::{EnvError, load_world};
+use funnel_eval::{EvalConfig, EvalError, EvalReport, evaluate, plot};
+use funnel_experts::demos::{self, DemoError, DemoSet};
+use funnel_experts::{ExpertError, make_expert};
+use funnel_policy::{EpochLog, ExperimentConfig, TrainError, TrainInput, TrainLog, trainer};
+use serde::{Deserialize, Serialize};
+
+/// Why a job failed.
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Demo(#[from] DemoError),
+    #[error(transparent)]
+    Expert(#[from] ExpertError),
+    #[error("training failed: {0}")]
+    Train(#[from] TrainError),
+    #[error("evaluation failed: {0}")]
+    Eval(#[from] EvalError),
+    #[error("demo file {path} holds {found} episodes, the config asks for {wanted}")]
+    DemoCount {
+        path: PathBuf,
+        wanted: usize,
+        found: usize,
+    },
+    #[error("method '{0}' has no trainer")]
+    UnknownMethod(String),
+    #[error("cannot write {path}: {message}")]
+    Write { path: PathBuf, message: String },
+}
+
+/// What a job needs.
+pub struct JobSpec<'a> {
+    pub config: &'a ExperimentConfig,
+    pub seed: u64,
+    /// Where env configs live.
+    pub configs_dir: &'a Path,
+    /// Where the job writes its files (created if missing).
+    pub out_dir: &'a Path,
+}
+
+/// How a job reports progress (the CLI shows bars; tests ignore it).
+pub trait Progress: Sync {
+    /// A new phase with `total` units of work.
+    fn phase(&self, name: &str, total: u64);
+    /// `n` more units of the current phase are done.
+    fn advance(&self, n: u64);
+    /// A training epoch finished.
+    fn epoch(&self, e: &EpochLog);
+    /// The current phase is over.
+    fn done(&self);
+}
+
+/// Progress that goes nowhere.
+pub struct Quiet;
+
+impl Progress for Quiet {
+    fn phase(&self, _: &str, _: u64) {}
+    fn advance(&self, _: u64) {}
+    fn epoch(&self, _: &EpochLog) {}
+    fn done(&self) {}
+}
+
+/// Demo provenance in a result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DemoSummary {
+    pub episodes: usize,
+    pub transitions: usize,
+    pub expert: String,
+    pub seed: u64,
+    pub file: Option<PathBuf>,
+}
+
+/// Training summary in a result (the per-epoch log is in `train_log.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainSummary {
+    pub epochs: usize,
+    pub policy_steps: usize,
+    pub model_steps: usize,
+    pub final_policy_loss: Option<f64>,
+    pub seconds: f64,
+}
+
+/// Everything a job produces, as written to `result.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JobResult {
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    /// Hash of the resolved config text below.
+    pub config_hash: String,
+    pub config_toml: String,
+    pub code_version: String,
+    pub demos: DemoSummary,
+    pub train: TrainSummary,
+    /// The learned policy.
+    pub policy: EvalReport,
+    /// The expert on the same start states (the upper bound).
+    pub expert: EvalReport,
+    pub seconds: f64,
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), JobError> {
+    let err = |message: String| JobError::Write {
+        path: path.to_path_buf(),
+        message,
+    };
+    let text = serde_json::to_string_pretty(value).map_err(|e| err(e.to_string()))?;
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, text + "\n")
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| err(e.to_string()))
+}
+
+/// Runs one job and writes `policy.safetensors`, `train_log.json`, `result.json` and the heat
+/// maps (mazes) into `spec.out_dir`.
+pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobError> {
+    let started = Instant::now();
+    let cfg = spec.config;
+    let world = load_world(&cfg.env, spec.configs_dir)?;
+    std::fs::create_dir_all(spec.out_dir).map_err(|e| JobError::Write {
+        path: spec.out_dir.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let config_toml = cfg.to_toml();
+    let config_hash = hash::short_hash(config_toml.as_bytes());
+
+    // 1. demos: the same run seed gives every method the same demos
+    let demo_seed = seed::derive(spec.seed, "demos");
+    let demos = match &cfg.demos.file {
+        Some(path) => {
+            let set = DemoSet::load(path)?;
+            set.check_env(world.spec(), path)?;
+            if set.meta.episodes != cfg.demos.episodes {
+                return Err(JobError::DemoCount {
+                    path: path.clone(),
+                    wanted: cfg.demos.episodes,
+                    found: set.meta.episodes,
+                });
+            }
+            set
+        }
+        None => {
+            let mut expert = make_expert(&world, "expert")?;
+            progress.phase("demos", cfg.demos.episodes as u64);
+            let set = demos::collect(
+                world.as_ref(),
+                expert.as_mut(),
+                cfg.demos.episodes,
+                demo_seed,
+                &|n| progress.advance(n as u64),
+            )?;
+            progress.done();
+            set
+        }
+    };
+    tracing::info!(env = %cfg.env, method = %cfg.method, seed = spec.seed, transitions = demos.len(), "demos ready");
+
+    // 2. train
+    let trainer = trainer(cfg).ok_or_else(|| JobError::UnknownMethod(cfg.method.clone()))?;
+    let (obs_low, obs_high) = world.obs_bounds();
+    let input = TrainInput {
+        demos: &demos,
+        obs_low,
+        obs_high,
+        seed: spec.seed,
+    };
+    progress.phase("train", cfg.policy.epochs as u64);
+    let trained = trainer.fit(&input, &mut |e| {
+        progress.epoch(e);
+        progress.advance(1);
+    })?;
+    progress.done();
+    let log: TrainLog = trained.log;
+    let mut policy = trained.policy;
+
+    // 3. checkpoint
+    let meta: BTreeMap<String, String> = [
+        ("env", cfg.env.clone()),
+        ("method", cfg.method.clone()),
+        ("seed", spec.seed.to_string()),
+        ("config_hash", config_hash.clone()),
+        ("env_config_hash", world.spec().config_hash.clone()),
+        ("code_version", funnel_core::code_version().to_string()),
+        ("obs_dim", demos.meta.obs_dim.to_string()),
+        ("act_dim", demos.meta.act_dim.to_string()),
+        ("head", format!("{:?}", cfg.policy.head).to_lowercase()),
+        ("hidden", format!("{:?}", cfg.policy.hidden)),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    let ckpt = spec.out_dir.join("policy.safetensors");
+    policy.save(&ckpt, &meta).map_err(|e| JobError::Write {
+        path: ckpt.clone(),
+        message: e.to_string(),
+    })?;
+    write_json(&spec.out_dir.join("train_log.json"), &log)?;
+
+    // 4. evaluate the policy and the expert on the same starts
+    let eval_cfg = EvalConfig {
+        seed: seed::derive(spec.seed, "eval"),
+        trials_per_group: cfg.eval.trials_per_group,
+        in_distribution_trials: cfg.eval.in_distribution_trials,
+        ..EvalConfig::new(0)
+    };
+    let total = (eval_cfg.in_distribution_trials
+        + eval_cfg.trials_per_group * world.robust_groups().len()) as u64;
+    progress.phase("eval policy", total);
+    let policy_report = evaluate(world.as_ref(), &mut policy, &eval_cfg, &|n| {
+        progress.advance(n as u64)
+    })?;
+    progress.done();
+    let mut expert = make_expert(&world, "expert")?;
+    progress.phase("eval expert", total);
+    let expert_report = evaluate(world.as_ref(), expert.as_mut(), &eval_cfg, &|n| {
+        progress.advance(n as u64)
+    })?;
+    progress.done();
+    if let Some(task) = world.maze_task() {
+        for (report, name) in [
+            (&policy_report, "heatmap.png"),
+            (&expert_report, "heatmap-expert.png"),
+        ] {
+            let path = spec.out_dir.join(name);
+            plot::maze_heatmap(task, report, &path).map_err(|e| JobError::Write {
+                path: path.clone(),
+                message: e.to_string(),
+            })?;
+        }
+    }
+
+    let result = JobResult {
+        method: cfg.method.clone(),
+        env: cfg.env.clone(),
+        seed: spec.seed,
+        config_hash,
+        config_toml,
+        code_version: funnel_core::code_version().to_string(),
+        demos: DemoSummary {
+            episodes: demos.meta.episodes,
+            transitions: demos.len(),
+            expert: demos.meta.expert.clone(),
+            seed: demos.meta.seed,
+            file: cfg.demos.file.clone(),
+        },
+        train: TrainSummary {
+            epochs: log.epochs.len(),
+            policy_steps: log.policy_steps,
+            model_steps: log.model_steps,
+            final_policy_loss: log.final_policy_loss(),
+            seconds: log.seconds,
+        },
+        policy: policy_report,
+        expert: expert_report,
+        seconds: started.elapsed().as_secs_f64(),
+    };
+    write_json(&spec.out_dir.join("result.json"), &result)?;
+    Ok(result)
+}

@@ -1,0 +1,301 @@
+//! Training end to end: BC solves the U maze from 20 demos, runs are reproducible, jobs write
+//! loadable checkpoints and results, divergence is an error. The full-budget BMIL check is
+//! `#[ignore]`d (minutes of CPU): `just test-slow` runs it.
+
+use std::path::PathBuf;
+
+use funnel_core::seed;
+use funnel_envs::{Actor, Batch, World, load_world};
+use funnel_eval::{EvalConfig, evaluate};
+use funnel_experts::{demos, make_expert};
+use funnel_policy::{ExperimentConfig, TrainError, TrainInput, trainer};
+use funnel_worker::job::{self, JobSpec, Quiet};
+
+fn root() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
+}
+
+fn config(method: &str, env: &str) -> ExperimentConfig {
+    ExperimentConfig::load(&root().join(format!("configs/experiments/{method}/{env}.toml")))
+        .expect("config")
+}
+
+fn world(env: &str) -> std::sync::Arc<dyn World> {
+    load_world(env, &root().join("configs")).expect("world")
+}
+
+fn demo_set(
+    w: &std::sync::Arc<dyn World>,
+    episodes: usize,
+    seed_value: u64,
+) -> funnel_experts::demos::DemoSet {
+    let mut expert = make_expert(w, "expert").expect("expert");
+    demos::collect(w.as_ref(), expert.as_mut(), episodes, seed_value, &|_| {}).expect("demos")
+}
+
+/// A tiny BMIL config for fast checks.
+fn tiny_bmil() -> ExperimentConfig {
+    let mut c = config("bmil", "point-umaze");
+    c.policy.epochs = 3;
+    c.policy.steps_per_epoch = 10;
+    c.policy.hidden = vec![32, 32];
+    let b = c.bmil.as_mut().expect("bmil");
+    b.model.hidden = vec![32, 32];
+    b.model.max_passes = 4;
+    b.rollout_length = funnel_rollout_gen::LengthSchedule {
+        start: 1,
+        end: 3,
+        from_epoch: 0,
+        to_epoch: 3,
+    };
+    c.eval.trials_per_group = 2;
+    c.eval.in_distribution_trials = 4;
+    c.demos.episodes = 2;
+    c
+}
+
+#[test]
+fn bc_reaches_95_percent_from_s0_on_umaze() {
+    let w = world("point-umaze");
+    let mut c = config("bc", "point-umaze");
+    c.policy.epochs = BC_TEST_EPOCHS;
+    let d = demo_set(&w, 20, seed::derive(0, "demos"));
+    let (lo, hi) = w.obs_bounds();
+    let trained = trainer(&c)
+        .expect("bc")
+        .fit(
+            &TrainInput {
+                demos: &d,
+                obs_low: lo,
+                obs_high: hi,
+                seed: 0,
+            },
+            &mut |_| {},
+        )
+        .expect("train");
+    let mut policy = trained.policy;
+    let cfg = EvalConfig {
+        trials_per_group: 1,
+        in_distribution_trials: 100,
+        ..EvalConfig::new(seed::derive(0, "eval"))
+    };
+    let report = evaluate(w.as_ref(), &mut policy, &cfg, &|_| {}).expect("eval");
+    assert!(
+        report.in_distribution.rate >= 0.95,
+        "BC in-distribution success {} after {} epochs",
+        report.in_distribution.rate,
+        c.policy.epochs
+    );
+}
+
+/// Epochs of 250 steps (batch 256) in the BC test above.
+const BC_TEST_EPOCHS: usize = 120;
+
+#[test]
+fn same_seed_same_losses() {
+    let w = world("point-umaze");
+    let d = demo_set(&w, 2, 1);
+    let (lo, hi) = w.obs_bounds();
+    for c in [
+        tiny_bmil(),
+        {
+            let mut b = tiny_bmil();
+            b.method = "bmil-fwd".into();
+            b
+        },
+        {
+            let mut b = tiny_bmil();
+            b.method = "bc".into();
+            b.bmil = None;
+            b
+        },
+    ] {
+        let run = |s: u64| {
+            trainer(&c)
+                .expect("trainer")
+                .fit(
+                    &TrainInput {
+                        demos: &d,
+                        obs_low: lo.clone(),
+                        obs_high: hi.clone(),
+                        seed: s,
+                    },
+                    &mut |_| {},
+                )
+                .expect("train")
+        };
+        let (a, b, other) = (run(5), run(5), run(6));
+        let losses = |t: &funnel_policy::Trained| {
+            t.log
+                .epochs
+                .iter()
+                .map(|e| (e.policy_loss, e.model.as_ref().map(|m| m.train_loss)))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            losses(&a),
+            losses(&b),
+            "{}: same seed must give identical losses",
+            c.method
+        );
+        assert_ne!(
+            losses(&a),
+            losses(&other),
+            "{}: another seed must differ",
+            c.method
+        );
+        let obs = Batch::from_rows(7, &[d.obs[..7].to_vec()]);
+        let (mut pa, mut pb) = (a.policy, b.policy);
+        assert_eq!(pa.act(&obs).expect("act"), pb.act(&obs).expect("act"));
+    }
+}
+
+#[test]
+fn bmil_mixes_model_samples_with_growing_traces() {
+    let w = world("point-umaze");
+    let d = demo_set(&w, 2, 2);
+    let (lo, hi) = w.obs_bounds();
+    let c = tiny_bmil();
+    let t = trainer(&c)
+        .expect("bmil")
+        .fit(
+            &TrainInput {
+                demos: &d,
+                obs_low: lo,
+                obs_high: hi,
+                seed: 0,
+            },
+            &mut |_| {},
+        )
+        .expect("train");
+    let lengths: Vec<usize> = t
+        .log
+        .epochs
+        .iter()
+        .map(|e| e.trace_length.expect("length"))
+        .collect();
+    assert_eq!(lengths, vec![1, 2, 3]);
+    for e in &t.log.epochs {
+        assert_eq!(e.model_samples, Some(d.len() * e.trace_length.unwrap_or(0)));
+        let m = e.model.as_ref().expect("model fit each epoch");
+        assert!(m.passes >= 1 && m.passes <= 4 && m.holdout_mse.is_finite());
+    }
+    assert_eq!(t.log.policy_steps, 30);
+}
+
+#[test]
+fn diverging_training_is_an_error() {
+    let w = world("point-umaze");
+    let mut d = demo_set(&w, 2, 3);
+    d.obs[3] = f32::NAN;
+    let (lo, hi) = w.obs_bounds();
+    let mut c = tiny_bmil();
+    c.method = "bc".into();
+    c.bmil = None;
+    let err = trainer(&c)
+        .expect("bc")
+        .fit(
+            &TrainInput {
+                demos: &d,
+                obs_low: lo,
+                obs_high: hi,
+                seed: 0,
+            },
+            &mut |_| {},
+        )
+        .err()
+        .expect("must fail");
+    assert!(matches!(err, TrainError::Diverged { .. }), "{err}");
+    assert!(err.to_string().contains("diverged"), "{err}");
+}
+
+#[test]
+fn a_job_writes_a_loadable_checkpoint_and_paired_results() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let c = tiny_bmil();
+    let spec = JobSpec {
+        config: &c,
+        seed: 4,
+        configs_dir: &root().join("configs"),
+        out_dir: dir.path(),
+    };
+    let r = job::run(&spec, &Quiet).expect("job");
+    for f in [
+        "policy.safetensors",
+        "result.json",
+        "train_log.json",
+        "heatmap.png",
+        "heatmap-expert.png",
+    ] {
+        assert!(dir.path().join(f).is_file(), "{f} missing");
+    }
+    assert_eq!(
+        r.policy.eval_seed, r.expert.eval_seed,
+        "policy and expert face the same starts"
+    );
+    assert_eq!(r.policy.robustness.trials, 26);
+    let back: job::JobResult = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("result.json")).expect("read"),
+    )
+    .expect("json");
+    assert_eq!(back, r);
+    // the checkpoint reproduces the evaluated policy's actions
+    let mut fresh = funnel_policy::TorchPolicy::new(
+        "bmil",
+        7,
+        2,
+        &c.policy.hidden,
+        c.policy.head,
+        &mut seed::rng(99),
+    );
+    let meta = fresh
+        .load(&dir.path().join("policy.safetensors"))
+        .expect("load");
+    assert_eq!(meta.get("method").map(String::as_str), Some("bmil"));
+    assert_eq!(meta.get("seed").map(String::as_str), Some("4"));
+    let again = job::run(
+        &JobSpec {
+            out_dir: &dir.path().join("again"),
+            ..spec
+        },
+        &Quiet,
+    )
+    .expect("job again");
+    let counts = |e: &funnel_eval::EvalReport| {
+        (
+            e.in_distribution.clone(),
+            e.robustness.clone(),
+            e.groups.clone(),
+            e.env_steps,
+        )
+    };
+    assert_eq!(
+        counts(&again.policy),
+        counts(&r.policy),
+        "same config + seed, same counts"
+    );
+    assert_eq!(again.config_hash, r.config_hash);
+}
+
+/// Full paper budget (800 x 250 policy steps plus the model): minutes of CPU.
+#[test]
+#[ignore = "full budget; run with `just test-slow`"]
+fn bmil_full_budget_solves_umaze_from_s0() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let c = config("bmil", "point-umaze");
+    let r = job::run(
+        &JobSpec {
+            config: &c,
+            seed: 0,
+            configs_dir: &root().join("configs"),
+            out_dir: dir.path(),
+        },
+        &Quiet,
+    )
+    .expect("job");
+    assert!(
+        r.policy.in_distribution.rate >= 0.90,
+        "BMIL in-distribution success {}",
+        r.policy.in_distribution.rate
+    );
+}
