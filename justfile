@@ -23,6 +23,14 @@ test: setup
     cargo clippy --workspace --all-targets -- -D warnings
     cargo test --workspace
 
+# The slow checks: full-budget training (BMIL on point-umaze reaches >= 90% from S_0).
+test-slow: setup
+    cargo test --release -p funnel-worker -- --ignored --nocapture
+
+# Train one method on one env: `just train bmil point-umaze 0 0.05`.
+train method="bmil" env="point-umaze" seed="0" budget="1.0": build
+    ./target/release/funnel train --config configs/experiments/{{method}}/{{env}}.toml --seed {{seed}} --budget {{budget}}
+
 # The main job. Until training and sweeps land: expert demos and the expert's robustness on the three point mazes.
 sweep seed="0": build
     #!/usr/bin/env bash

@@ -27,11 +27,27 @@ pub fn save(
     path: &Path,
     metadata: &BTreeMap<String, String>,
 ) -> Result<(), CheckpointError> {
+    save_many(&[vs], path, metadata)
+}
+
+/// Saves the variables of several var stores (their names must not collide) in one file.
+pub fn save_many(
+    stores: &[&VarStore],
+    path: &Path,
+    metadata: &BTreeMap<String, String>,
+) -> Result<(), CheckpointError> {
     let werr = |message: String| CheckpointError::Write {
         path: path.to_path_buf(),
         message,
     };
-    let vars: BTreeMap<String, tch::Tensor> = vs.variables().into_iter().collect();
+    let mut vars: BTreeMap<String, tch::Tensor> = BTreeMap::new();
+    for vs in stores {
+        for (name, t) in vs.variables() {
+            if vars.insert(name.clone(), t).is_some() {
+                return Err(werr(format!("variable `{name}` appears in two networks")));
+            }
+        }
+    }
     let data: Vec<(String, Vec<usize>, Vec<u8>)> = vars
         .iter()
         .map(|(name, t)| {

@@ -7,6 +7,7 @@
 //! * [`dynamics`]: the backwards model B = B_A * B_S and the forwards model, trained to
 //!   convergence with holdout early stopping.
 //! * [`checkpoint`]: var stores saved as safetensors with metadata, loadable from Python.
+//! * [`vins`]: the value net, dynamics net and normaliser of the VINS baseline.
 //! * [`random`]: seeded initialisation and noise (never libtorch's global generator).
 //!
 //! Invariant: this crate never steps an environment.
@@ -17,6 +18,7 @@ pub mod policy;
 pub mod prob;
 pub mod random;
 pub mod tensor;
+pub mod vins;
 
 use tch::nn::{self, Module};
 

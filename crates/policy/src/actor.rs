@@ -62,6 +62,16 @@ impl TorchPolicy {
     }
 }
 
+impl crate::Policy for TorchPolicy {
+    fn save(
+        &self,
+        path: &Path,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<(), CheckpointError> {
+        TorchPolicy::save(self, path, metadata)
+    }
+}
+
 impl Actor for TorchPolicy {
     fn name(&self) -> &str {
         &self.name

@@ -40,7 +40,7 @@ impl Trainer for Bc {
         for epoch in 0..self.policy.epochs {
             let t = Instant::now();
             let loss = policy_epoch(
-                &policy,
+                &policy.net,
                 &mut opt,
                 &demos,
                 None,
@@ -60,6 +60,9 @@ impl Trainer for Bc {
             progress(&e);
             log.push(e);
         }
-        Ok(Trained { policy, log })
+        Ok(Trained {
+            policy: Box::new(policy),
+            log,
+        })
     }
 }

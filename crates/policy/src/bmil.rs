@@ -80,7 +80,7 @@ impl Trainer for Bmil {
             );
             // lines 4-7: M policy steps on mixed batches
             let loss = policy_epoch(
-                &policy,
+                &policy.net,
                 &mut opt,
                 &demos,
                 Some(&traces),
@@ -102,6 +102,9 @@ impl Trainer for Bmil {
             progress(&e);
             log.push(e);
         }
-        Ok(Trained { policy, log })
+        Ok(Trained {
+            policy: Box::new(policy),
+            log,
+        })
     }
 }

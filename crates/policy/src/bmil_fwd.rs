@@ -76,7 +76,7 @@ impl Trainer for BmilForward {
                 &mut noise,
             );
             let loss = policy_epoch(
-                &policy,
+                &policy.net,
                 &mut opt,
                 &demos,
                 Some(&traces),
@@ -98,6 +98,9 @@ impl Trainer for BmilForward {
             progress(&e);
             log.push(e);
         }
-        Ok(Trained { policy, log })
+        Ok(Trained {
+            policy: Box::new(policy),
+            log,
+        })
     }
 }

@@ -32,7 +32,7 @@ pub enum ConfigError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentConfig {
-    /// `bc`, `bmil` or `bmil-fwd`.
+    /// `bc`, `bmil`, `bmil-fwd` or `vins`.
     pub method: String,
     /// Env id (a file stem of configs/envs/).
     pub env: String,
@@ -43,6 +43,8 @@ pub struct ExperimentConfig {
     pub policy: PolicyConfig,
     /// Required for `bmil` and `bmil-fwd`, refused otherwise.
     pub bmil: Option<BmilConfig>,
+    /// Only for `vins` (its defaults apply when absent).
+    pub vins: Option<crate::vins::VinsConfig>,
     #[serde(default)]
     pub eval: EvalSection,
 }
@@ -203,6 +205,19 @@ impl ExperimentConfig {
                 ));
             }
             _ => {}
+        }
+        if self.vins.is_some() && self.method != "vins" {
+            return Err(bad(
+                "vins",
+                format!(
+                    "method '{}' does not use a [vins] section; remove it",
+                    self.method
+                ),
+            ));
+        }
+        if let Some(v) = &self.vins {
+            v.validate(None)
+                .map_err(|(f, m)| bad(&format!("vins.{f}"), m))?;
         }
         if self.demos.episodes == 0 {
             return Err(bad("demos.episodes", "must be at least 1".into()));

@@ -4,9 +4,11 @@
 //! * [`bc`]: behaviour cloning.
 //! * [`bmil`]: BMIL, Algorithm 1 of the paper (backwards model + backwards traces).
 //! * [`bmil_fwd`]: the forwards-model ablation (paper Table 2).
+//! * [`vins`]: VINS (Luo et al. 2020), the value-based baseline.
 //!
 //! Every method trains the same policy network for the same number of gradient steps
-//! (`policy.epochs * policy.steps_per_epoch`) on batches of `policy.batch_size`.
+//! (`policy.epochs * policy.steps_per_epoch`) on batches of `policy.batch_size` (VINS: its
+//! BC prior).
 //! Adding a method = one file with a `Trainer` + one line in [`METHODS`].
 //!
 //! Invariant: trainers see only demonstrations (no env interaction) and never compute
@@ -18,6 +20,7 @@ pub mod bmil;
 pub mod bmil_fwd;
 pub mod config;
 pub mod data;
+pub mod vins;
 
 use std::time::Instant;
 
@@ -55,11 +58,23 @@ pub struct EpochLog {
     pub seconds: f64,
 }
 
+/// A training phase that is not a policy epoch (VINS's value and dynamics training).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PhaseLog {
+    pub phase: String,
+    pub passes: usize,
+    pub grad_steps: usize,
+    pub mean_loss: f64,
+    pub seconds: f64,
+}
+
 /// The whole training log.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrainLog {
     pub method: String,
     pub epochs: Vec<EpochLog>,
+    #[serde(default)]
+    pub phases: Vec<PhaseLog>,
     pub policy_steps: usize,
     pub model_steps: usize,
     pub seconds: f64,
@@ -78,6 +93,25 @@ impl TrainLog {
         self.model_steps += e.model.as_ref().map_or(0, |m| m.grad_steps);
         self.seconds += e.seconds;
         self.epochs.push(e);
+    }
+
+    fn record_phase(
+        &mut self,
+        phase: &str,
+        passes: usize,
+        grad_steps: usize,
+        mean_loss: f64,
+        seconds: f64,
+    ) {
+        self.model_steps += grad_steps;
+        self.seconds += seconds;
+        self.phases.push(PhaseLog {
+            phase: phase.to_string(),
+            passes,
+            grad_steps,
+            mean_loss,
+            seconds,
+        });
     }
 
     /// Mean policy loss of the last epoch.
@@ -105,9 +139,19 @@ pub enum TrainError {
     Data(String),
 }
 
+/// A learned policy: an [`Actor`] that can be saved as a checkpoint.
+pub trait Policy: Actor {
+    /// Writes every parameter (safetensors) with `metadata`.
+    fn save(
+        &self,
+        path: &std::path::Path,
+        metadata: &std::collections::BTreeMap<String, String>,
+    ) -> Result<(), funnel_models::checkpoint::CheckpointError>;
+}
+
 /// A trained policy and how it was trained.
 pub struct Trained {
-    pub policy: TorchPolicy,
+    pub policy: Box<dyn Policy>,
     pub log: TrainLog,
 }
 
@@ -131,6 +175,7 @@ pub const METHODS: &[(&str, MakeTrainer)] = &[
     ("bc", |c| Box::new(bc::Bc::new(c))),
     ("bmil", |c| Box::new(bmil::Bmil::new(c))),
     ("bmil-fwd", |c| Box::new(bmil_fwd::BmilForward::new(c))),
+    ("vins", |c| Box::new(vins::Vins::new(c))),
 ];
 
 /// The trainer for a validated config.
@@ -149,7 +194,7 @@ pub(crate) fn elapsed(t: Instant) -> f64 {
 /// batches mixing `round(p_d * B)` demo samples with model samples (demos only without them).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn policy_epoch(
-    policy: &TorchPolicy,
+    net: &funnel_models::policy::PolicyNet,
     opt: &mut tch::nn::Optimizer,
     demos: &data::DemoTensors,
     model: Option<&funnel_rollout_gen::Traces>,
@@ -168,7 +213,7 @@ pub(crate) fn policy_epoch(
             obs = tch::Tensor::cat(&[obs, rows(&m.obs, &mi)], 0);
             act = tch::Tensor::cat(&[act, rows(&m.act, &mi)], 0);
         }
-        let loss = policy.net.loss(&obs, &act);
+        let loss = net.loss(&obs, &act);
         let value = scalar(&loss);
         if !value.is_finite() {
             return Err(TrainError::Diverged { value, epoch, step });

@@ -215,7 +215,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     let total = (eval_cfg.in_distribution_trials
         + eval_cfg.trials_per_group * world.robust_groups().len()) as u64;
     progress.phase("eval policy", total);
-    let policy_report = evaluate(world.as_ref(), &mut policy, &eval_cfg, &|n| {
+    let policy_report = evaluate(world.as_ref(), policy.as_mut(), &eval_cfg, &|n| {
         progress.advance(n as u64)
     })?;
     progress.done();

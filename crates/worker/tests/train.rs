@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 
 use funnel_core::seed;
-use funnel_envs::{Actor, Batch, World, load_world};
+use funnel_envs::{Batch, World, load_world};
 use funnel_eval::{EvalConfig, evaluate};
 use funnel_experts::{demos, make_expert};
 use funnel_policy::{ExperimentConfig, TrainError, TrainInput, trainer};
@@ -57,8 +57,11 @@ fn tiny_bmil() -> ExperimentConfig {
 #[test]
 fn bc_reaches_95_percent_from_s0_on_umaze() {
     let w = world("point-umaze");
+    // a quarter of the paper's budget at a higher learning rate keeps CI short; the full
+    // budget (`funnel train --config configs/experiments/bc/point-umaze.toml`) reaches 100% too
     let mut c = config("bc", "point-umaze");
     c.policy.epochs = BC_TEST_EPOCHS;
+    c.policy.lr = 1e-3;
     let d = demo_set(&w, 20, seed::derive(0, "demos"));
     let (lo, hi) = w.obs_bounds();
     let trained = trainer(&c)
@@ -79,7 +82,7 @@ fn bc_reaches_95_percent_from_s0_on_umaze() {
         in_distribution_trials: 100,
         ..EvalConfig::new(seed::derive(0, "eval"))
     };
-    let report = evaluate(w.as_ref(), &mut policy, &cfg, &|_| {}).expect("eval");
+    let report = evaluate(w.as_ref(), policy.as_mut(), &cfg, &|_| {}).expect("eval");
     assert!(
         report.in_distribution.rate >= 0.95,
         "BC in-distribution success {} after {} epochs",
@@ -89,7 +92,7 @@ fn bc_reaches_95_percent_from_s0_on_umaze() {
 }
 
 /// Epochs of 250 steps (batch 256) in the BC test above.
-const BC_TEST_EPOCHS: usize = 120;
+const BC_TEST_EPOCHS: usize = 100;
 
 #[test]
 fn same_seed_same_losses() {
@@ -298,4 +301,85 @@ fn bmil_full_budget_solves_umaze_from_s0() {
         "BMIL in-distribution success {}",
         r.policy.in_distribution.rate
     );
+}
+
+/// A tiny VINS config for fast checks.
+fn tiny_vins() -> ExperimentConfig {
+    let mut c = config("vins", "point-umaze");
+    c.policy.epochs = 2;
+    c.policy.steps_per_epoch = 20;
+    c.policy.hidden = vec![32, 32];
+    let v = c.vins.as_mut().expect("vins");
+    v.value_epochs = 3;
+    v.model_epochs = 3;
+    v.value_hidden = vec![32, 32];
+    v.model_hidden = vec![32, 32];
+    v.candidates = 50;
+    c.demos.episodes = 2;
+    c
+}
+
+#[test]
+fn vins_action_selection_never_lowers_v_below_the_bc_action() {
+    let w = world("point-umaze");
+    let d = demo_set(&w, 2, 7);
+    let (lo, hi) = w.obs_bounds();
+    let c = tiny_vins();
+    let mut vins = funnel_policy::vins::Vins::new(&c)
+        .fit_vins(&TrainInput {
+            demos: &d,
+            obs_low: lo,
+            obs_high: hi,
+            seed: 0,
+        })
+        .expect("train");
+    // states on and off the demos
+    let n = 300;
+    let mut obs = funnel_models::tensor::matrix(&d.obs[..n * 7], n, 7);
+    obs = &obs + funnel_models::random::normal(&mut seed::rng(1), &[n as i64, 7]) * 0.5;
+    let chosen = vins.select(&obs);
+    let prior = vins.prior(&obs);
+    let (v_chosen, v_prior) = (
+        vins.lookahead_value(&obs, &chosen),
+        vins.lookahead_value(&obs, &prior),
+    );
+    let worse = (v_chosen - v_prior)
+        .lt(-1e-6)
+        .sum(tch::Kind::Int64)
+        .int64_value(&[]);
+    assert_eq!(
+        worse, 0,
+        "VINS picked an action with a lower V than the BC prior's"
+    );
+    assert!(chosen.abs().max().double_value(&[]) <= 1.0);
+}
+
+#[test]
+fn vins_job_runs_and_logs_its_phases() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut c = tiny_vins();
+    c.eval.trials_per_group = 1;
+    c.eval.in_distribution_trials = 2;
+    let r = job::run(
+        &JobSpec {
+            config: &c,
+            seed: 1,
+            configs_dir: &root().join("configs"),
+            out_dir: dir.path(),
+        },
+        &Quiet,
+    )
+    .expect("job");
+    assert_eq!(r.method, "vins");
+    assert_eq!(
+        r.train.policy_steps, 40,
+        "the BC prior gets the policy steps"
+    );
+    assert!(r.train.model_steps > 0);
+    let log: funnel_policy::TrainLog = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("train_log.json")).expect("log"),
+    )
+    .expect("json");
+    let phases: Vec<&str> = log.phases.iter().map(|p| p.phase.as_str()).collect();
+    assert_eq!(phases, vec!["value", "dynamics"]);
 }

@@ -1,0 +1,489 @@
+//! VINS: Value Iteration with Negative Sampling (Luo et al. 2020), the paper's baseline.
+//!
+//! ```text
+//! 1. value function V on the demos, `value_epochs` passes:
+//!      target(s)   = r + (1 - done) * gamma * V_target(s')        (r = goal_reward at the goal)
+//!      negatives   = n_perturb copies s + mask * eps * std_demo_obs, labelled
+//!                    target(s) - ns_coef * ||mask * eps|| / ||mask||        (eps ~ N(0, I))
+//!      interpolate = n_interpolations points t*s + (1-t)*s', labelled t*target + (1-t)*(target+1)
+//!      (inputs normalised by the demo mean/std, clipped to +-5; target net by Polyak tau)
+//! 2. a BC prior: the policy network trained as BC (the same gradient steps as BC and BMIL)
+//! 3. a dynamics model f(s, a) -> normalised s' - s, `model_epochs` passes, RMSE loss
+//! 4. acting: candidates pi_BC(s) + alpha * U(-1, 1)^d (clipped; the prior itself is one of
+//!    them), pick argmax_a V(s + f(s, a))
+//! ```
+//!
+//! The interpolation labels (`target + 1` at s') follow the reference implementation.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+use funnel_core::seed::{self, Rng};
+use funnel_envs::{ActError, Actor, Batch};
+use funnel_models::checkpoint::{self, CheckpointError};
+use funnel_models::policy::PolicyNet;
+use funnel_models::random::{init_var_store, normal, uniform};
+use funnel_models::tensor::{matrix, rows, scalar, to_vec};
+use funnel_models::vins::{DeltaNet, Normalizer, ValueNet};
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+use tch::nn::{self, OptimizerConfig, VarStore};
+use tch::{Device, Kind, Tensor};
+
+use crate::config::{ExperimentConfig, PolicyConfig};
+use crate::data::DemoTensors;
+use crate::{
+    EpochLog, Policy, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed, policy_epoch,
+};
+
+/// VINS hyper-parameters (methods.md defaults for point mazes).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VinsConfig {
+    /// Passes over the demos for the value function.
+    pub value_epochs: usize,
+    /// Passes over the demos for the dynamics model.
+    pub model_epochs: usize,
+    pub value_batch_size: usize,
+    pub model_batch_size: usize,
+    pub value_hidden: Vec<i64>,
+    pub model_hidden: Vec<i64>,
+    pub value_lr: f64,
+    pub model_lr: f64,
+    pub model_weight_decay: f64,
+    pub max_grad_norm: f64,
+    pub gamma: f64,
+    pub tau: f64,
+    /// Reward of the transition that reaches the goal (all others get 0).
+    pub goal_reward: f64,
+    pub ns_coef: f64,
+    pub n_perturb: usize,
+    pub n_interpolations: usize,
+    /// Observation dimensions perturbed for negative samples, and the scale k of the noise.
+    pub perturb_dims: Vec<usize>,
+    pub perturb_scale: f64,
+    /// Candidate actions per state and their spread around the BC prior.
+    pub candidates: usize,
+    pub alpha: f64,
+}
+
+impl Default for VinsConfig {
+    fn default() -> Self {
+        Self {
+            value_epochs: 8000,
+            model_epochs: 1500,
+            value_batch_size: 256,
+            model_batch_size: 256,
+            value_hidden: vec![256, 256],
+            model_hidden: vec![500, 500],
+            value_lr: 3e-4,
+            model_lr: 3e-3,
+            model_weight_decay: 1e-5,
+            max_grad_norm: 2.0,
+            gamma: 0.99,
+            tau: 5e-4,
+            goal_reward: 1.0,
+            ns_coef: 5.0,
+            n_perturb: 2,
+            n_interpolations: 6,
+            perturb_dims: vec![0, 1],
+            perturb_scale: 0.5,
+            candidates: 500,
+            alpha: 0.05,
+        }
+    }
+}
+
+impl VinsConfig {
+    /// Checks the fields; errors are `(field, message)`.
+    pub fn validate(&self, obs_dim: Option<usize>) -> Result<(), (String, String)> {
+        for (f, v) in [
+            ("value_batch_size", self.value_batch_size),
+            ("model_batch_size", self.model_batch_size),
+            ("candidates", self.candidates),
+        ] {
+            if v == 0 {
+                return Err((f.into(), "must be at least 1".into()));
+            }
+        }
+        for (f, v) in [
+            ("value_lr", self.value_lr),
+            ("model_lr", self.model_lr),
+            ("max_grad_norm", self.max_grad_norm),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err((f.into(), format!("must be a positive number, got {v}")));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.gamma) || !(0.0..=1.0).contains(&self.tau) {
+            return Err(("gamma/tau".into(), "must be in [0, 1]".into()));
+        }
+        if let (Some(d), Some(&bad)) = (
+            obs_dim,
+            self.perturb_dims.iter().find(|&&i| Some(i) >= obs_dim),
+        ) {
+            return Err((
+                "perturb_dims".into(),
+                format!("dimension {bad} does not exist (observations have {d})"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+pub struct Vins {
+    policy: PolicyConfig,
+    vins: VinsConfig,
+}
+
+impl Vins {
+    pub fn new(cfg: &ExperimentConfig) -> Self {
+        Self {
+            policy: cfg.policy.clone(),
+            vins: cfg.vins.clone().unwrap_or_default(),
+        }
+    }
+}
+
+/// The acting part of VINS: BC prior, dynamics model, value function and their normalisers.
+pub struct VinsPolicy {
+    /// value, BC prior, dynamics
+    stores: [VarStore; 3],
+    bc: PolicyNet,
+    value: ValueNet,
+    delta: DeltaNet,
+    obs_norm: Normalizer,
+    delta_norm: Normalizer,
+    candidates: usize,
+    alpha: f64,
+    obs_dim: usize,
+    act_dim: usize,
+    rng: Rng,
+}
+
+impl VinsPolicy {
+    /// V(s + f(s, a)) for every row pair.
+    pub fn lookahead_value(&self, obs: &Tensor, act: &Tensor) -> Tensor {
+        tch::no_grad(|| {
+            let next = obs + self.delta_norm.inverse(&self.delta.forward(obs, act));
+            self.value.forward(&self.obs_norm.transform(&next))
+        })
+    }
+
+    /// The BC prior's actions.
+    pub fn prior(&self, obs: &Tensor) -> Tensor {
+        tch::no_grad(|| self.bc.act(obs))
+    }
+
+    /// VINS's actions for `obs` (`[n, obs_dim]`): the best of the candidates by lookahead value.
+    pub fn select(&mut self, obs: &Tensor) -> Tensor {
+        let n = obs.size()[0];
+        let k = self.candidates as i64;
+        let d = self.act_dim as i64;
+        let prior = self.prior(obs);
+        let noise = uniform(&mut self.rng, &[n, k, d], -1.0, 1.0) * self.alpha;
+        // candidate 0 is the prior itself: the choice never does worse than BC by V
+        let noise = noise.index_fill(1, &Tensor::from_slice(&[0i64]), 0.0);
+        let cand = (prior.unsqueeze(1) + noise)
+            .clamp(-1.0, 1.0)
+            .reshape([n * k, d]);
+        let rep = obs
+            .unsqueeze(1)
+            .expand([n, k, self.obs_dim as i64], false)
+            .reshape([n * k, self.obs_dim as i64]);
+        let values = self.lookahead_value(&rep, &cand).reshape([n, k]);
+        let best = values.argmax(1, false);
+        let idx = Tensor::arange(n, (Kind::Int64, Device::Cpu)) * k + best;
+        cand.index_select(0, &idx)
+    }
+}
+
+impl Policy for VinsPolicy {
+    fn save(
+        &self,
+        path: &Path,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<(), CheckpointError> {
+        let mut meta = metadata.clone();
+        for (name, t) in [
+            ("obs_mean", &self.obs_norm.mean),
+            ("obs_std", &self.obs_norm.std),
+            ("delta_mean", &self.delta_norm.mean),
+            ("delta_std", &self.delta_norm.std),
+        ] {
+            meta.insert(format!("vins_{name}"), format!("{:?}", to_vec(t)));
+        }
+        checkpoint::save_many(
+            &[&self.stores[0], &self.stores[1], &self.stores[2]],
+            path,
+            &meta,
+        )
+    }
+}
+
+impl Actor for VinsPolicy {
+    fn name(&self) -> &str {
+        "vins"
+    }
+
+    fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
+        if obs.cols != self.obs_dim {
+            return Err(format!(
+                "VINS expects {} observation columns, got {}",
+                self.obs_dim, obs.cols
+            )
+            .into());
+        }
+        // bound the memory of one forward pass: candidates x states rows
+        let chunk = (1 << 18) / self.candidates.max(1);
+        let mut out = Vec::with_capacity(obs.rows * self.act_dim);
+        for start in (0..obs.rows).step_by(chunk.max(1)) {
+            let end = (start + chunk.max(1)).min(obs.rows);
+            let x = matrix(
+                &obs.data[start * obs.cols..end * obs.cols],
+                end - start,
+                obs.cols,
+            );
+            out.extend(to_vec(&self.select(&x)));
+        }
+        Ok(Batch {
+            rows: obs.rows,
+            cols: self.act_dim,
+            data: out,
+        })
+    }
+}
+
+fn soft_update(target: &VarStore, source: &VarStore, tau: f64) {
+    let src = source.variables();
+    tch::no_grad(|| {
+        for (name, mut t) in target.variables() {
+            if let Some(s) = src.get(&name) {
+                let mixed = &t * (1.0 - tau) + s * tau;
+                t.copy_(&mixed);
+            }
+        }
+    });
+}
+
+impl Trainer for Vins {
+    fn name(&self) -> &'static str {
+        "vins"
+    }
+
+    fn fit(
+        &self,
+        input: &TrainInput,
+        progress: &mut dyn FnMut(&EpochLog),
+    ) -> Result<Trained, TrainError> {
+        let (policy, log) = self.train(input, progress)?;
+        Ok(Trained {
+            policy: Box::new(policy),
+            log,
+        })
+    }
+}
+
+impl Vins {
+    /// Trains and returns the concrete VINS policy (for inspection and tests).
+    pub fn fit_vins(&self, input: &TrainInput) -> Result<VinsPolicy, TrainError> {
+        self.train(input, &mut |_| {}).map(|(p, _)| p)
+    }
+
+    fn train(
+        &self,
+        input: &TrainInput,
+        progress: &mut dyn FnMut(&EpochLog),
+    ) -> Result<(VinsPolicy, TrainLog), TrainError> {
+        let v = &self.vins;
+        let m = &input.demos.meta;
+        let (obs_dim, act_dim) = (m.obs_dim as i64, m.act_dim as i64);
+        v.validate(Some(m.obs_dim))
+            .map_err(|(f, msg)| TrainError::Data(format!("vins.{f}: {msg}")))?;
+        let demos = DemoTensors::new(input.demos);
+        let n = demos.n;
+        let done = Tensor::from_slice(
+            &input
+                .demos
+                .done
+                .iter()
+                .map(|&d| if d { 1f32 } else { 0.0 })
+                .collect::<Vec<_>>(),
+        );
+        let reward = &done * v.goal_reward;
+        let obs_norm = Normalizer::fit(&demos.obs, Some(5.0));
+        let obs_std = demos.obs.std_dim([0i64].as_slice(), false, true);
+        let mut mask = vec![0f32; m.obs_dim];
+        for &i in &v.perturb_dims {
+            mask[i] = v.perturb_scale as f32;
+        }
+        let mask = Tensor::from_slice(&mask).view([1, obs_dim]);
+        let mask_norm = scalar(&mask.norm()).max(1e-6);
+
+        // one var store per network, so that each optimizer touches only its own
+        let mut init = seed::rng(seed::derive(input.seed, "vins-init"));
+        let value_vs = VarStore::new(Device::Cpu);
+        let value = ValueNet::new(&(value_vs.root() / "value"), obs_dim, &v.value_hidden);
+        init_var_store(&value_vs, &mut init);
+        let mut target_vs = VarStore::new(Device::Cpu);
+        let target = ValueNet::new(&(target_vs.root() / "value"), obs_dim, &v.value_hidden);
+        target_vs.copy(&value_vs)?;
+        let bc_vs = VarStore::new(Device::Cpu);
+        let bc = PolicyNet::new(
+            &(bc_vs.root() / "policy"),
+            obs_dim,
+            act_dim,
+            &self.policy.hidden,
+            self.policy.head,
+        );
+        init_var_store(&bc_vs, &mut init);
+        let delta_vs = VarStore::new(Device::Cpu);
+        let delta = DeltaNet::new(
+            &(delta_vs.root() / "dynamics"),
+            obs_dim,
+            act_dim,
+            &v.model_hidden,
+        );
+        init_var_store(&delta_vs, &mut init);
+        let mut log = TrainLog::new("vins");
+        let mut rng = seed::rng(seed::derive(input.seed, "vins-value"));
+
+        // 1. the value function with negative sampling and interpolation
+        let mut vopt = nn::Adam::default().build(&value_vs, v.value_lr)?;
+        let mut order: Vec<usize> = (0..n).collect();
+        let t0 = Instant::now();
+        let mut loss_sum = 0.0;
+        let mut steps = 0;
+        for epoch in 0..v.value_epochs {
+            order.shuffle(&mut rng);
+            for chunk in order.chunks(v.value_batch_size) {
+                let (s, s2) = (rows(&demos.obs, chunk), rows(&demos.next_obs, chunk));
+                let (r, d) = (rows(&reward, chunk), rows(&done, chunk));
+                let tgt = tch::no_grad(|| {
+                    &r + (1.0 - &d) * v.gamma * target.forward(&obs_norm.transform(&s2))
+                });
+                let b = chunk.len() as i64;
+                let (mut xs, mut ys) = (Vec::new(), Vec::new());
+                for _ in 0..v.n_perturb {
+                    let eps = normal(&mut rng, &[b, obs_dim]) * &mask;
+                    let dist = eps.norm_scalaropt_dim(2.0, [1i64].as_slice(), false) / mask_norm;
+                    xs.push(&s + &eps * &obs_std);
+                    ys.push(&tgt - dist * v.ns_coef);
+                }
+                for _ in 0..v.n_interpolations {
+                    let t = f64::from(uniform(&mut rng, &[1], 0.0, 1.0).double_value(&[0]) as f32);
+                    xs.push(&s * t + &s2 * (1.0 - t));
+                    ys.push(&tgt * t + (&tgt + 1.0) * (1.0 - t));
+                }
+                let (x, y) = (Tensor::cat(&xs, 0), Tensor::cat(&ys, 0));
+                let loss = (value.forward(&obs_norm.transform(&x)) - y)
+                    .square()
+                    .mean(Kind::Float);
+                let lv = scalar(&loss);
+                if !lv.is_finite() {
+                    return Err(TrainError::Diverged {
+                        value: lv,
+                        epoch,
+                        step: steps,
+                    });
+                }
+                vopt.backward_step(&loss);
+                soft_update(&target_vs, &value_vs, v.tau);
+                loss_sum += lv;
+                steps += 1;
+            }
+        }
+        log.record_phase(
+            "value",
+            v.value_epochs,
+            steps,
+            loss_sum / steps.max(1) as f64,
+            elapsed(t0),
+        );
+
+        // 2. the BC prior: the same policy steps as BC and BMIL
+        let mut popt = nn::Adam::default().build(&bc_vs, self.policy.lr)?;
+        let mut batches = seed::rng(seed::derive(input.seed, "batches"));
+        for epoch in 0..self.policy.epochs {
+            let t = Instant::now();
+            let loss = policy_epoch(
+                &bc,
+                &mut popt,
+                &demos,
+                None,
+                1.0,
+                &self.policy,
+                &mut batches,
+                epoch,
+            )?;
+            let e = EpochLog {
+                epoch,
+                epochs: self.policy.epochs,
+                policy_loss: loss,
+                policy_steps: self.policy.steps_per_epoch,
+                seconds: elapsed(t),
+                ..Default::default()
+            };
+            progress(&e);
+            log.push(e);
+        }
+
+        // 3. the dynamics model on normalised deltas
+        let deltas = &demos.next_obs - &demos.obs;
+        let delta_norm = Normalizer::fit(&deltas, None);
+        let target_delta = delta_norm.transform(&deltas);
+        let mut mopt = nn::Adam {
+            wd: v.model_weight_decay,
+            ..Default::default()
+        }
+        .build(&delta_vs, v.model_lr)?;
+        let mut mrng = seed::rng(seed::derive(input.seed, "vins-model"));
+        let t0 = Instant::now();
+        let (mut msum, mut msteps) = (0.0, 0);
+        for epoch in 0..v.model_epochs {
+            order.shuffle(&mut mrng);
+            for chunk in order.chunks(v.model_batch_size) {
+                let pred = delta.forward(&rows(&demos.obs, chunk), &rows(&demos.act, chunk));
+                let loss = (pred - rows(&target_delta, chunk))
+                    .square()
+                    .mean_dim([1i64].as_slice(), false, Kind::Float)
+                    .sqrt()
+                    .mean(Kind::Float);
+                let lv = scalar(&loss);
+                if !lv.is_finite() {
+                    return Err(TrainError::Diverged {
+                        value: lv,
+                        epoch,
+                        step: msteps,
+                    });
+                }
+                mopt.backward_step_clip_norm(&loss, v.max_grad_norm);
+                msum += lv;
+                msteps += 1;
+            }
+        }
+        log.record_phase(
+            "dynamics",
+            v.model_epochs,
+            msteps,
+            msum / msteps.max(1) as f64,
+            elapsed(t0),
+        );
+
+        let policy = VinsPolicy {
+            stores: [value_vs, bc_vs, delta_vs],
+            bc,
+            value,
+            delta,
+            obs_norm,
+            delta_norm,
+            candidates: v.candidates,
+            alpha: v.alpha,
+            obs_dim: m.obs_dim,
+            act_dim: m.act_dim,
+            rng: seed::rng(seed::derive(input.seed, "vins-act")),
+        };
+        Ok((policy, log))
+    }
+}
