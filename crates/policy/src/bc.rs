@@ -4,6 +4,7 @@
 use std::time::Instant;
 
 use funnel_core::seed;
+use funnel_models::policy::PolicyNet;
 
 use crate::config::{ExperimentConfig, PolicyConfig};
 use crate::data::DemoTensors;
@@ -35,34 +36,48 @@ impl Trainer for Bc {
     ) -> Result<Trained, TrainError> {
         let demos = DemoTensors::new(input.demos);
         let (policy, mut opt) = new_policy(self.name(), &self.policy, input)?;
-        let mut rng = seed::rng(seed::derive(input.seed, "batches"));
         let mut log = TrainLog::new(self.name());
-        for epoch in 0..self.policy.epochs {
-            let t = Instant::now();
-            let loss = policy_epoch(
-                &policy.net,
-                &mut opt,
-                &demos,
-                None,
-                1.0,
-                &self.policy,
-                &mut rng,
-                epoch,
-            )?;
-            let e = EpochLog {
-                epoch,
-                epochs: self.policy.epochs,
-                policy_loss: loss,
-                policy_steps: self.policy.steps_per_epoch,
-                seconds: elapsed(t),
-                ..Default::default()
-            };
-            progress(&e);
-            log.push(e);
-        }
+        clone_demos(
+            &policy.net,
+            &mut opt,
+            &demos,
+            &self.policy,
+            input.seed,
+            progress,
+            &mut log,
+        )?;
         Ok(Trained {
             policy: Box::new(policy),
             log,
         })
     }
+}
+
+/// `policy.epochs` epochs of `policy.steps_per_epoch` BC steps on the demos alone (BC itself,
+/// and the prior of VINS).
+pub(crate) fn clone_demos(
+    net: &PolicyNet,
+    opt: &mut tch::nn::Optimizer,
+    demos: &DemoTensors,
+    cfg: &PolicyConfig,
+    seed_value: u64,
+    progress: &mut dyn FnMut(&EpochLog),
+    log: &mut TrainLog,
+) -> Result<(), TrainError> {
+    let mut rng = seed::rng(seed::derive(seed_value, "batches"));
+    for epoch in 0..cfg.epochs {
+        let t = Instant::now();
+        let loss = policy_epoch(net, opt, demos, None, 1.0, cfg, &mut rng, epoch)?;
+        let e = EpochLog {
+            epoch,
+            epochs: cfg.epochs,
+            policy_loss: loss,
+            policy_steps: cfg.steps_per_epoch,
+            seconds: elapsed(t),
+            ..Default::default()
+        };
+        progress(&e);
+        log.push(e);
+    }
+    Ok(())
 }

@@ -33,9 +33,7 @@ use tch::{Device, Kind, Tensor};
 
 use crate::config::{ExperimentConfig, PolicyConfig};
 use crate::data::DemoTensors;
-use crate::{
-    EpochLog, Policy, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed, policy_epoch,
-};
+use crate::{EpochLog, Policy, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed};
 
 /// VINS hyper-parameters (methods.md defaults for point mazes).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -404,30 +402,15 @@ impl Vins {
 
         // 2. the BC prior: the same policy steps as BC and BMIL
         let mut popt = nn::Adam::default().build(&bc_vs, self.policy.lr)?;
-        let mut batches = seed::rng(seed::derive(input.seed, "batches"));
-        for epoch in 0..self.policy.epochs {
-            let t = Instant::now();
-            let loss = policy_epoch(
-                &bc,
-                &mut popt,
-                &demos,
-                None,
-                1.0,
-                &self.policy,
-                &mut batches,
-                epoch,
-            )?;
-            let e = EpochLog {
-                epoch,
-                epochs: self.policy.epochs,
-                policy_loss: loss,
-                policy_steps: self.policy.steps_per_epoch,
-                seconds: elapsed(t),
-                ..Default::default()
-            };
-            progress(&e);
-            log.push(e);
-        }
+        crate::bc::clone_demos(
+            &bc,
+            &mut popt,
+            &demos,
+            &self.policy,
+            input.seed,
+            progress,
+            &mut log,
+        )?;
 
         // 3. the dynamics model on normalised deltas
         let deltas = &demos.next_obs - &demos.obs;
