@@ -54,6 +54,17 @@ eval env="point-umaze" actor="expert" seed="0": build
 bench: setup
     cargo bench -p funnel-envs --bench step
 
+# tch vs PyTorch: one policy gradient step side by side (makes .venv-bench with PyTorch, ~4 GB).
+bench-python: setup
+    #!/usr/bin/env bash
+    set -euo pipefail
+    if [ ! -x .venv-bench/bin/python ] || ! .venv-bench/bin/python -c "import torch" 2>/dev/null; then
+        python3 -m venv .venv-bench
+        .venv-bench/bin/pip install --quiet --disable-pip-version-check torch==2.13.0
+    fi
+    cargo build --release -p funnel-models --example policy_step
+    .venv-bench/bin/python crates/models/benches/compare_policy_step.py target/release/examples/policy_step 5 2000
+
 # Remove build outputs and run results (keeps .deps/).
 clean:
     cargo clean

@@ -58,6 +58,13 @@ enum Command {
         #[arg(required = true)]
         reports: Vec<PathBuf>,
     },
+    /// Table-1-style summary of training runs (result.json files written by `funnel train`):
+    /// mean and 95% CI over seeds, relative to BC on the same seed, the paper's number beside.
+    Table {
+        /// The result.json files.
+        #[arg(required = true)]
+        results: Vec<PathBuf>,
+    },
     /// Train a method from an experiment config, save the policy, evaluate it and the expert.
     Train {
         /// Experiment config (configs/experiments/<method>/<env>.toml).
@@ -136,6 +143,7 @@ fn run() -> Result<()> {
         } => run_demos(&configs, &env, episodes, seed, &expert, &out),
         Command::InspectDemos { file, env } => inspect_demos(&configs, &file, env.as_deref()),
         Command::Summarize { reports } => summarize(&reports),
+        Command::Table { results } => table(&configs, &results),
         Command::Train {
             config,
             seed,
@@ -298,7 +306,7 @@ impl funnel_worker::job::Progress for Bars {
             e.policy_loss
         );
         self.with(|pb| pb.set_message(msg.clone()));
-        if (e.epoch + 1).is_multiple_of(50) || e.epoch + 1 == e.epochs {
+        if (e.epoch + 1).is_multiple_of(e.epochs.div_ceil(20)) || e.epoch + 1 == e.epochs {
             info!("{msg}");
         }
     }
@@ -366,6 +374,28 @@ fn run_train(
         "  wrote {}/{{result.json, train_log.json, policy.safetensors}}",
         out.display()
     );
+    Ok(())
+}
+
+fn table(configs: &Path, paths: &[PathBuf]) -> Result<()> {
+    let mut rows = Vec::new();
+    for path in paths {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let r: funnel_worker::job::JobResult = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not a training result", path.display()))?;
+        rows.push(funnel_eval::table::RunRow {
+            env: r.env,
+            method: r.method,
+            seed: r.seed,
+            in_distribution: r.policy.in_distribution.rate,
+            robustness: r.policy.robustness.rate,
+            expert_robustness: r.expert.robustness.rate,
+        });
+    }
+    let paper = funnel_eval::table::load_paper_numbers(&configs.join("paper/bmil-table1.toml"))
+        .map_err(anyhow::Error::msg)?;
+    print!("{}", funnel_eval::table::render(&rows, &paper));
     Ok(())
 }
 

@@ -6,6 +6,7 @@
 //!   episodes stepped in parallel with one batched actor call per step.
 //! * [`report`]: the JSON result and the human-readable table.
 //! * [`plot`]: per-cell heat maps of maze robustness (the paper's Figure 4).
+//! * [`table`]: the Table-1-style summary over seeds, paired with BC, beside the paper.
 //!
 //! Invariant: evaluation never trains; it only runs actors and counts.
 
@@ -13,6 +14,7 @@ pub mod plot;
 pub mod report;
 pub mod robustness;
 pub mod stats;
+pub mod table;
 
 pub use report::{Counts, EvalReport, GroupCounts};
 pub use robustness::{EvalConfig, EvalError, evaluate};

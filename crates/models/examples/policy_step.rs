@@ -1,0 +1,73 @@
+//! Times one policy gradient step of the 3 x 256 MLP policy (batch 256, tanh + MSE, Adam) and
+//! a large matmul in tch, and prints the result as one JSON line. Run by
+//! `crates/models/benches/compare_policy_step.py` (`just bench-python`), which times the same
+//! step in PyTorch in the same run and prints the ratio.
+//!
+//! Usage: `policy_step [steps] [obs_dim] [act_dim]`.
+
+use std::time::Instant;
+
+use funnel_core::seed;
+use funnel_models::policy::{PolicyHead, PolicyNet};
+use funnel_models::random::{init_var_store, uniform};
+use tch::nn::{self, OptimizerConfig};
+use tch::{Device, Tensor};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .map(|a| a.parse())
+        .collect::<Result<_, _>>()?;
+    let steps = args.first().copied().unwrap_or(2000);
+    let (obs_dim, act_dim) = (
+        args.get(1).copied().unwrap_or(7) as i64,
+        args.get(2).copied().unwrap_or(2) as i64,
+    );
+    let batch = 256i64;
+    let mut rng = seed::rng(0);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let net = PolicyNet::new(
+        &vs.root(),
+        obs_dim,
+        act_dim,
+        &[256, 256, 256],
+        PolicyHead::Deterministic,
+    );
+    init_var_store(&vs, &mut rng);
+    let mut opt = nn::Adam::default().build(&vs, 3e-4)?;
+    let obs = uniform(&mut rng, &[batch, obs_dim], -1.0, 1.0);
+    let act = uniform(&mut rng, &[batch, act_dim], -1.0, 1.0);
+    let step = |opt: &mut nn::Optimizer| {
+        let loss = net.loss(&obs, &act);
+        opt.backward_step(&loss);
+    };
+    for _ in 0..100 {
+        step(&mut opt);
+    }
+    let t = Instant::now();
+    for _ in 0..steps {
+        step(&mut opt);
+    }
+    let step_s = t.elapsed().as_secs_f64() / steps as f64;
+
+    let n = 1024i64;
+    let a = uniform(&mut rng, &[n, n], -1.0, 1.0);
+    let b = uniform(&mut rng, &[n, n], -1.0, 1.0);
+    let _ = a.matmul(&b);
+    let reps = 20;
+    let t = Instant::now();
+    let mut acc = Tensor::zeros([n, n], (tch::Kind::Float, Device::Cpu));
+    for _ in 0..reps {
+        acc = a.matmul(&b);
+    }
+    let _ = acc.sum(tch::Kind::Float).double_value(&[]);
+    let mm_s = t.elapsed().as_secs_f64() / reps as f64;
+    let mm_gflops = 2.0 * (n * n * n) as f64 / mm_s / 1e9;
+    println!(
+        "{{\"impl\": \"tch\", \"steps\": {steps}, \"step_us\": {:.3}, \"matmul_gflops\": {:.2}, \"threads\": {}}}",
+        step_s * 1e6,
+        mm_gflops,
+        tch::get_num_threads()
+    );
+    Ok(())
+}
