@@ -58,9 +58,9 @@ bench: setup
 bench-python: setup
     #!/usr/bin/env bash
     set -euo pipefail
-    if [ ! -x .venv-bench/bin/python ] || ! .venv-bench/bin/python -c "import torch" 2>/dev/null; then
+    if [ ! -x .venv-bench/bin/python ] || ! .venv-bench/bin/python -c "import torch, numpy" 2>/dev/null; then
         python3 -m venv .venv-bench
-        .venv-bench/bin/pip install --quiet --disable-pip-version-check torch==2.13.0
+        .venv-bench/bin/pip install --quiet --disable-pip-version-check torch==2.13.0 numpy
     fi
     cargo build --release -p funnel-models --example policy_step
     .venv-bench/bin/python crates/models/benches/compare_policy_step.py target/release/examples/policy_step 5 2000

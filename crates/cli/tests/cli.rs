@@ -137,3 +137,70 @@ fn errors_name_what_is_wrong() {
         text(&out)
     );
 }
+
+#[test]
+fn train_then_table() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let config = format!("{root}/configs/experiments/bc/point-umaze.toml");
+    let out = funnel(
+        &[
+            "train",
+            "--config",
+            &config,
+            "--seed",
+            "3",
+            "--budget",
+            "0.005",
+            "--trials",
+            "2",
+            "--in-dist-trials",
+            "3",
+            "--out",
+            "run",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains("bc on point-umaze (seed 3)"),
+        "{}",
+        text(&out)
+    );
+    for f in [
+        "result.json",
+        "train_log.json",
+        "policy.safetensors",
+        "heatmap.png",
+        "heatmap-expert.png",
+    ] {
+        assert!(dir.path().join("run").join(f).is_file(), "{f}");
+    }
+    let out = funnel(&["table", "run/result.json"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    let row = t
+        .lines()
+        .find(|l| l.starts_with("point-umaze"))
+        .unwrap_or_else(|| panic!("{t}"));
+    assert!(
+        row.contains(" bc ") && row.contains("49.0 +- 1.9"),
+        "the paper's BC number is printed beside ours: {row}"
+    );
+}
+
+#[test]
+fn train_refuses_a_bad_config_naming_the_field() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::write(dir.path().join("bad.toml"), "method = \"bc\"\nenv = \"point-umaze\"\n[demos]\nepisodes = 20\n[policy]\nbatch_sise = 3\n").expect("write");
+    let out = funnel(&["train", "--config", "bad.toml"], dir.path());
+    assert!(!out.status.success());
+    let t = text(&out);
+    assert!(t.contains("bad.toml") && t.contains("batch_sise"), "{t}");
+    let out = funnel(&["train", "--config", "missing.toml"], dir.path());
+    assert!(
+        !out.status.success() && text(&out).contains("missing.toml"),
+        "{}",
+        text(&out)
+    );
+}
