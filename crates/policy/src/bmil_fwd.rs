@@ -7,17 +7,13 @@
 //!     for M steps: policy step on a batch mixing demos and these samples at p_d
 //! ```
 
-use std::time::Instant;
-
 use funnel_core::seed;
 use funnel_models::dynamics::{ForwardModel, StateBounds};
 use funnel_rollout_gen::forward_traces;
 
 use crate::config::{BmilConfig, ExperimentConfig, PolicyConfig};
 use crate::data::DemoTensors;
-use crate::{
-    EpochLog, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed, new_policy, policy_epoch,
-};
+use crate::{EpochLog, TrainError, TrainInput, Trained, Trainer, model_based_loop};
 
 pub struct BmilForward {
     policy: PolicyConfig,
@@ -47,7 +43,6 @@ impl Trainer for BmilForward {
     ) -> Result<Trained, TrainError> {
         let b = &self.bmil;
         let demos = DemoTensors::new(input.demos);
-        let (policy, mut opt) = new_policy(self.name(), &self.policy, input)?;
         let m = &input.demos.meta;
         let bounds = StateBounds::new(&input.obs_low, &input.obs_high);
         let mut init = seed::rng(seed::derive(input.seed, "model-init"));
@@ -58,49 +53,30 @@ impl Trainer for BmilForward {
             &b.model,
             &mut init,
         )?;
-        let mut noise = seed::rng(seed::derive(input.seed, "traces"));
-        let mut batches = seed::rng(seed::derive(input.seed, "batches"));
         let mut splits = seed::rng(seed::derive(input.seed, "model-splits"));
-        let mut log = TrainLog::new(self.name());
-        for epoch in 0..self.policy.epochs {
-            let t = Instant::now();
-            let fit = model.fit(&demos.transitions(), &mut splits)?;
-            let length = b.rollout_length.at(epoch);
-            let act = |s: &tch::Tensor| policy.net.act(s);
-            let traces = forward_traces(
-                &model,
-                &act,
-                &demos.obs,
-                b.traces_per_state,
-                length,
-                &mut noise,
-            );
-            let loss = policy_epoch(
-                &policy.net,
-                &mut opt,
-                &demos,
-                Some(&traces),
-                b.demo_ratio,
-                &self.policy,
-                &mut batches,
-                epoch,
-            )?;
-            let e = EpochLog {
-                epoch,
-                epochs: self.policy.epochs,
-                policy_loss: loss,
-                policy_steps: self.policy.steps_per_epoch,
-                model: Some(fit),
-                trace_length: Some(length),
-                model_samples: Some(traces.len()),
-                seconds: elapsed(t),
-            };
-            progress(&e);
-            log.push(e);
-        }
-        Ok(Trained {
-            policy: Box::new(policy),
-            log,
-        })
+        let mut noise = seed::rng(seed::derive(input.seed, "traces"));
+        model_based_loop(
+            self.name(),
+            &self.policy,
+            b,
+            input,
+            &demos,
+            progress,
+            |length, policy| {
+                // the forwards model, to convergence
+                let fit = model.fit(&demos.transitions(), &mut splits)?;
+                // L steps forwards from every demo state with the current policy's own actions
+                let act = |s: &tch::Tensor| policy.act(s);
+                let traces = forward_traces(
+                    &model,
+                    &act,
+                    &demos.obs,
+                    b.traces_per_state,
+                    length,
+                    &mut noise,
+                );
+                Ok((fit, traces))
+            },
+        )
     }
 }

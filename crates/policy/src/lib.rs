@@ -224,6 +224,58 @@ pub(crate) fn policy_epoch(
     Ok(total / cfg.steps_per_epoch as f64)
 }
 
+/// Algorithm 1's outer loop, shared by BMIL and BMIL-forwards. Each epoch `model_step(L,
+/// policy)` trains the dynamics model and generates the model samples (lines 2-3, given the
+/// epoch's trace length and the current policy); then `policy.steps_per_epoch` policy steps on
+/// batches mixing demos and model samples at p_d (lines 4-7).
+pub(crate) fn model_based_loop(
+    name: &'static str,
+    cfg: &config::PolicyConfig,
+    bmil: &config::BmilConfig,
+    input: &TrainInput,
+    demos: &data::DemoTensors,
+    progress: &mut dyn FnMut(&EpochLog),
+    mut model_step: impl FnMut(
+        usize,
+        &funnel_models::policy::PolicyNet,
+    ) -> Result<(FitLog, funnel_rollout_gen::Traces), TrainError>,
+) -> Result<Trained, TrainError> {
+    let (policy, mut opt) = new_policy(name, cfg, input)?;
+    let mut batches = funnel_core::seed::rng(funnel_core::seed::derive(input.seed, "batches"));
+    let mut log = TrainLog::new(name);
+    for epoch in 0..cfg.epochs {
+        let t = Instant::now();
+        let length = bmil.rollout_length.at(epoch);
+        let (fit, traces) = model_step(length, &policy.net)?;
+        let loss = policy_epoch(
+            &policy.net,
+            &mut opt,
+            demos,
+            Some(&traces),
+            bmil.demo_ratio,
+            cfg,
+            &mut batches,
+            epoch,
+        )?;
+        let e = EpochLog {
+            epoch,
+            epochs: cfg.epochs,
+            policy_loss: loss,
+            policy_steps: cfg.steps_per_epoch,
+            model: Some(fit),
+            trace_length: Some(length),
+            model_samples: Some(traces.len()),
+            seconds: elapsed(t),
+        };
+        progress(&e);
+        log.push(e);
+    }
+    Ok(Trained {
+        policy: Box::new(policy),
+        log,
+    })
+}
+
 /// The policy and its Adam optimizer, initialised from the run seed.
 pub(crate) fn new_policy(
     name: &str,
