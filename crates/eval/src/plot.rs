@@ -156,8 +156,15 @@ fn draw(task: &MazeTask, report: &EvalReport, file: &Path) -> Result<(), String>
                 let style = font(cell_px as f64 * 0.3)
                     .color(&BLACK)
                     .pos(text_anchor(true));
-                // keep clear of a point-goal marker in the middle of its cell
-                let goal_here = matches!(&task.goal, Goal::Point { xy, .. } if maze.locate(*xy) == (r as i64, c as i64));
+                // keep clear of the goal marker in the goal's cells
+                let goal_here = match &task.goal {
+                    Goal::Point { xy, .. } => maze.locate(*xy) == (r as i64, c as i64),
+                    Goal::Region(g) => {
+                        let cell = maze.cell_rect(r, c);
+                        cell.x0.max(g.x0) < cell.x1.min(g.x1)
+                            && cell.y0.max(g.y0) < cell.y1.min(g.y1)
+                    }
+                };
                 let ly = if goal_here {
                     y0 + cell_px / 4
                 } else {

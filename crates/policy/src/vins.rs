@@ -234,7 +234,7 @@ impl Actor for VinsPolicy {
             .into());
         }
         // bound the memory of one forward pass: candidates x states rows
-        let chunk = (1 << 18) / self.candidates.max(1);
+        let chunk = (1 << 16) / self.candidates.max(1);
         let mut out = Vec::with_capacity(obs.rows * self.act_dim);
         for start in (0..obs.rows).step_by(chunk.max(1)) {
             let end = (start + chunk.max(1)).min(obs.rows);
