@@ -253,14 +253,22 @@ impl Actor for VinsPolicy {
     }
 }
 
-fn soft_update(target: &VarStore, source: &VarStore, tau: f64) {
+/// (target, source) tensor pairs of two var stores with the same variables, paired by name once.
+fn paired_variables(target: &VarStore, source: &VarStore) -> Vec<(Tensor, Tensor)> {
     let src = source.variables();
+    target
+        .variables()
+        .into_iter()
+        .filter_map(|(name, t)| src.get(&name).map(|s| (t, s.shallow_clone())))
+        .collect()
+}
+
+/// Polyak update `t <- (1 - tau) t + tau s` of every pair.
+fn soft_update(pairs: &mut [(Tensor, Tensor)], tau: f64) {
     tch::no_grad(|| {
-        for (name, mut t) in target.variables() {
-            if let Some(s) = src.get(&name) {
-                let mixed = &t * (1.0 - tau) + s * tau;
-                t.copy_(&mixed);
-            }
+        for (t, s) in pairs.iter_mut() {
+            let mixed = &*t * (1.0 - tau) + &*s * tau;
+            t.copy_(&mixed);
         }
     });
 }
@@ -349,6 +357,7 @@ impl Vins {
 
         // 1. the value function with negative sampling and interpolation
         let mut vopt = nn::Adam::default().build(&value_vs, v.value_lr)?;
+        let mut polyak = paired_variables(&target_vs, &value_vs);
         let mut order: Vec<usize> = (0..n).collect();
         let t0 = Instant::now();
         let mut loss_sum = 0.0;
@@ -387,7 +396,7 @@ impl Vins {
                     });
                 }
                 vopt.backward_step(&loss);
-                soft_update(&target_vs, &value_vs, v.tau);
+                soft_update(&mut polyak, v.tau);
                 loss_sum += lv;
                 steps += 1;
             }
