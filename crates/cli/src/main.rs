@@ -85,6 +85,9 @@ enum Command {
         /// Override trials from S_0.
         #[arg(long)]
         in_dist_trials: Option<usize>,
+        /// Threads for torch and env stepping (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
     },
     /// Evaluate an actor: in-distribution success over S_0 and robustness over S_R.
     Eval {
@@ -151,7 +154,13 @@ fn run() -> Result<()> {
             budget,
             trials,
             in_dist_trials,
-        } => run_train(&configs, &config, seed, out, budget, trials, in_dist_trials),
+            threads,
+        } => {
+            if let Some(n) = threads {
+                funnel_worker::limit_threads(n).map_err(anyhow::Error::msg)?;
+            }
+            run_train(&configs, &config, seed, out, budget, trials, in_dist_trials)
+        }
         Command::Eval {
             env,
             actor,

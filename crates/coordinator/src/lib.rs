@@ -1,4 +1,19 @@
-//! The sweep coordinator: a gRPC service (tonic) that hands jobs (config + seed) to workers
-//! under leases, and the SQLite results store (sqlx, migrations) they report into.
+//! The sweep coordinator: a gRPC service (tonic) that hands jobs (one resolved config + one
+//! seed) to workers under leases, and the SQLite results store (sqlx, `migrations/`) the
+//! workers report counts into.
 //!
-//! This crate is filled by the sweeps issue; today it holds no code. It never runs jobs.
+//! - [`sweep`]: sweep files -> validated job plans (nothing queued unless all resolve).
+//! - [`store`]: every state change is one transaction; the file is the whole state.
+//! - [`service`]: the `funnel.v1.Coordinator` RPCs behind the bearer token; [`service::serve`].
+//! - [`report`]: the Table-1-style summary from the `summary` view.
+//!
+//! Invariant: the coordinator never runs jobs and never trusts a report it cannot tie to the
+//! job's current lease.
+
+pub mod report;
+pub mod service;
+pub mod store;
+pub mod sweep;
+
+pub use service::{ServeOptions, serve};
+pub use store::{Store, StoreError};

@@ -130,3 +130,9 @@ mod tests {
         );
     }
 }
+
+/// Caps the intra-op threads torch uses in this process (a worker that shares a machine with
+/// others sets this to its share of the cores).
+pub fn set_torch_threads(n: usize) {
+    tch::set_num_threads(n.clamp(1, i32::MAX as usize) as i32);
+}

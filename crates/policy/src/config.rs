@@ -167,6 +167,11 @@ impl ExperimentConfig {
                 .rollout_length
                 .scaled(c.policy.epochs as f64 / self.policy.epochs as f64);
         }
+        if c.method == "vins" {
+            let v = c.vins.get_or_insert_with(Default::default);
+            v.value_epochs = ((v.value_epochs as f64 * f).round() as usize).max(1);
+            v.model_epochs = ((v.model_epochs as f64 * f).round() as usize).max(1);
+        }
         c
     }
 

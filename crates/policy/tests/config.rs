@@ -104,6 +104,15 @@ fn budget_scales_epochs_and_schedule() {
     assert_eq!(c.with_budget(1.0), c);
 }
 
+#[test]
+fn budget_scales_vins_value_and_model_epochs() {
+    let c = ExperimentConfig::load(&experiments().join("vins/point-umaze.toml")).expect("config");
+    let small = c.with_budget(0.1);
+    assert_eq!(small.policy.epochs, 80);
+    let v = small.vins.expect("vins");
+    assert_eq!((v.value_epochs, v.model_epochs), (800, 150));
+}
+
 const BASE: &str = r#"
 method = "bmil"
 env = "point-umaze"

@@ -1,0 +1,387 @@
+//! Sweep files (`configs/sweeps/*.toml`): envs x methods x seeds, a budget and overrides,
+//! expanded into jobs whose configs are fully resolved at submit time.
+//!
+//! ```toml
+//! name = "default"
+//! envs = ["point-umaze"]
+//! methods = ["bc", "bmil"]
+//! seeds = [0, 1, 2]
+//! budget = 0.1            # scales every epoch count (1.0 = the paper's budget)
+//! max_attempts = 3        # leases a job may use up before it is failed
+//! lease_seconds = 300     # a lease expires unless heartbeated within this time
+//!
+//! [overrides]             # merged into every experiment config
+//! eval.trials_per_group = 100
+//!
+//! [method_overrides.bmil] # merged into the configs of one method only
+//! policy.lr = 1e-3
+//! ```
+//!
+//! Each job's config is `configs/experiments/<method>/<env>.toml` with the overrides merged
+//! in, validated as an experiment config, then scaled by `budget`. Nothing is queued unless
+//! every job resolves.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+use funnel_core::hash::short_hash;
+use funnel_policy::ExperimentConfig;
+use serde::Deserialize;
+
+/// Most jobs one sweep may hold.
+pub const MAX_JOBS: usize = 10_000;
+/// Longest sweep file accepted.
+pub const MAX_SWEEP_BYTES: usize = 256 * 1024;
+
+/// A sweep file that cannot be queued; `field` names the offending field.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("sweep {source_name}: {field}: {message}")]
+pub struct SweepError {
+    pub source_name: String,
+    pub field: String,
+    pub message: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SweepFile {
+    name: String,
+    #[serde(default)]
+    description: String,
+    envs: Vec<String>,
+    methods: Vec<String>,
+    seeds: Vec<i64>,
+    #[serde(default = "one")]
+    budget: f64,
+    #[serde(default = "three")]
+    max_attempts: i64,
+    #[serde(default = "five_minutes")]
+    lease_seconds: i64,
+    #[serde(default)]
+    overrides: toml::Table,
+    #[serde(default)]
+    method_overrides: BTreeMap<String, toml::Table>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn three() -> i64 {
+    3
+}
+fn five_minutes() -> i64 {
+    300
+}
+
+/// One job of a sweep, ready to queue.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JobPlan {
+    pub method: String,
+    pub env: String,
+    pub seed: u64,
+    pub config_toml: String,
+    pub config_hash: String,
+}
+
+/// A validated, expanded sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepPlan {
+    pub name: String,
+    pub description: String,
+    pub source: String,
+    pub sweep_toml: String,
+    /// Hash of the sweep text and every resolved config: equal hashes = the same jobs.
+    pub hash: String,
+    pub budget: f64,
+    pub max_attempts: u32,
+    pub lease_seconds: u32,
+    pub jobs: Vec<JobPlan>,
+}
+
+/// Deep-merges `over` into `base` (tables merge key by key; anything else replaces).
+fn merge(base: &mut toml::Table, over: &toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+fn no_duplicates<'a>(
+    items: impl IntoIterator<Item = &'a String>,
+    field: &str,
+) -> Result<(), (String, String)> {
+    let mut seen = BTreeSet::new();
+    for (i, x) in items.into_iter().enumerate() {
+        if x.is_empty() {
+            return Err((format!("{field}[{i}]"), "must not be empty".into()));
+        }
+        if !seen.insert(x) {
+            return Err((format!("{field}[{i}]"), format!("'{x}' is listed twice")));
+        }
+    }
+    Ok(())
+}
+
+/// Parses, validates and expands a sweep file. `source` names it in errors; experiment and
+/// env configs are looked up under `configs_dir`.
+pub fn plan(text: &str, source: &str, configs_dir: &Path) -> Result<SweepPlan, SweepError> {
+    let err = |field: &str, message: String| SweepError {
+        source_name: source.to_string(),
+        field: field.to_string(),
+        message,
+    };
+    if text.len() > MAX_SWEEP_BYTES {
+        return Err(err(
+            "(file)",
+            format!("{} bytes, more than {MAX_SWEEP_BYTES}", text.len()),
+        ));
+    }
+    let file: SweepFile = toml::from_str(text).map_err(|e| {
+        let msg = e.message().to_string();
+        // serde names unknown/missing fields in its message; the span gives the line.
+        let line = e.span().map(|s| {
+            1 + text.as_bytes()[..s.start.min(text.len())]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count()
+        });
+        let field = e
+            .span()
+            .and_then(|s| text.get(s.clone()))
+            .map(|t| t.trim().to_string())
+            .filter(|t| !t.is_empty() && t.len() < 64)
+            .unwrap_or_else(|| "(file)".into());
+        match line {
+            Some(l) => err(&field, format!("{msg} (line {l})")),
+            None => err(&field, msg),
+        }
+    })?;
+
+    let name_ok = !file.name.is_empty()
+        && file.name.len() <= 64
+        && file
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+    if !name_ok {
+        return Err(err(
+            "name",
+            format!(
+                "'{}' must be 1-64 characters of letters, digits, '-', '_' or '.'",
+                file.name
+            ),
+        ));
+    }
+    for (field, list) in [("envs", &file.envs), ("methods", &file.methods)] {
+        if list.is_empty() {
+            return Err(err(field, "must list at least one".into()));
+        }
+        no_duplicates(list.iter(), field).map_err(|(f, m)| err(&f, m))?;
+    }
+    if file.seeds.is_empty() {
+        return Err(err("seeds", "must list at least one seed".into()));
+    }
+    let mut seeds = Vec::with_capacity(file.seeds.len());
+    for (i, &s) in file.seeds.iter().enumerate() {
+        if s < 0 {
+            return Err(err(
+                &format!("seeds[{i}]"),
+                format!("must be >= 0, got {s}"),
+            ));
+        }
+        if seeds.contains(&(s as u64)) {
+            return Err(err(&format!("seeds[{i}]"), format!("{s} is listed twice")));
+        }
+        seeds.push(s as u64);
+    }
+    if !(file.budget.is_finite() && file.budget > 0.0 && file.budget <= 10.0) {
+        return Err(err(
+            "budget",
+            format!("must be in (0, 10], got {}", file.budget),
+        ));
+    }
+    if !(1..=20).contains(&file.max_attempts) {
+        return Err(err(
+            "max_attempts",
+            format!("must be 1..=20, got {}", file.max_attempts),
+        ));
+    }
+    if !(1..=7 * 24 * 3600).contains(&file.lease_seconds) {
+        return Err(err(
+            "lease_seconds",
+            format!("must be 1..=604800 (a week), got {}", file.lease_seconds),
+        ));
+    }
+    let n_jobs = file.envs.len() * file.methods.len() * seeds.len();
+    if n_jobs > MAX_JOBS {
+        return Err(err(
+            "seeds",
+            format!("{n_jobs} jobs (envs x methods x seeds), more than {MAX_JOBS}"),
+        ));
+    }
+    for m in file.method_overrides.keys() {
+        if !file.methods.contains(m) {
+            return Err(err(
+                &format!("method_overrides.{m}"),
+                format!("'{m}' is not one of methods = {:?}", file.methods),
+            ));
+        }
+    }
+
+    let known_envs = funnel_envs::available_envs(configs_dir);
+    let mut jobs = Vec::with_capacity(n_jobs);
+    let mut hash_input = text.to_string();
+    for (ei, env) in file.envs.iter().enumerate() {
+        if !known_envs.contains(env) {
+            return Err(err(
+                &format!("envs[{ei}]"),
+                format!(
+                    "unknown env '{env}' (no {}); known: {}",
+                    funnel_envs::registry::config_path(env, configs_dir).display(),
+                    known_envs.join(", ")
+                ),
+            ));
+        }
+        for (mi, method) in file.methods.iter().enumerate() {
+            let path = configs_dir
+                .join("experiments")
+                .join(method)
+                .join(format!("{env}.toml"));
+            let base = std::fs::read_to_string(&path).map_err(|e| {
+                err(
+                    &format!("methods[{mi}]"),
+                    format!(
+                        "no experiment config for '{method}' on '{env}': {}: {e}",
+                        path.display()
+                    ),
+                )
+            })?;
+            let mut table: toml::Table = toml::from_str(&base).map_err(|e| {
+                err(
+                    &format!("methods[{mi}]"),
+                    format!("{}: {e}", path.display()),
+                )
+            })?;
+            merge(&mut table, &file.overrides);
+            if let Some(o) = file.method_overrides.get(method) {
+                merge(&mut table, o);
+            }
+            let merged = toml::to_string(&table).map_err(|e| {
+                err(
+                    "overrides",
+                    format!("cannot apply to {}: {e}", path.display()),
+                )
+            })?;
+            let label = format!("{} with the sweep's overrides", path.display());
+            let cfg = ExperimentConfig::parse(&merged, Path::new(&label))
+                .map_err(|e| err("overrides", e.to_string()))?;
+            if cfg.env != *env || cfg.method != *method {
+                return Err(err(
+                    &format!("methods[{mi}]"),
+                    format!(
+                        "{} says method '{}' env '{}', expected '{method}' on '{env}'",
+                        path.display(),
+                        cfg.method,
+                        cfg.env
+                    ),
+                ));
+            }
+            let resolved = cfg.with_budget(file.budget).to_toml();
+            let config_hash = short_hash(resolved.as_bytes());
+            hash_input.push_str(&config_hash);
+            for &seed in &seeds {
+                jobs.push(JobPlan {
+                    method: method.clone(),
+                    env: env.clone(),
+                    seed,
+                    config_toml: resolved.clone(),
+                    config_hash: config_hash.clone(),
+                });
+            }
+        }
+    }
+    Ok(SweepPlan {
+        name: file.name,
+        description: file.description,
+        source: source.to_string(),
+        sweep_toml: text.to_string(),
+        hash: short_hash(hash_input.as_bytes()),
+        budget: file.budget,
+        max_attempts: file.max_attempts as u32,
+        lease_seconds: file.lease_seconds as u32,
+        jobs,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn configs() -> std::path::PathBuf {
+        funnel_core::paths::configs_dir()
+    }
+
+    const GOOD: &str = r#"
+name = "t"
+envs = ["point-umaze"]
+methods = ["bc", "bmil"]
+seeds = [0, 1]
+budget = 0.01
+[overrides]
+eval.trials_per_group = 3
+"#;
+
+    #[test]
+    fn expands_envs_methods_seeds_with_overrides_and_budget() {
+        let p = plan(GOOD, "t.toml", &configs()).expect("plan");
+        assert_eq!(p.jobs.len(), 4);
+        assert_eq!(p.max_attempts, 3);
+        let cfg = ExperimentConfig::parse(&p.jobs[0].config_toml, Path::new("job")).expect("cfg");
+        assert_eq!(cfg.eval.trials_per_group, 3);
+        assert_eq!(cfg.policy.epochs, 8); // 800 x 0.01
+        assert_eq!((p.jobs[0].method.as_str(), p.jobs[0].seed), ("bc", 0));
+        assert_eq!((p.jobs[3].method.as_str(), p.jobs[3].seed), ("bmil", 1));
+        // the same text gives the same hash; other overrides another one
+        assert_eq!(plan(GOOD, "t.toml", &configs()).expect("plan").hash, p.hash);
+        let other = GOOD.replace("= 3", "= 4");
+        assert_ne!(
+            plan(&other, "t.toml", &configs()).expect("plan").hash,
+            p.hash
+        );
+    }
+
+    fn refused(text: &str) -> SweepError {
+        plan(text, "bad.toml", &configs()).expect_err("must be refused")
+    }
+
+    #[test]
+    fn bad_files_name_the_field() {
+        let e = refused(&GOOD.replace("budget = 0.01", "budget = 0.01\nbudgett = 1"));
+        assert!(e.to_string().contains("budgett"), "{e}");
+        let e = refused(&GOOD.replace("seeds = [0, 1]", "seeds = [0, -1]"));
+        assert_eq!(e.field, "seeds[1]", "{e}");
+        let e = refused(&GOOD.replace("budget = 0.01", "budget = 1e9"));
+        assert_eq!(e.field, "budget");
+        let e = refused(&GOOD.replace("\"bmil\"]", "\"bmil\", \"nope\"]"));
+        assert_eq!(e.field, "methods[2]");
+        assert!(e.message.contains("nope"), "{e}");
+        let e = refused(&GOOD.replace("point-umaze", "point-nowhere"));
+        assert_eq!(e.field, "envs[0]");
+        let e = refused(&GOOD.replace("trials_per_group = 3", "trials_per_grup = 3"));
+        assert_eq!(e.field, "overrides");
+        assert!(e.message.contains("trials_per_grup"), "{e}");
+        let e = refused(&GOOD.replace("name = \"t\"", "name = \"a b\""));
+        assert_eq!(e.field, "name");
+        let e = refused(&GOOD.replace("budget = 0.01", "budget = 0.01\nmax_attempts = 0"));
+        assert_eq!(e.field, "max_attempts");
+        let many: Vec<String> = (0..6000).map(|i| i.to_string()).collect();
+        let e = refused(&GOOD.replace("[0, 1]", &format!("[{}]", many.join(","))));
+        assert_eq!(e.field, "seeds");
+        let e = refused("name = \"t\"\nenvs = [\"point-umaze\"]\nmethods = [\"bc\"]");
+        assert!(e.message.contains("seeds"), "{e}");
+    }
+}

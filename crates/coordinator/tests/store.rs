@@ -1,0 +1,315 @@
+//! The results store on real SQLite files, with a hand-driven clock: leases, expiry,
+//! idempotent reports, failures, cancel, restart, and the SQL views.
+
+use funnel_coordinator::store::{Store, StoreError};
+use funnel_coordinator::sweep;
+use funnel_proto::v1;
+
+const SWEEP: &str = r#"
+name = "s"
+envs = ["point-umaze"]
+methods = ["bc", "bmil"]
+seeds = [0, 1, 2]
+budget = 0.01
+max_attempts = 2
+lease_seconds = 10
+"#;
+
+fn plan(text: &str) -> sweep::SweepPlan {
+    sweep::plan(text, "s.toml", &funnel_core::paths::configs_dir()).expect("plan")
+}
+
+fn counts(robust: u64, trials_per_cell: u64) -> v1::Counts {
+    // two cells splitting the successes
+    let a = robust / 2;
+    v1::Counts {
+        in_dist_successes: 10,
+        in_dist_trials: 10,
+        robust_successes: robust,
+        robust_trials: 2 * trials_per_cell,
+        cells: vec![
+            v1::Cell {
+                group: "0,1".into(),
+                successes: a,
+                trials: trials_per_cell,
+            },
+            v1::Cell {
+                group: "0,2".into(),
+                successes: robust - a,
+                trials: trials_per_cell,
+            },
+        ],
+    }
+}
+
+fn report(lease: &str, worker: &str, robust: u64) -> v1::ReportResultRequest {
+    v1::ReportResultRequest {
+        lease_id: lease.into(),
+        worker_id: worker.into(),
+        policy: Some(counts(robust, 50)),
+        expert: Some(counts(99, 50)),
+        losses: Some(v1::LossSummary {
+            epochs: 8,
+            policy_steps: 2000,
+            model_steps: 0,
+            final_policy_loss: 0.01,
+        }),
+        timings: Some(v1::Timings {
+            train_seconds: 1.0,
+            eval_seconds: 1.0,
+            total_seconds: 2.0,
+        }),
+        code_version: "test".into(),
+        env_config_hash: "h".into(),
+        artifacts: "nowhere".into(),
+        result_json: "{}".into(),
+    }
+}
+
+async fn count(store: &Store, sql: &str) -> i64 {
+    sqlx::query_scalar(sql)
+        .fetch_one(store.pool())
+        .await
+        .expect("count")
+}
+
+#[tokio::test]
+async fn lease_report_duplicate_stale_and_foreign() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let store = Store::open(&dir.path().join("r.db")).await.expect("open");
+    let s = store.submit(&plan(SWEEP), 0).await.expect("submit");
+    assert_eq!((s.jobs, s.created), (6, true));
+    // resubmitting the same sweep is the same sweep; other contents under the name: refused
+    let again = store.submit(&plan(SWEEP), 1).await.expect("again");
+    assert_eq!((again.sweep_id, again.created), (s.sweep_id, false));
+    let other = plan(&SWEEP.replace("[0, 1, 2]", "[0, 1]"));
+    assert!(matches!(
+        store.submit(&other, 1).await,
+        Err(StoreError::NameTaken(_))
+    ));
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM jobs").await, 6);
+
+    let a = store
+        .lease("wa", "v", 1000)
+        .await
+        .expect("lease")
+        .job
+        .expect("job");
+    assert_eq!((a.attempt, a.lease_deadline_ms), (1, 11_000));
+    let b = store
+        .lease("wb", "v", 1000)
+        .await
+        .expect("lease")
+        .job
+        .expect("job");
+    assert_ne!(a.job_id, b.job_id);
+
+    // a foreign worker's report is refused and stores nothing
+    let e = store
+        .report_result(&report(&a.lease_id, "wb", 30), 2000)
+        .await;
+    assert!(matches!(e, Err(StoreError::Lease { .. })), "{e:?}");
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM runs").await, 0);
+    // an inconsistent report is refused
+    let mut bad = report(&a.lease_id, "wa", 30);
+    if let Some(p) = bad.policy.as_mut() {
+        p.robust_successes = 200;
+    }
+    assert!(matches!(
+        store.report_result(&bad, 2000).await,
+        Err(StoreError::InvalidReport(_))
+    ));
+
+    // the real report, then the same again: one row
+    let (run, dup) = store
+        .report_result(&report(&a.lease_id, "wa", 30), 2000)
+        .await
+        .expect("report");
+    assert!(!dup);
+    let (run2, dup2) = store
+        .report_result(&report(&a.lease_id, "wa", 31), 2500)
+        .await
+        .expect("dup");
+    assert_eq!((run2, dup2), (run, true));
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM runs").await, 1);
+    assert_eq!(count(&store, "SELECT robust_successes FROM runs").await, 30);
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM cells").await, 4);
+
+    // b stops heartbeating: at 12 s its lease has expired; its report is stale
+    let hb = store
+        .heartbeat(&b.lease_id, "wb", "train 1/8", 5000)
+        .await
+        .expect("hb");
+    assert_eq!(hb, 15_000);
+    let e = store
+        .report_result(&report(&b.lease_id, "wb", 30), 15_001)
+        .await;
+    assert!(matches!(e, Err(StoreError::Lease { .. })), "{e:?}");
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM runs").await, 1);
+    let e = store.heartbeat(&b.lease_id, "wb", "", 15_002).await;
+    assert!(matches!(e, Err(StoreError::Lease { .. })));
+    // the job is queued again and leased with attempt 2
+    let again = loop {
+        let j = store
+            .lease("wc", "v", 16_000)
+            .await
+            .expect("lease")
+            .job
+            .expect("job");
+        if j.job_id == b.job_id {
+            break j;
+        }
+    };
+    assert_eq!(again.attempt, 2);
+    // its second lease expires too: attempts used up -> failed with the last error
+    store.status(None, false, 30_000).await.expect("status");
+    let st = store
+        .status(Some(s.sweep_id), true, 30_000)
+        .await
+        .expect("status");
+    let job = st[0]
+        .jobs
+        .iter()
+        .find(|j| j.job_id == b.job_id)
+        .expect("job b");
+    assert_eq!(job.state, "failed");
+    assert!(
+        job.last_error.contains("stopped heartbeating"),
+        "{}",
+        job.last_error
+    );
+}
+
+#[tokio::test]
+async fn failures_give_backs_cancel_and_restart() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let db = dir.path().join("r.db");
+    let id;
+    let kept;
+    {
+        let store = Store::open(&db).await.expect("open");
+        id = store
+            .submit(&plan(SWEEP), 0)
+            .await
+            .expect("submit")
+            .sweep_id;
+        let j = store.lease("w", "v", 0).await.expect("l").job.expect("job");
+        // given back: queued again, attempt not used up
+        let st = store
+            .report_failure(
+                &v1::ReportFailureRequest {
+                    lease_id: j.lease_id.clone(),
+                    worker_id: "w".into(),
+                    error: "stopping".into(),
+                    give_back: true,
+                },
+                100,
+            )
+            .await
+            .expect("give back");
+        assert_eq!(st, "queued");
+        let j2 = store
+            .lease("w", "v", 200)
+            .await
+            .expect("l")
+            .job
+            .expect("job");
+        assert_eq!((j2.job_id, j2.attempt), (j.job_id, 1));
+        // failed twice = max_attempts -> failed with the error text
+        let fail = |lease: String| v1::ReportFailureRequest {
+            lease_id: lease,
+            worker_id: "w".into(),
+            error: "training diverged at epoch 3".into(),
+            give_back: false,
+        };
+        assert_eq!(
+            store
+                .report_failure(&fail(j2.lease_id.clone()), 300)
+                .await
+                .expect("f"),
+            "queued"
+        );
+        let j3 = store
+            .lease("w", "v", 400)
+            .await
+            .expect("l")
+            .job
+            .expect("job");
+        assert_eq!((j3.job_id, j3.attempt), (j.job_id, 2));
+        assert_eq!(
+            store
+                .report_failure(&fail(j3.lease_id.clone()), 500)
+                .await
+                .expect("f"),
+            "failed"
+        );
+        // a second failure report on the same lease is refused
+        assert!(store.report_failure(&fail(j3.lease_id), 600).await.is_err());
+        kept = store
+            .lease("w", "v", 700)
+            .await
+            .expect("l")
+            .job
+            .expect("job");
+        store.close().await;
+    }
+    // restart: the leased job is still leased to its worker, and its heartbeat works
+    let store = Store::open(&db).await.expect("reopen");
+    let st = store.status(Some(id), true, 800).await.expect("status");
+    assert_eq!((st[0].failed, st[0].leased, st[0].queued), (1, 1, 4));
+    store
+        .heartbeat(&kept.lease_id, "w", "x", 900)
+        .await
+        .expect("heartbeat after restart");
+    // cancel: queued and running jobs are cancelled; the runner is told at its heartbeat
+    let (queued, running) = store.cancel(id, 1000).await.expect("cancel");
+    assert_eq!((queued, running), (4, 1));
+    let e = store.heartbeat(&kept.lease_id, "w", "x", 1100).await;
+    assert!(
+        matches!(e, Err(StoreError::Lease { ref why, .. }) if why.contains("cancelled")),
+        "{e:?}"
+    );
+    let out = store.lease("w", "v", 1200).await.expect("lease");
+    assert!(out.job.is_none() && out.drained);
+    assert!(matches!(
+        store.cancel(999, 0).await,
+        Err(StoreError::NoSweep(999))
+    ));
+}
+
+#[tokio::test]
+async fn summary_view_matches_the_rust_statistics() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let store = Store::open(&dir.path().join("r.db")).await.expect("open");
+    store.submit(&plan(SWEEP), 0).await.expect("submit");
+    // robustness per (method, seed): bc 20, 40, 30 %; bmil 30, 40, 60 %  (of 100 trials)
+    let want = |m: &str, s: u64| match (m, s) {
+        ("bc", 0) => 20,
+        ("bc", 1) => 40,
+        ("bc", _) => 30,
+        (_, 0) => 30,
+        (_, 1) => 40,
+        _ => 60,
+    };
+    while let Some(j) = store.lease("w", "v", 10).await.expect("lease").job {
+        let r = report(&j.lease_id, "w", want(&j.method, j.seed));
+        store.report_result(&r, 20).await.expect("report");
+    }
+    let rows = funnel_coordinator::report::summary(store.pool(), Some("s"))
+        .await
+        .expect("summary");
+    assert_eq!(rows.len(), 2);
+    let bc = &rows[0];
+    let bmil = &rows[1];
+    assert_eq!((bc.method.as_str(), bmil.method.as_str()), ("bc", "bmil"));
+    let (m, h) = funnel_eval::stats::mean_ci95(&[0.3, 0.4, 0.6]).expect("ci");
+    assert!((bmil.robustness - m).abs() < 1e-12);
+    assert!((bmil.robustness_ci95.expect("ci") - h).abs() < 1e-9);
+    let (rm, rh) = funnel_eval::stats::mean_ci95(&[1.5, 1.0, 2.0]).expect("ci");
+    assert!((bmil.vs_bc.expect("ratio") - rm).abs() < 1e-9);
+    assert!((bmil.vs_bc_ci95.expect("ratio ci") - rh).abs() < 1e-9);
+    assert!((bc.vs_bc.expect("bc ratio") - 1.0).abs() < 1e-12);
+    assert!((bc.expert_robustness - 0.99).abs() < 1e-12);
+    let text = funnel_coordinator::report::render(&rows, &Default::default());
+    assert!(text.contains("point-umaze"), "{text}");
+}
