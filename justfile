@@ -31,16 +31,40 @@ test-slow: setup
 train method="bmil" env="point-umaze" seed="0" budget="1.0": build
     ./target/release/funnel train --config configs/experiments/{{method}}/{{env}}.toml --seed {{seed}} --budget {{budget}}
 
-# The main job. Until training and sweeps land: expert demos and the expert's robustness on the three point mazes.
-sweep seed="0": build
+# The main job: a coordinator on loopback over runs/funnel.db, one worker per core, the sweep
+# submitted and watched, then the summary table. Stops everything it started. Rerunning the
+# same sweep file resumes it (finished jobs are not run again).
+sweep file="configs/sweeps/default.toml" db="runs/funnel.db": build
     #!/usr/bin/env bash
     set -euo pipefail
-    for env in {{mazes}}; do
-        ./target/release/funnel demos --env "$env" --episodes 20 --seed {{seed}} --out "runs/demos/$env-seed{{seed}}.safetensors"
-        ./target/release/funnel eval --env "$env" --actor expert --seed {{seed}} --out "runs/eval/$env-expert-seed{{seed}}"
+    mkdir -p runs
+    if [ -z "${FUNNEL_TOKEN:-}" ]; then
+        [ -s runs/.token ] || (umask 077; head -c 24 /dev/urandom | od -An -tx1 | tr -d ' \n' > runs/.token)
+        export FUNNEL_TOKEN="$(cat runs/.token)"
+    fi
+    addr_file=runs/.coordinator-addr; rm -f "$addr_file"
+    pids=()
+    cleanup() { for p in "${pids[@]}"; do kill -TERM "$p" 2>/dev/null || true; done; wait 2>/dev/null || true; }
+    trap cleanup EXIT
+    ./target/release/coordinator serve --db "{{db}}" --listen 127.0.0.1:0 --addr-file "$addr_file" 2> runs/coordinator.log &
+    pids+=($!)
+    for _ in $(seq 100); do [ -s "$addr_file" ] && break; sleep 0.1; done
+    [ -s "$addr_file" ] || { echo "coordinator did not start; see runs/coordinator.log"; tail runs/coordinator.log; exit 1; }
+    export FUNNEL_COORDINATOR="http://$(cat "$addr_file")"
+    id=$(./target/release/funnel sweep submit "{{file}}" --id-only)
+    echo "sweep $id from {{file}} on $FUNNEL_COORDINATOR (store {{db}}; logs in runs/)"
+    for i in $(seq "$(nproc)"); do
+        ./target/release/worker run --coordinator "$FUNNEL_COORDINATOR" --threads 1 --until-drained \
+            --id "local-$i" 2> "runs/worker-$i.log" &
+        pids+=($!)
     done
+    ./target/release/funnel sweep watch --sweep "$id"
     echo
-    ./target/release/funnel summarize $(for env in {{mazes}}; do echo "runs/eval/$env-expert-seed{{seed}}/report.json"; done)
+    ./target/release/funnel report --db "{{db}}" --sweep "$id"
+
+# The Table-1-style summary of a results store (mean and 95% CI over seeds, vs BC, the paper).
+report db="runs/funnel.db":
+    cargo run --release --quiet -p funnel -- report --db "{{db}}"
 
 # Collect demos with an env's expert.
 demos env="point-umaze" episodes="20" seed="0": build

@@ -12,6 +12,8 @@ use funnel_experts::demos::{self, DemoSet};
 use indicatif::{ProgressBar, ProgressStyle};
 use tracing::info;
 
+mod sweep;
+
 #[derive(Parser)]
 #[command(name = "funnel", version = funnel_core::code_version(), about = "Robust imitation learning from a few demonstrations")]
 struct Cli {
@@ -64,6 +66,21 @@ enum Command {
         /// The result.json files.
         #[arg(required = true)]
         results: Vec<PathBuf>,
+    },
+    /// Talk to a sweep coordinator: submit, status, watch, cancel.
+    Sweep {
+        #[command(subcommand)]
+        command: sweep::SweepCommand,
+    },
+    /// The Table-1-style summary of a results store (SQL view `summary`), the paper's
+    /// numbers beside ours.
+    Report {
+        /// The SQLite results store.
+        #[arg(long, default_value = "runs/funnel.db")]
+        db: PathBuf,
+        /// Only this sweep (its name or id).
+        #[arg(long)]
+        sweep: Option<String>,
     },
     /// Train a method from an experiment config, save the policy, evaluate it and the expert.
     Train {
@@ -137,6 +154,12 @@ fn run() -> Result<()> {
         .unwrap_or_else(funnel_core::paths::configs_dir);
     match cli.command {
         Command::Envs => list_envs(&configs),
+        Command::Sweep { command } => sweep::run(command),
+        Command::Report { db, sweep } => sweep::report(
+            &db,
+            sweep.as_deref(),
+            &configs.join("paper").join("bmil-table1.toml"),
+        ),
         Command::Demos {
             env,
             episodes,

@@ -23,7 +23,7 @@ pub struct SummaryRow {
     pub code_version: String,
 }
 
-/// The `summary` view's rows, of one sweep (by name) or of all.
+/// The `summary` view's rows, of one sweep (by name or id) or of all.
 pub async fn summary(
     pool: &SqlitePool,
     sweep: Option<&str>,
@@ -31,11 +31,12 @@ pub async fn summary(
     let rows = sqlx::query(
         "SELECT sweep, env, method, seeds, robustness, robustness_ci95, in_dist, in_dist_ci95,
                 expert_robustness, vs_bc, vs_bc_ci95, code_version, code_version_max
-         FROM summary WHERE ? IS NULL OR sweep = ?
+         FROM summary WHERE ? IS NULL OR sweep = ? OR CAST(sweep_id AS TEXT) = ?
          ORDER BY sweep_id, env,
                   CASE method WHEN 'bc' THEN 0 WHEN 'vins' THEN 1 WHEN 'bmil' THEN 2
                               WHEN 'bmil-fwd' THEN 3 ELSE 4 END, method",
     )
+    .bind(sweep)
     .bind(sweep)
     .bind(sweep)
     .fetch_all(pool)

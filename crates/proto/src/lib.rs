@@ -134,7 +134,8 @@ pub type Client = v1::coordinator_client::CoordinatorClient<InterceptedService<C
 
 /// A client for `url` (`http://host:port`, or `https://` with `ca` the PEM of the CA that
 /// signed the coordinator's certificate). The channel connects lazily and reconnects after a
-/// lost connection, so a worker can start before its coordinator.
+/// lost connection, so a worker can start before its coordinator. Call it inside a tokio
+/// runtime.
 pub fn connect(url: &str, token: &Token, ca: Option<&Path>) -> Result<Client, ProtoError> {
     let bad_url = |message: String| ProtoError::Url {
         url: url.to_string(),

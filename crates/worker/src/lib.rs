@@ -1,12 +1,15 @@
 //! Running funnel jobs. A job is one experiment config + one seed: collect (or load) the
 //! demos, train the method, save the policy, evaluate it and the expert on the same start
-//! states, and write the result ([`job::run`]). `funnel train` runs one job; the sweep worker
-//! (with the coordinator, later) leases jobs and reports their counts.
+//! states, and write the result ([`job::run`]). `funnel train` runs one job; the `worker`
+//! binary leases jobs from the coordinator ([`runner`]), runs each in a child process
+//! ([`exec`]) and reports its counts.
 //!
-//! Invariant: a job decides nothing about what to run; everything comes from its config and
-//! seed, and the same config + seed give the same numbers.
+//! Invariant: a worker decides nothing about what to run; everything comes from the job's
+//! config and seed, and the same config + seed give the same numbers.
 
+pub mod exec;
 pub mod job;
+pub mod runner;
 
 /// Limits this process to `n` threads for both torch and rayon (the env-stepping pool).
 /// Call it once, before any job runs.

@@ -1,0 +1,268 @@
+//! `funnel sweep ...` (talk to a coordinator) and `funnel report` (read a results store).
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use funnel_proto::{Client, Token, v1};
+use indicatif::{ProgressBar, ProgressStyle};
+
+#[derive(Args)]
+pub struct Conn {
+    /// The coordinator (https:// needs --tls-ca).
+    #[arg(
+        long,
+        env = "FUNNEL_COORDINATOR",
+        default_value = "http://127.0.0.1:50051"
+    )]
+    coordinator: String,
+    /// Token file (else $FUNNEL_TOKEN).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    /// PEM of the CA that signed the coordinator's certificate.
+    #[arg(long)]
+    tls_ca: Option<PathBuf>,
+}
+
+impl Conn {
+    fn client(&self) -> Result<Client> {
+        let token = Token::load(self.token_file.as_deref())?;
+        Ok(funnel_proto::connect(
+            &self.coordinator,
+            &token,
+            self.tls_ca.as_deref(),
+        )?)
+    }
+}
+
+#[derive(Subcommand)]
+pub enum SweepCommand {
+    /// Submit a sweep file (configs/sweeps/*.toml); resubmitting the same file resumes it.
+    Submit {
+        file: PathBuf,
+        /// Print only the sweep id (for scripts).
+        #[arg(long)]
+        id_only: bool,
+        #[command(flatten)]
+        conn: Conn,
+    },
+    /// Job counts per sweep (and each job with --jobs).
+    Status {
+        #[arg(long)]
+        sweep: Option<i64>,
+        #[arg(long)]
+        jobs: bool,
+        #[command(flatten)]
+        conn: Conn,
+    },
+    /// A progress bar until the sweep has nothing queued or running.
+    Watch {
+        #[arg(long)]
+        sweep: i64,
+        #[command(flatten)]
+        conn: Conn,
+    },
+    /// Cancel a sweep: queued jobs are dropped, running ones stop at their next heartbeat.
+    Cancel {
+        #[arg(long)]
+        sweep: i64,
+        #[command(flatten)]
+        conn: Conn,
+    },
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")
+}
+
+fn rpc(what: &str, s: tonic::Status) -> anyhow::Error {
+    anyhow::anyhow!("{what}: {} ({:?})", s.message(), s.code())
+}
+
+pub fn run(cmd: SweepCommand) -> Result<()> {
+    runtime()?.block_on(async move {
+        match cmd {
+            SweepCommand::Submit {
+                file,
+                id_only,
+                conn,
+            } => {
+                let text = std::fs::read_to_string(&file)
+                    .with_context(|| format!("reading {}", file.display()))?;
+                let r = conn
+                    .client()?
+                    .submit_sweep(v1::SubmitSweepRequest {
+                        sweep_toml: text,
+                        source: file.display().to_string(),
+                    })
+                    .await
+                    .map_err(|s| rpc("submit refused", s))?
+                    .into_inner();
+                if id_only {
+                    println!("{}", r.sweep_id);
+                } else {
+                    println!(
+                        "sweep {} '{}': {} jobs ({})",
+                        r.sweep_id,
+                        r.name,
+                        r.jobs,
+                        if r.created {
+                            "queued"
+                        } else {
+                            "already submitted: resuming"
+                        }
+                    );
+                }
+                Ok(())
+            }
+            SweepCommand::Status { sweep, jobs, conn } => {
+                let r = status(&conn.client()?, sweep.unwrap_or(0), jobs).await?;
+                for s in &r {
+                    print_summary(s);
+                    for j in &s.jobs {
+                        println!(
+                            "  job {:>4} {:<9} {:<20} seed {:<3} {:<9} attempts {} {} {}{}",
+                            j.job_id,
+                            j.method,
+                            j.env,
+                            j.seed,
+                            j.state,
+                            j.attempts,
+                            j.worker_id,
+                            j.progress,
+                            if j.last_error.is_empty() {
+                                String::new()
+                            } else {
+                                format!("\n      last error: {}", j.last_error.replace('\n', "\n      "))
+                            }
+                        );
+                    }
+                }
+                if r.is_empty() {
+                    println!("no sweeps");
+                }
+                Ok(())
+            }
+            SweepCommand::Watch { sweep, conn } => watch(&conn.client()?, sweep).await,
+            SweepCommand::Cancel { sweep, conn } => {
+                let r = conn
+                    .client()?
+                    .cancel_sweep(v1::CancelSweepRequest { sweep_id: sweep })
+                    .await
+                    .map_err(|s| rpc("cancel refused", s))?
+                    .into_inner();
+                println!(
+                    "sweep {sweep}: {} jobs cancelled ({} were running and stop at their next heartbeat)",
+                    r.cancelled_jobs, r.running_jobs
+                );
+                Ok(())
+            }
+        }
+    })
+}
+
+async fn status(client: &Client, sweep: i64, jobs: bool) -> Result<Vec<v1::SweepSummary>> {
+    Ok(client
+        .clone()
+        .sweep_status(v1::SweepStatusRequest {
+            sweep_id: sweep,
+            include_jobs: jobs,
+        })
+        .await
+        .map_err(|s| rpc("status", s))?
+        .into_inner()
+        .sweeps)
+}
+
+fn print_summary(s: &v1::SweepSummary) {
+    println!(
+        "sweep {} '{}'{}: {} jobs: {} done, {} running, {} queued, {} failed, {} cancelled",
+        s.sweep_id,
+        s.name,
+        if s.cancelled { " (cancelled)" } else { "" },
+        s.total,
+        s.done,
+        s.leased,
+        s.queued,
+        s.failed,
+        s.cancelled_jobs
+    );
+}
+
+async fn watch(client: &Client, sweep: i64) -> Result<()> {
+    let mut pb: Option<ProgressBar> = None;
+    let mut misses = 0;
+    loop {
+        let s = match status(client, sweep, true).await {
+            Ok(mut v) if !v.is_empty() => {
+                misses = 0;
+                v.remove(0)
+            }
+            Ok(_) => bail!("no sweep {sweep}"),
+            Err(e) => {
+                misses += 1;
+                if misses > 30 {
+                    return Err(e.context("the coordinator stopped answering"));
+                }
+                tokio::time::sleep(Duration::from_secs(2)).await;
+                continue;
+            }
+        };
+        let bar = pb.get_or_insert_with(|| {
+            let b = ProgressBar::new(u64::from(s.total));
+            if let Ok(style) = ProgressStyle::with_template(
+                "sweep [{elapsed_precise}] {wide_bar} {pos}/{len} jobs (ETA {eta})\n{msg}",
+            ) {
+                b.set_style(style);
+            }
+            b
+        });
+        bar.set_position(u64::from(s.done + s.failed + s.cancelled_jobs));
+        let running: Vec<String> = s
+            .jobs
+            .iter()
+            .filter(|j| j.state == "leased")
+            .map(|j| {
+                format!(
+                    "  {} {} seed {} on {}: {}",
+                    j.method, j.env, j.seed, j.worker_id, j.progress
+                )
+            })
+            .collect();
+        bar.set_message(running.join("\n"));
+        if s.queued + s.leased == 0 {
+            bar.finish_and_clear();
+            print_summary(&s);
+            for j in s.jobs.iter().filter(|j| j.state == "failed") {
+                println!(
+                    "  failed: {} {} seed {} after {} attempts: {}",
+                    j.method, j.env, j.seed, j.attempts, j.last_error
+                );
+            }
+            return Ok(());
+        }
+        tokio::time::sleep(Duration::from_secs(2)).await;
+    }
+}
+
+/// `funnel report`: the summary table of a results store.
+pub fn report(db: &Path, sweep: Option<&str>, paper: &Path) -> Result<()> {
+    if !db.exists() {
+        bail!(
+            "no results store at {} (run `just sweep`, or pass --db)",
+            db.display()
+        );
+    }
+    let paper = funnel_eval::table::load_paper_numbers(paper).map_err(anyhow::Error::msg)?;
+    runtime()?.block_on(async {
+        let store = funnel_coordinator::Store::open(db).await?;
+        let rows = funnel_coordinator::report::summary(store.pool(), sweep).await?;
+        print!("{}", funnel_coordinator::report::render(&rows, &paper));
+        store.close().await;
+        Ok(())
+    })
+}

@@ -1,0 +1,452 @@
+//! `worker run`: lease a job, run it in a child process, heartbeat while it runs, report.
+//!
+//! ```text
+//! loop:
+//!   LeaseJob (retry with backoff while the coordinator is unreachable)
+//!   none queued -> exit if drained and --until-drained, else wait and ask again
+//!   job -> write its config, start `worker exec` (a child: a crash or a kill takes only it)
+//!          every lease_seconds/3: Heartbeat; keep_going = false -> kill the child, drop the job
+//!          child done -> ReportResult (its result.json) | child failed -> ReportFailure
+//!   SIGTERM -> kill the child, ReportFailure(give_back), exit
+//! ```
+//!
+//! The child watches its stdin: when this process dies (even by SIGKILL) the pipe closes and
+//! the child exits, so no orphan keeps training. The lease then expires at the coordinator and
+//! the job is queued again.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use funnel_proto::{Client, v1};
+use tokio::io::AsyncBufReadExt;
+use tokio::process::{Child, Command};
+use tokio::sync::{Mutex, Notify};
+use tonic::{Code, Status};
+
+use crate::job::JobResult;
+
+/// How a worker runs.
+#[derive(Debug, Clone)]
+pub struct RunnerOptions {
+    pub worker_id: String,
+    /// Threads each job may use (torch and env stepping).
+    pub threads: usize,
+    /// Each job writes its checkpoint, logs and result.json under here.
+    pub work_dir: PathBuf,
+    /// Env configs for the jobs (passed to the child).
+    pub configs_dir: PathBuf,
+    /// Exit once the coordinator has nothing queued or running.
+    pub until_drained: bool,
+    /// Wait between lease requests when nothing is queued.
+    pub poll: Duration,
+    /// The executable to run jobs with (`<exe> exec ...`); normally this binary.
+    pub exe: PathBuf,
+}
+
+/// Why a worker stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum RunnerError {
+    #[error("the coordinator refused our token: {0}")]
+    Unauthenticated(String),
+    #[error("cannot prepare job directory {path}: {message}")]
+    WorkDir { path: PathBuf, message: String },
+    #[error("cannot start the job process {exe}: {message}")]
+    Spawn { exe: PathBuf, message: String },
+}
+
+/// Set to stop: the current job is given back and the worker returns.
+#[derive(Clone, Default)]
+pub struct Stop {
+    flag: Arc<AtomicBool>,
+    notify: Arc<Notify>,
+}
+
+impl Stop {
+    pub fn trigger(&self) {
+        self.flag.store(true, Ordering::SeqCst);
+        self.notify.notify_waiters();
+    }
+    pub fn is_set(&self) -> bool {
+        self.flag.load(Ordering::SeqCst)
+    }
+    async fn wait(&self) {
+        while !self.is_set() {
+            let notified = self.notify.notified();
+            if self.is_set() {
+                break;
+            }
+            notified.await;
+        }
+    }
+    /// Sleeps `d` unless stopped first; true when stopped.
+    async fn sleep(&self, d: Duration) -> bool {
+        tokio::select! {
+            () = tokio::time::sleep(d) => self.is_set(),
+            () = self.wait() => true,
+        }
+    }
+}
+
+fn transient(s: &Status) -> bool {
+    matches!(
+        s.code(),
+        Code::Unavailable
+            | Code::Unknown
+            | Code::DeadlineExceeded
+            | Code::Internal
+            | Code::Cancelled
+            | Code::ResourceExhausted
+    )
+}
+
+/// Calls `f` until it succeeds, fails for good, or `stop` is set (then the last error).
+/// Waits 0.5 s, 1 s, 2 s, ... up to 10 s between tries while the coordinator is unreachable.
+async fn with_retry<T, F, Fut>(what: &str, stop: Option<&Stop>, mut f: F) -> Result<T, Status>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Result<T, Status>>,
+{
+    let mut wait = Duration::from_millis(500);
+    loop {
+        match f().await {
+            Ok(v) => return Ok(v),
+            Err(s) if transient(&s) => {
+                tracing::warn!(call = what, error = %s.message(), retry_in = ?wait, "coordinator unreachable");
+                let stopped = match stop {
+                    Some(stop) => stop.sleep(wait).await,
+                    None => {
+                        tokio::time::sleep(wait).await;
+                        false
+                    }
+                };
+                if stopped {
+                    return Err(s);
+                }
+                wait = (wait * 2).min(Duration::from_secs(10));
+            }
+            Err(s) => return Err(s),
+        }
+    }
+}
+
+fn fatal(s: Status) -> Option<RunnerError> {
+    (s.code() == Code::Unauthenticated).then(|| RunnerError::Unauthenticated(s.message().into()))
+}
+
+/// The lease loop. Returns when drained (with `until_drained`) or stopped.
+pub async fn run(client: Client, opts: RunnerOptions, stop: Stop) -> Result<(), RunnerError> {
+    let code_version = funnel_core::code_version().to_string();
+    tracing::info!(worker = %opts.worker_id, threads = opts.threads, "worker started");
+    while !stop.is_set() {
+        let req = v1::LeaseJobRequest {
+            worker_id: opts.worker_id.clone(),
+            code_version: code_version.clone(),
+        };
+        let out = match with_retry("LeaseJob", Some(&stop), || {
+            let mut c = client.clone();
+            let r = req.clone();
+            async move { c.lease_job(r).await.map(tonic::Response::into_inner) }
+        })
+        .await
+        {
+            Ok(out) => out,
+            Err(s) => {
+                if let Some(e) = fatal(s.clone()) {
+                    return Err(e);
+                }
+                if stop.is_set() {
+                    break;
+                }
+                tracing::error!(error = %s, "LeaseJob failed");
+                stop.sleep(opts.poll).await;
+                continue;
+            }
+        };
+        match out.job {
+            Some(job) => run_job(&client, &opts, &stop, job).await?,
+            None if out.drained && opts.until_drained => {
+                tracing::info!("nothing queued or running: worker exits");
+                break;
+            }
+            None => {
+                stop.sleep(opts.poll).await;
+            }
+        }
+    }
+    tracing::info!(worker = %opts.worker_id, "worker stopped");
+    Ok(())
+}
+
+enum Ending {
+    Exited(std::process::ExitStatus),
+    LeaseLost(String),
+    Stopped,
+}
+
+async fn run_job(
+    client: &Client,
+    opts: &RunnerOptions,
+    stop: &Stop,
+    job: v1::Job,
+) -> Result<(), RunnerError> {
+    let dir = opts
+        .work_dir
+        .join(format!("job{}-attempt{}", job.job_id, job.attempt));
+    let prep = |e: std::io::Error| RunnerError::WorkDir {
+        path: dir.clone(),
+        message: e.to_string(),
+    };
+    std::fs::create_dir_all(&dir).map_err(prep)?;
+    let config = dir.join("config.toml");
+    std::fs::write(&config, &job.config_toml).map_err(prep)?;
+    let log_path = dir.join("job.log");
+    let log = std::fs::File::create(&log_path).map_err(prep)?;
+    tracing::info!(job = job.job_id, attempt = job.attempt, method = %job.method, env = %job.env, seed = job.seed, dir = %dir.display(), "running job");
+
+    let mut child: Child = Command::new(&opts.exe)
+        .arg("exec")
+        .arg("--config")
+        .arg(&config)
+        .arg("--seed")
+        .arg(job.seed.to_string())
+        .arg("--out")
+        .arg(&dir)
+        .arg("--threads")
+        .arg(opts.threads.to_string())
+        .arg("--configs")
+        .arg(&opts.configs_dir)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(log))
+        .kill_on_drop(true)
+        .spawn()
+        .map_err(|e| RunnerError::Spawn {
+            exe: opts.exe.clone(),
+            message: e.to_string(),
+        })?;
+    // Held until the job is over: `wait()` would close the child's stdin, which the child
+    // reads as "the parent is gone".
+    let _stdin = child.stdin.take();
+    // The child reads progress lines to us on stdout; we keep the latest for heartbeats.
+    let progress = Arc::new(Mutex::new(String::from("starting")));
+    if let Some(out) = child.stdout.take() {
+        let progress = progress.clone();
+        tokio::spawn(async move {
+            let mut lines = tokio::io::BufReader::new(out).lines();
+            while let Ok(Some(line)) = lines.next_line().await {
+                *progress.lock().await = line;
+            }
+        });
+    }
+
+    let interval = Duration::from_millis((u64::from(job.lease_seconds) * 1000 / 3).max(200));
+    let ending = loop {
+        tokio::select! {
+            status = child.wait() => {
+                match status {
+                    Ok(s) => break Ending::Exited(s),
+                    Err(e) => break Ending::LeaseLost(format!("lost the job process: {e}")),
+                }
+            }
+            () = stop.wait() => break Ending::Stopped,
+            () = tokio::time::sleep(interval) => {
+                let req = v1::HeartbeatRequest {
+                    lease_id: job.lease_id.clone(),
+                    worker_id: opts.worker_id.clone(),
+                    progress: progress.lock().await.clone(),
+                };
+                let mut c = client.clone();
+                match c.heartbeat(req).await {
+                    Ok(r) if !r.get_ref().keep_going => {
+                        break Ending::LeaseLost(r.into_inner().reason);
+                    }
+                    Ok(_) => {}
+                    Err(s) if fatal(s.clone()).is_some() => {
+                        let _ = child.kill().await;
+                        return Err(RunnerError::Unauthenticated(s.message().into()));
+                    }
+                    // Unreachable coordinator: the job goes on; we try again next interval.
+                    Err(s) => tracing::warn!(job = job.job_id, error = %s.message(), "heartbeat failed"),
+                }
+            }
+        }
+    };
+
+    match ending {
+        Ending::Exited(status) if status.success() => report_result(client, opts, &job, &dir).await,
+        Ending::Exited(status) => {
+            let error = format!(
+                "job process {status}; last log lines:\n{}",
+                tail(&log_path, 12)
+            );
+            report_failure(client, opts, &job, error, false).await
+        }
+        Ending::LeaseLost(why) => {
+            tracing::warn!(job = job.job_id, reason = %why, "lease lost: stopping the job");
+            let _ = child.kill().await;
+            Ok(())
+        }
+        Ending::Stopped => {
+            let _ = child.kill().await;
+            tracing::info!(job = job.job_id, "stopping: giving the job back");
+            report_failure(client, opts, &job, "worker stopped".into(), true).await
+        }
+    }
+}
+
+fn tail(path: &Path, n: usize) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
+/// The report of a finished job, from its `result.json`.
+pub fn result_request(
+    r: &JobResult,
+    lease_id: &str,
+    worker_id: &str,
+    artifacts: &str,
+    result_json: String,
+) -> v1::ReportResultRequest {
+    let counts = |e: &funnel_eval::EvalReport| v1::Counts {
+        in_dist_successes: e.in_distribution.successes,
+        in_dist_trials: e.in_distribution.trials,
+        robust_successes: e.robustness.successes,
+        robust_trials: e.robustness.trials,
+        cells: e
+            .groups
+            .iter()
+            .map(|g| v1::Cell {
+                group: g.label.clone(),
+                successes: g.counts.successes,
+                trials: g.counts.trials,
+            })
+            .collect(),
+    };
+    v1::ReportResultRequest {
+        lease_id: lease_id.into(),
+        worker_id: worker_id.into(),
+        policy: Some(counts(&r.policy)),
+        expert: Some(counts(&r.expert)),
+        losses: Some(v1::LossSummary {
+            epochs: r.train.epochs as u32,
+            policy_steps: r.train.policy_steps as u64,
+            model_steps: r.train.model_steps as u64,
+            final_policy_loss: r.train.final_policy_loss.unwrap_or(f64::NAN),
+        }),
+        timings: Some(v1::Timings {
+            train_seconds: r.train.seconds,
+            eval_seconds: r.policy.seconds + r.expert.seconds,
+            total_seconds: r.seconds,
+        }),
+        code_version: r.code_version.clone(),
+        env_config_hash: r.policy.config_hash.clone(),
+        artifacts: artifacts.into(),
+        result_json,
+    }
+}
+
+async fn report_result(
+    client: &Client,
+    opts: &RunnerOptions,
+    job: &v1::Job,
+    dir: &Path,
+) -> Result<(), RunnerError> {
+    let path = dir.join("result.json");
+    let parsed = std::fs::read_to_string(&path)
+        .map_err(|e| e.to_string())
+        .and_then(|text| {
+            serde_json::from_str::<JobResult>(&text)
+                .map(|r| (r, text))
+                .map_err(|e| e.to_string())
+        });
+    let (result, text) = match parsed {
+        Ok(v) => v,
+        Err(e) => {
+            let error = format!("the job finished but {} is unreadable: {e}", path.display());
+            return report_failure(client, opts, job, error, false).await;
+        }
+    };
+    let artifacts = format!("{}:{}", host(), dir.display());
+    let req = result_request(&result, &job.lease_id, &opts.worker_id, &artifacts, text);
+    match with_retry("ReportResult", None, || {
+        let mut c = client.clone();
+        let r = req.clone();
+        async move { c.report_result(r).await.map(tonic::Response::into_inner) }
+    })
+    .await
+    {
+        Ok(r) => {
+            tracing::info!(
+                job = job.job_id,
+                run = r.run_id,
+                duplicate = r.duplicate,
+                robustness = result.policy.robustness.rate,
+                "reported"
+            );
+            Ok(())
+        }
+        Err(s) => match fatal(s.clone()) {
+            Some(e) => Err(e),
+            None => {
+                tracing::warn!(job = job.job_id, error = %s.message(), "result refused");
+                Ok(())
+            }
+        },
+    }
+}
+
+async fn report_failure(
+    client: &Client,
+    opts: &RunnerOptions,
+    job: &v1::Job,
+    error: String,
+    give_back: bool,
+) -> Result<(), RunnerError> {
+    let req = v1::ReportFailureRequest {
+        lease_id: job.lease_id.clone(),
+        worker_id: opts.worker_id.clone(),
+        error,
+        give_back,
+    };
+    // A stopping worker tries for a few seconds only; its lease expires anyway.
+    let call = with_retry("ReportFailure", None, || {
+        let mut c = client.clone();
+        let r = req.clone();
+        async move { c.report_failure(r).await.map(tonic::Response::into_inner) }
+    });
+    let outcome = if give_back {
+        match tokio::time::timeout(Duration::from_secs(10), call).await {
+            Ok(r) => r,
+            Err(_) => Err(Status::unavailable("gave up giving the job back")),
+        }
+    } else {
+        call.await
+    };
+    match outcome {
+        Ok(r) => {
+            tracing::info!(job = job.job_id, state = %r.job_state, give_back, "failure reported");
+            Ok(())
+        }
+        Err(s) => match fatal(s.clone()) {
+            Some(e) => Err(e),
+            None => {
+                tracing::warn!(job = job.job_id, error = %s.message(), "failure report not taken");
+                Ok(())
+            }
+        },
+    }
+}
+
+/// This machine's name (for worker ids and artifact locations).
+pub fn host() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .unwrap_or_else(|| "localhost".into())
+}
