@@ -210,6 +210,9 @@ pub enum ServeError {
     Transport(#[from] tonic::transport::Error),
 }
 
+/// How long calls in flight may take to finish after a shutdown signal.
+pub const GRACE: Duration = Duration::from_secs(5);
+
 /// Everything `coordinator serve` needs.
 pub struct ServeOptions {
     pub db: PathBuf,
@@ -273,10 +276,30 @@ pub async fn serve(
     };
     tracing::info!(addr = %format!("{scheme}://{local}"), db = %opts.db.display(), "coordinator serving");
     let incoming = TcpIncoming::from(listener).with_nodelay(Some(true));
-    builder
+    // On shutdown, calls in flight get GRACE to finish; connections that stay open after it
+    // (an idle client that never hangs up) do not keep the process alive.
+    let (tx, rx) = tokio::sync::watch::channel(false);
+    let mut rx_serve = rx.clone();
+    let mut rx_grace = rx;
+    let serve = builder
         .add_service(InterceptedService::new(svc, auth))
-        .serve_with_incoming_shutdown(incoming, shutdown)
-        .await?;
+        .serve_with_incoming_shutdown(incoming, async move {
+            let _ = rx_serve.wait_for(|stop| *stop).await;
+        });
+    let signal = async move {
+        shutdown.await;
+        let _ = tx.send(true);
+    };
+    let grace = async move {
+        let _ = rx_grace.wait_for(|stop| *stop).await;
+        tokio::time::sleep(GRACE).await;
+    };
+    tokio::select! {
+        r = serve => r?,
+        ((), ()) = async { tokio::join!(signal, grace) } => {
+            tracing::warn!(grace = ?GRACE, "connections still open after the grace period: closing them");
+        }
+    }
     tracing::info!("coordinator stopping: closing the store");
     store.close().await;
     Ok(())

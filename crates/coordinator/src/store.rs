@@ -406,7 +406,7 @@ impl Store {
             .bind(&r.lease_id)
             .fetch_one(&mut *tx)
             .await?;
-        let losses = r.losses.clone().unwrap_or_default();
+        let losses = r.losses.unwrap_or_default();
         let t = r.timings.unwrap_or_default();
         let run_id: i64 = sqlx::query_scalar(
             "INSERT INTO runs (job_id, lease_id, worker_id, code_version, env_config_hash,

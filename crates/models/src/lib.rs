@@ -83,6 +83,12 @@ pub fn forward_f32(
     Ok((out, width))
 }
 
+/// Caps the intra-op threads torch uses in this process (a worker that shares a machine with
+/// others sets this to its share of the cores).
+pub fn set_torch_threads(n: usize) {
+    tch::set_num_threads(n.clamp(1, i32::MAX as usize) as i32);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -129,10 +135,4 @@ mod tests {
             a[199]
         );
     }
-}
-
-/// Caps the intra-op threads torch uses in this process (a worker that shares a machine with
-/// others sets this to its share of the cores).
-pub fn set_torch_threads(n: usize) {
-    tch::set_num_threads(n.clamp(1, i32::MAX as usize) as i32);
 }

@@ -1,0 +1,196 @@
+//! Sweeps with real training: two workers, a worker killed mid-job, a coordinator killed and
+//! restarted mid-sweep. Budgets are tiny (a few seconds per job).
+
+use std::path::Path;
+use std::time::Duration;
+
+use funnel_system_tests::*;
+
+/// One training-heavy test at a time (two cores).
+static HEAVY: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
+const NO_DUPLICATES: &str =
+    "SELECT COUNT(*) FROM (SELECT job_id FROM runs GROUP BY job_id HAVING COUNT(*) > 1)";
+
+/// Processes whose command line mentions `needle` (the jobs of a worker's work dir).
+fn processes_mentioning(needle: &str) -> usize {
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return 0;
+    };
+    dir.filter_map(Result::ok)
+        .filter(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .bytes()
+                .all(|b| b.is_ascii_digit())
+        })
+        .filter_map(|e| std::fs::read(e.path().join("cmdline")).ok())
+        .filter(|c| String::from_utf8_lossy(c).contains(needle))
+        .count()
+}
+
+#[tokio::test]
+async fn two_workers_store_every_result_exactly_once() {
+    let _heavy = HEAVY.lock().await;
+    let dir = tempfile::tempdir().expect("tmp");
+    let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
+    let c = client(&coord.url());
+    let s = submit(&c, &tiny_sweep("two", &["bc", "bmil"], &[0, 1], 60)).await;
+    assert_eq!((s.jobs, s.created), (4, true));
+    let work = dir.path().join("work");
+    let mut a = Worker::start(&coord.url(), "wa", &work, true);
+    let mut b = Worker::start(&coord.url(), "wb", &work, true);
+    let st = wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(600),
+        "4 jobs done",
+        &[&a.log, &b.log, &coord.log],
+        |s| s.done == 4,
+    )
+    .await;
+    assert_eq!((st.failed, st.queued, st.leased), (0, 0, 0));
+    // both workers leave once the coordinator is drained
+    assert!(
+        wait_exit(&mut a.child, Duration::from_secs(30)),
+        "worker a did not exit"
+    );
+    assert!(
+        wait_exit(&mut b.child, Duration::from_secs(30)),
+        "worker b did not exit"
+    );
+    let db = &coord.db;
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM runs").await, 4);
+    assert_eq!(scalar(db, NO_DUPLICATES).await, 0);
+    assert_eq!(
+        scalar(db, "SELECT COUNT(DISTINCT worker_id) FROM runs").await,
+        2
+    );
+    // 13 U-maze cells for the policy and for the expert, per run
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM cells").await, 4 * 2 * 13);
+    assert_eq!(
+        scalar(db, "SELECT COUNT(*) FROM leases WHERE outcome = 'done'").await,
+        4
+    );
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM summary").await, 2);
+    // each run's artifacts are on disk
+    let n = std::fs::read_dir(work.join("wa"))
+        .into_iter()
+        .chain(std::fs::read_dir(work.join("wb")))
+        .flatten()
+        .filter_map(Result::ok)
+        .filter(|e| {
+            e.path().join("result.json").exists() && e.path().join("policy.safetensors").exists()
+        })
+        .count();
+    assert_eq!(n, 4);
+}
+
+#[tokio::test]
+async fn a_worker_killed_mid_job_has_its_job_leased_again_and_done_once() {
+    let _heavy = HEAVY.lock().await;
+    let dir = tempfile::tempdir().expect("tmp");
+    let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
+    let c = client(&coord.url());
+    // BMIL with a 2 s lease: long enough to heartbeat, short enough to expire quickly
+    let s = submit(&c, &tiny_sweep("kill", &["bmil"], &[0], 2)).await;
+    let work = dir.path().join("work");
+    let mut a = Worker::start(&coord.url(), "doomed", &work, false);
+    wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(120),
+        "the job training on worker 'doomed'",
+        &[&a.log, &coord.log],
+        |s| s.jobs[0].state == "leased" && s.jobs[0].progress.starts_with("train"),
+    )
+    .await;
+    a.kill9();
+    // its job process notices and exits too: no orphan keeps training
+    let needle = work.join("doomed").display().to_string();
+    let t = std::time::Instant::now();
+    while processes_mentioning(&needle) > 0 {
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "the killed worker's job process lives on"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let b = Worker::start(&coord.url(), "rescuer", &work, true);
+    let st = wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(300),
+        "the job done by the second worker",
+        &[&b.log, &coord.log],
+        |s| s.done == 1,
+    )
+    .await;
+    assert_eq!(st.jobs[0].attempts, 2);
+    let db = &coord.db;
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM runs").await, 1);
+    assert_eq!(
+        scalar(db, "SELECT COUNT(*) FROM runs WHERE worker_id = 'rescuer'").await,
+        1
+    );
+    assert_eq!(
+        scalar(
+            db,
+            "SELECT COUNT(*) FROM leases WHERE worker_id = 'doomed' AND outcome = 'expired'"
+        )
+        .await,
+        1
+    );
+}
+
+#[tokio::test]
+async fn a_coordinator_killed_and_restarted_mid_sweep_loses_and_duplicates_nothing() {
+    let _heavy = HEAVY.lock().await;
+    let dir = tempfile::tempdir().expect("tmp");
+    let db = dir.path().join("f.db");
+    let port = free_port();
+    let mut coord = Coordinator::start(&db, port, &[]);
+    let url = coord.url();
+    let c = client(&url);
+    let s = submit(&c, &tiny_sweep("restart", &["bc"], &[0, 1, 2], 20)).await;
+    let work = dir.path().join("work");
+    let mut w = Worker::start(&url, "steady", &work, true);
+    wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(300),
+        "the first result",
+        &[&w.log, &coord.log],
+        |s| s.done >= 1,
+    )
+    .await;
+    coord.kill9();
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let mut coord = Coordinator::start(&db, port, &[]);
+    let st = wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(300),
+        "all 3 jobs after the restart",
+        &[&w.log, &coord.log],
+        |s| s.done == 3,
+    )
+    .await;
+    assert_eq!((st.failed, st.total), (0, 3));
+    assert!(
+        wait_exit(&mut w.child, Duration::from_secs(30)),
+        "worker did not exit"
+    );
+    // graceful shutdown on SIGTERM, then the file holds everything
+    assert!(
+        coord.terminate(),
+        "coordinator did not exit cleanly on SIGTERM"
+    );
+    assert_eq!(scalar(&db, "SELECT COUNT(*) FROM runs").await, 3);
+    assert_eq!(scalar(&db, NO_DUPLICATES).await, 0);
+    assert_eq!(
+        scalar(&db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'").await,
+        3
+    );
+    assert!(Path::new(&db).exists());
+}
