@@ -1,5 +1,6 @@
 //! `funnel sweep ...` (talk to a coordinator) and `funnel report` (read a results store).
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -196,6 +197,9 @@ fn print_summary(s: &v1::SweepSummary) {
 async fn watch(client: &Client, sweep: i64) -> Result<()> {
     let mut pb: Option<ProgressBar> = None;
     let mut misses = 0;
+    // Without a terminal the bar is hidden; print a line whenever the counts change instead.
+    let plain = !std::io::stderr().is_terminal();
+    let mut last = None;
     loop {
         let s = match status(client, sweep, true).await {
             Ok(mut v) if !v.is_empty() => {
@@ -222,6 +226,11 @@ async fn watch(client: &Client, sweep: i64) -> Result<()> {
             b
         });
         bar.set_position(u64::from(s.done + s.failed + s.cancelled_jobs));
+        let counts = (s.done, s.leased, s.queued, s.failed);
+        if plain && last != Some(counts) {
+            last = Some(counts);
+            print_summary(&s);
+        }
         let running: Vec<String> = s
             .jobs
             .iter()

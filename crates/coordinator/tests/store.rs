@@ -313,3 +313,53 @@ async fn summary_view_matches_the_rust_statistics() {
     let text = funnel_coordinator::report::render(&rows, &Default::default());
     assert!(text.contains("point-umaze"), "{text}");
 }
+
+/// The README's SQL examples run against a store shaped like `just sweep`'s and return the
+/// columns the README shows.
+#[tokio::test]
+async fn readme_sql_examples_run_and_return_the_columns_shown() {
+    use sqlx::{Column, Row};
+    let dir = tempfile::tempdir().expect("tmp");
+    let store = Store::open(&dir.path().join("r.db")).await.expect("open");
+    store
+        .submit(
+            &plan(&SWEEP.replace("name = \"s\"", "name = \"default\"")),
+            0,
+        )
+        .await
+        .expect("submit");
+    let mut k = 0;
+    while let Some(j) = store.lease("w", "v", 10).await.expect("lease").job {
+        k += 7;
+        store
+            .report_result(&report(&j.lease_id, "w", 20 + k % 50), 20)
+            .await
+            .expect("report");
+    }
+    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../README.md"))
+        .expect("README");
+    let mut checked = 0;
+    let mut rest = readme.as_str();
+    while let Some(i) = rest.find("```sql\n") {
+        rest = &rest[i + 7..];
+        let end = rest.find("```").expect("closed sql block");
+        let sql = &rest[..end];
+        rest = &rest[end + 3..];
+        let header: Vec<&str> = rest
+            .trim_start()
+            .strip_prefix("```text\n")
+            .and_then(|t| t.lines().next())
+            .expect("each SQL example is followed by its output")
+            .split_whitespace()
+            .collect();
+        let rows = sqlx::query(sql)
+            .fetch_all(store.pool())
+            .await
+            .unwrap_or_else(|e| panic!("README query failed: {e}\n{sql}"));
+        assert!(!rows.is_empty(), "README query returned nothing:\n{sql}");
+        let cols: Vec<&str> = rows[0].columns().iter().map(|c| c.name()).collect();
+        assert_eq!(cols, header, "{sql}");
+        checked += 1;
+    }
+    assert_eq!(checked, 3, "the README shows three SQL examples");
+}

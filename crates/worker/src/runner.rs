@@ -242,7 +242,9 @@ async fn run_job(
         });
     }
 
-    let interval = Duration::from_millis((u64::from(job.lease_seconds) * 1000 / 3).max(200));
+    // A third of the lease, and at least every 10 s so that status shows fresh progress.
+    let interval =
+        Duration::from_millis((u64::from(job.lease_seconds) * 1000 / 3).clamp(200, 10_000));
     let ending = loop {
         tokio::select! {
             status = child.wait() => {
