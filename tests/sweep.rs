@@ -194,3 +194,56 @@ async fn a_coordinator_killed_and_restarted_mid_sweep_loses_and_duplicates_nothi
     );
     assert!(Path::new(&db).exists());
 }
+
+#[tokio::test]
+async fn a_worker_stopped_with_sigterm_gives_its_job_back() {
+    let _heavy = HEAVY.lock().await;
+    let dir = tempfile::tempdir().expect("tmp");
+    let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
+    let c = client(&coord.url());
+    let s = submit(&c, &tiny_sweep("term", &["bmil"], &[0], 60)).await;
+    let work = dir.path().join("work");
+    let mut a = Worker::start(&coord.url(), "leaving", &work, false);
+    wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(120),
+        "the job training on worker 'leaving'",
+        &[&a.log, &coord.log],
+        |s| s.jobs[0].state == "leased" && s.jobs[0].progress.starts_with("train"),
+    )
+    .await;
+    signal(&a.child, "TERM");
+    assert!(
+        wait_exit(&mut a.child, Duration::from_secs(20)),
+        "worker did not exit cleanly on SIGTERM: {}",
+        std::fs::read_to_string(&a.log).unwrap_or_default()
+    );
+    // back in the queue at once (no lease expiry needed), the attempt not counted
+    let st = status(&c, s.sweep_id).await;
+    assert_eq!(
+        (st.jobs[0].state.as_str(), st.jobs[0].attempts),
+        ("queued", 0)
+    );
+    assert_eq!(
+        scalar(
+            &coord.db,
+            "SELECT COUNT(*) FROM leases WHERE outcome = 'given_back'"
+        )
+        .await,
+        1
+    );
+    let needle = work.join("leaving").display().to_string();
+    assert_eq!(processes_mentioning(&needle), 0, "its job process lives on");
+    let b = Worker::start(&coord.url(), "next", &work, true);
+    let st = wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(300),
+        "the job done by the next worker",
+        &[&b.log, &coord.log],
+        |s| s.done == 1,
+    )
+    .await;
+    assert_eq!(st.jobs[0].attempts, 1);
+}

@@ -28,7 +28,9 @@ pub enum StoreError {
     },
     #[error("results store: {0}")]
     Db(#[from] sqlx::Error),
-    #[error("a sweep named '{0}' already exists with other contents; rename the new one")]
+    #[error(
+        "a sweep named '{0}' already exists in this store with other contents (a changed sweep file or experiment config); give the new one another `name`, or use another store (`just sweep <file> <db>`)"
+    )]
     NameTaken(String),
     /// The lease is unknown, expired, taken over or its job is over.
     #[error("lease {lease}: {why}")]
