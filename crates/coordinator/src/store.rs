@@ -553,24 +553,20 @@ impl Store {
         .bind(sweep)
         .execute(&mut *tx)
         .await?;
-        let running = sqlx::query(
-            "UPDATE jobs SET state = 'cancelled', updated_ms = ? WHERE sweep_id = ? AND state = 'leased'",
-        )
-        .bind(now)
-        .bind(sweep)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        let queued = sqlx::query(
-            "UPDATE jobs SET state = 'cancelled', updated_ms = ? WHERE sweep_id = ? AND state = 'queued'",
-        )
-        .bind(now)
-        .bind(sweep)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
+        let mut cancelled = [0u32; 2];
+        for (n, state) in cancelled.iter_mut().zip(["queued", "leased"]) {
+            *n = sqlx::query(
+                "UPDATE jobs SET state = 'cancelled', updated_ms = ? WHERE sweep_id = ? AND state = ?",
+            )
+            .bind(now)
+            .bind(sweep)
+            .bind(state)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected() as u32;
+        }
         tx.commit().await?;
-        Ok((queued as u32, running as u32))
+        Ok((cancelled[0], cancelled[1]))
     }
 
     /// Per-sweep counts (all sweeps when `sweep` is None), with the jobs if asked.
