@@ -63,7 +63,7 @@ sweep file="configs/sweeps/default.toml" db="runs/funnel.db": build
     ./target/release/funnel report --db "{{db}}" --sweep "$id"
 
 # The Table-1-style summary of a results store (mean and 95% CI over seeds, vs BC, the paper).
-report db="runs/funnel.db":
+report db="runs/funnel.db": setup
     cargo run --release --quiet -p funnel -- report --db "{{db}}"
 
 # Collect demos with an env's expert.
