@@ -346,15 +346,15 @@ impl Store {
         })
     }
 
-    /// Extends a lease. `Err(Lease)` tells the worker to stop.
-    pub async fn heartbeat(
+    /// Opens the write transaction of a call on `lease`: expires overdue leases, then checks
+    /// that `lease` is `worker`'s current one. A refusal commits the expiry and is returned.
+    /// The caller holds the writer lock.
+    async fn begin_on_lease(
         &self,
         lease: &str,
         worker: &str,
-        progress: &str,
         now: i64,
-    ) -> Result<i64, StoreError> {
-        let _w = self.write.lock().await;
+    ) -> Result<sqlx::Transaction<'static, sqlx::Sqlite>, StoreError> {
         let mut tx = self.pool.begin().await?;
         Self::expire(&mut tx, now).await?;
         if let Some(why) = Self::lease_problem(&mut tx, lease, worker).await? {
@@ -364,6 +364,19 @@ impl Store {
                 why,
             });
         }
+        Ok(tx)
+    }
+
+    /// Extends a lease. `Err(Lease)` tells the worker to stop.
+    pub async fn heartbeat(
+        &self,
+        lease: &str,
+        worker: &str,
+        progress: &str,
+        now: i64,
+    ) -> Result<i64, StoreError> {
+        let _w = self.write.lock().await;
+        let mut tx = self.begin_on_lease(lease, worker, now).await?;
         let deadline: i64 = sqlx::query_scalar(
             "UPDATE jobs SET lease_deadline_ms = ? + lease_seconds * 1000, progress = ?,
                     updated_ms = ?
@@ -387,23 +400,15 @@ impl Store {
     ) -> Result<(i64, bool), StoreError> {
         let (policy, expert) = validate_report(r)?;
         let _w = self.write.lock().await;
-        let mut tx = self.pool.begin().await?;
+        // the same lease again: already stored (the writer lock keeps this check current)
         let dup: Option<i64> = sqlx::query_scalar("SELECT id FROM runs WHERE lease_id = ?")
             .bind(&r.lease_id)
-            .fetch_optional(&mut *tx)
+            .fetch_optional(&self.pool)
             .await?;
         if let Some(id) = dup {
-            tx.commit().await?;
             return Ok((id, true));
         }
-        Self::expire(&mut tx, now).await?;
-        if let Some(why) = Self::lease_problem(&mut tx, &r.lease_id, &r.worker_id).await? {
-            tx.commit().await?;
-            return Err(StoreError::Lease {
-                lease: r.lease_id.clone(),
-                why,
-            });
-        }
+        let mut tx = self.begin_on_lease(&r.lease_id, &r.worker_id, now).await?;
         let job: i64 = sqlx::query_scalar("SELECT id FROM jobs WHERE lease_id = ?")
             .bind(&r.lease_id)
             .fetch_one(&mut *tx)
@@ -484,15 +489,7 @@ impl Store {
         now: i64,
     ) -> Result<String, StoreError> {
         let _w = self.write.lock().await;
-        let mut tx = self.pool.begin().await?;
-        Self::expire(&mut tx, now).await?;
-        if let Some(why) = Self::lease_problem(&mut tx, &r.lease_id, &r.worker_id).await? {
-            tx.commit().await?;
-            return Err(StoreError::Lease {
-                lease: r.lease_id.clone(),
-                why,
-            });
-        }
+        let mut tx = self.begin_on_lease(&r.lease_id, &r.worker_id, now).await?;
         let row = sqlx::query("SELECT id, attempts, max_attempts FROM jobs WHERE lease_id = ?")
             .bind(&r.lease_id)
             .fetch_one(&mut *tx)
