@@ -14,6 +14,7 @@
 //! is fully determined by its config and the start state it is reset to; all randomness comes
 //! from the caller's [`funnel_core::seed::Rng`].
 
+pub mod fetch;
 pub mod maze;
 pub mod point_maze;
 pub mod registry;

@@ -21,7 +21,10 @@ pub struct BuildContext<'a> {
 type Builder = fn(&BuildContext) -> Result<Arc<dyn World>, EnvError>;
 
 /// Every kind of env funnel knows: `kind` value in the config file -> builder.
-pub const KINDS: &[(&str, Builder)] = &[("point-maze", crate::point_maze::build)];
+pub const KINDS: &[(&str, Builder)] = &[
+    ("point-maze", crate::point_maze::build),
+    ("fetch", crate::fetch::build),
+];
 
 /// Deserialises `text` (from `path`) into `T`; the error names the file, line and field.
 pub fn parse_toml<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, EnvError> {
