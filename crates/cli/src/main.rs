@@ -42,6 +42,10 @@ enum Command {
         /// Expert name; `expert` = the env's default expert.
         #[arg(long, default_value = "expert")]
         expert: String,
+        /// Std of Gaussian noise added to the expert's actions (varied demos from a single
+        /// start state, e.g. 0.1 for Fetch).
+        #[arg(long, default_value_t = 0.0)]
+        action_noise: f64,
         /// Output file (safetensors).
         #[arg(long)]
         out: PathBuf,
@@ -117,13 +121,13 @@ enum Command {
         /// Run seed; start states come from derive(seed, "eval").
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Trials per S_R cell.
-        #[arg(long, default_value_t = 100)]
-        trials: usize,
-        /// Trials from S_0.
-        #[arg(long, default_value_t = 100)]
-        in_dist_trials: usize,
-        /// Output directory for report.json and heatmap.png
+        /// Trials per S_R group (default: the env's, 100 per maze cell, 10,000 for Fetch).
+        #[arg(long)]
+        trials: Option<usize>,
+        /// Trials from S_0 (default: the env's, 100 for mazes, 1,000 for Fetch).
+        #[arg(long)]
+        in_dist_trials: Option<usize>,
+        /// Output directory for report.json and heatmap.png / scatter.png
         /// (default: runs/eval/<env>-<actor>-seed<seed>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -165,8 +169,9 @@ fn run() -> Result<()> {
             episodes,
             seed,
             expert,
+            action_noise,
             out,
-        } => run_demos(&configs, &env, episodes, seed, &expert, &out),
+        } => run_demos(&configs, &env, episodes, seed, &expert, action_noise, &out),
         Command::InspectDemos { file, env } => inspect_demos(&configs, &file, env.as_deref()),
         Command::Summarize { reports } => summarize(&reports),
         Command::Table { results } => table(&configs, &results),
@@ -244,6 +249,7 @@ fn run_demos(
     episodes: usize,
     seed: u64,
     expert: &str,
+    action_noise: f64,
     out: &Path,
 ) -> Result<()> {
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
@@ -254,12 +260,18 @@ fn run_demos(
         expert = actor.name(),
         episodes,
         seed,
+        action_noise,
         "collecting demos"
     );
     let pb = bar(episodes as u64, "demos");
-    let set = demos::collect(world.as_ref(), actor.as_mut(), episodes, seed, &|n| {
-        pb.inc(n as u64)
-    })?;
+    let set = demos::collect(
+        world.as_ref(),
+        actor.as_mut(),
+        episodes,
+        seed,
+        action_noise,
+        &|n| pb.inc(n as u64),
+    )?;
     pb.finish_and_clear();
     set.save(out)
         .with_context(|| format!("writing {}", out.display()))?;
@@ -473,11 +485,18 @@ fn run_eval(
     env: &str,
     actor_name: &str,
     run_seed: u64,
-    trials: usize,
-    in_dist: usize,
+    trials: Option<usize>,
+    in_dist: Option<usize>,
     out: &Path,
 ) -> Result<()> {
     let world = load(configs, env)?;
+    let defaults = world.eval_trials();
+    let trials = trials.unwrap_or(defaults.per_group);
+    let in_dist = in_dist.unwrap_or(defaults.in_distribution);
+    anyhow::ensure!(
+        trials > 0 && in_dist > 0,
+        "--trials and --in-dist-trials must be at least 1"
+    );
     let mut actor = funnel_experts::make_expert(&world, actor_name)?;
     let cfg = EvalConfig {
         seed: seed::derive(run_seed, "eval"),
@@ -506,9 +525,7 @@ fn run_eval(
         .with_context(|| format!("writing {}", json_path.display()))?;
     print!("{}", report.table());
     println!("  wrote {}", json_path.display());
-    if let Some(task) = world.maze_task() {
-        let png = out.join("heatmap.png");
-        plot::maze_heatmap(task, &report, &png)?;
+    if let Some(png) = plot::region_plot(world.as_ref(), &report, out, "")? {
         println!("  wrote {}", png.display());
     }
     Ok(())

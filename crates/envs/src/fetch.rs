@@ -26,7 +26,9 @@ use rand::Rng as _;
 use serde::Deserialize;
 
 use crate::registry::{BuildContext, parse_toml};
-use crate::{EnvError, EnvSpec, StartGroup, StartState, Step, SuccessRule, World};
+use crate::{
+    EnvError, EnvSpec, EvalTrials, Landmark, StartGroup, StartState, Step, SuccessRule, World,
+};
 
 /// Names in the gymnasium-robotics Fetch assets.
 const GRIP_SITE: &str = "robot0:grip";
@@ -100,6 +102,15 @@ pub struct FetchConfig {
     /// Goal z = the object's resting height + this (0.2 puts the PickAndPlace goal in the air).
     pub goal_height: f64,
     pub robust: RobustConfig,
+    pub eval: FetchEvalConfig,
+}
+
+/// The evaluation protocol's trial counts (evaluation.md: 10,000 over S_R, 1,000 from S_0).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FetchEvalConfig {
+    pub trials: usize,
+    pub in_distribution_trials: usize,
 }
 
 /// The S_R gripper sampler.
@@ -185,6 +196,11 @@ impl FetchWorld {
             ("action_scale", cfg.action_scale > 0.0),
             ("distance_threshold", cfg.distance_threshold > 0.0),
             ("robust.range", cfg.robust.range.iter().all(|r| *r >= 0.0)),
+            ("eval.trials", cfg.eval.trials > 0),
+            (
+                "eval.in_distribution_trials",
+                cfg.eval.in_distribution_trials > 0,
+            ),
         ] {
             if !ok {
                 return Err(invalid(path, field, "must be positive"));
@@ -465,6 +481,38 @@ impl World for FetchWorld {
             vec![f32::MIN; OBS_LABELS.len()],
             vec![f32::MAX; OBS_LABELS.len()],
         )
+    }
+
+    fn eval_trials(&self) -> EvalTrials {
+        let e = &self.shared.cfg.eval;
+        EvalTrials {
+            per_group: e.trials,
+            in_distribution: e.in_distribution_trials,
+        }
+    }
+
+    fn start_point(&self, start: &StartState) -> Option<[f64; 2]> {
+        let p = self.gripper_position(start);
+        Some([p[0], p[1]])
+    }
+
+    fn landmarks(&self) -> Vec<Landmark> {
+        let s = &self.shared;
+        let g = s.initial_gripper;
+        vec![
+            Landmark {
+                label: "start".into(),
+                xy: [g[0], g[1]],
+            },
+            Landmark {
+                label: "object".into(),
+                xy: s.object_xy,
+            },
+            Landmark {
+                label: "goal".into(),
+                xy: [s.goal[0], s.goal[1]],
+            },
+        ]
     }
 
     fn as_any(&self) -> &dyn std::any::Any {

@@ -27,5 +27,6 @@ pub use error::EnvError;
 pub use registry::{available_envs, load_world};
 pub use rollout::{EpisodeResult, RolloutError, RolloutOptions, run_episodes};
 pub use types::{
-    ActError, Actor, Batch, Env, EnvSpec, StartGroup, StartState, Step, SuccessRule, World,
+    ActError, Actor, Batch, Env, EnvSpec, EvalTrials, Landmark, StartGroup, StartState, Step,
+    SuccessRule, World,
 };

@@ -61,6 +61,22 @@ pub struct StartGroup {
     pub cell: Option<(usize, usize)>,
 }
 
+/// How many trials an evaluation runs by default.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EvalTrials {
+    /// Per S_R group.
+    pub per_group: usize,
+    /// From S_0.
+    pub in_distribution: usize,
+}
+
+/// A labelled point of a world, for plots.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Landmark {
+    pub label: String,
+    pub xy: [f64; 2],
+}
+
 /// Shared, immutable part of an environment: compiled model, start distributions, goal.
 pub trait World: Send + Sync {
     fn spec(&self) -> &EnvSpec;
@@ -83,6 +99,26 @@ pub trait World: Send + Sync {
     /// Per-dimension lower and upper bounds of observations (learned models clamp their
     /// predicted states to them). Unbounded components use +-f32::MAX.
     fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>);
+
+    /// The evaluation protocol's trial counts for this world (evaluation.md): 100 per maze cell
+    /// and 100 from S_0 by default.
+    fn eval_trials(&self) -> EvalTrials {
+        EvalTrials {
+            per_group: 100,
+            in_distribution: 100,
+        }
+    }
+
+    /// Where a start is drawn in start scatter plots (Fetch: the gripper's xy); `None` (the
+    /// default) when the world has no such plot.
+    fn start_point(&self, _start: &StartState) -> Option<[f64; 2]> {
+        None
+    }
+
+    /// Labelled points drawn on start scatter plots (e.g. the object and the goal).
+    fn landmarks(&self) -> Vec<Landmark> {
+        Vec::new()
+    }
 
     /// The maze layout and goal, for maze worlds (planners and heat maps use it).
     fn maze_task(&self) -> Option<&MazeTask> {

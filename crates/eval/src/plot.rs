@@ -1,12 +1,14 @@
-//! Region-of-attraction heat maps: the maze drawn as written, each free cell coloured by the
-//! success rate of the starts drawn from it (the paper's Figure 4), the start cell and the
-//! goal marked. Labels need a TrueType font: `$FUNNEL_FONT`, else DejaVu Sans from the usual
+//! Region-of-attraction pictures. Mazes: a heat map, the maze drawn as written, each free cell
+//! coloured by the success rate of the starts drawn from it (the paper's Figure 4), the start
+//! cell and the goal marked. Fetch: a scatter of every start (gripper xy) coloured by success,
+//! with the start, object and goal marked (the paper's Figure 3). Labels need a TrueType font: `$FUNNEL_FONT`, else DejaVu Sans from the usual
 //! system locations; without one the map is drawn without text.
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use funnel_envs::maze::{Cell, Goal, MazeTask};
+use funnel_envs::{Landmark, World};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -72,6 +74,50 @@ pub fn rate_color(rate: f64) -> RGBColor {
 /// Writes the per-cell heat map of `report` (an evaluation on the maze `task`) to `path` (PNG),
 /// through a temporary file renamed into place.
 pub fn maze_heatmap(task: &MazeTask, report: &EvalReport, path: &Path) -> Result<(), PlotError> {
+    write_png(path, |tmp| draw(task, report, tmp))
+}
+
+/// Writes the start scatter of `report` (the paper's Figure 3): every S_R trial's start point
+/// coloured by success, with the world's landmarks (start, object, goal) marked. Needs the
+/// report's `points` (worlds with `World::start_point`).
+pub fn start_scatter(
+    landmarks: &[Landmark],
+    report: &EvalReport,
+    path: &Path,
+) -> Result<(), PlotError> {
+    if report.points.is_empty() {
+        return Err(PlotError::Draw {
+            path: path.to_path_buf(),
+            message: "the report has no trial start points to scatter".into(),
+        });
+    }
+    write_png(path, |tmp| draw_scatter(landmarks, report, tmp))
+}
+
+/// The region-of-attraction picture of `report` for `world`, written into `dir` as
+/// `heatmap{suffix}.png` (mazes) or `scatter{suffix}.png` (worlds with start points); returns
+/// the path, or `None` when the world has neither.
+pub fn region_plot(
+    world: &dyn World,
+    report: &EvalReport,
+    dir: &Path,
+    suffix: &str,
+) -> Result<Option<PathBuf>, PlotError> {
+    if let Some(task) = world.maze_task() {
+        let path = dir.join(format!("heatmap{suffix}.png"));
+        maze_heatmap(task, report, &path)?;
+        return Ok(Some(path));
+    }
+    if !report.points.is_empty() {
+        let path = dir.join(format!("scatter{suffix}.png"));
+        start_scatter(&world.landmarks(), report, &path)?;
+        return Ok(Some(path));
+    }
+    Ok(None)
+}
+
+/// Draws into a temporary file next to `path`, then renames it into place.
+fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<(), String>) -> Result<(), PlotError> {
     let dir = path
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
@@ -85,7 +131,7 @@ pub fn maze_heatmap(task: &MazeTask, report: &EvalReport, path: &Path) -> Result
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = dir.join(format!(".{name}.{}.tmp.png", std::process::id()));
-    let result = draw(task, report, &tmp).map_err(|message| PlotError::Draw {
+    let result = draw(&tmp).map_err(|message| PlotError::Draw {
         path: path.to_path_buf(),
         message,
     });
@@ -99,6 +145,146 @@ pub fn maze_heatmap(task: &MazeTask, report: &EvalReport, path: &Path) -> Result
             Err(e)
         }
     }
+}
+
+fn draw_scatter(landmarks: &[Landmark], report: &EvalReport, file: &Path) -> Result<(), String> {
+    let (left, top, plot_px) = (70, 64, 560);
+    let (width, height) = ((left + plot_px + 150) as u32, (top + plot_px + 60) as u32);
+    let text = font_available();
+    let root = BitMapBackend::new(file, (width, height)).into_drawing_area();
+    let e = |x: DrawingAreaErrorKind<_>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let font = |size: f64| (FONT, size).into_font();
+    // a square window around every point and landmark, with a margin
+    let xs = report
+        .points
+        .iter()
+        .map(|p| p.xy)
+        .chain(landmarks.iter().map(|l| l.xy));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for [x, y] in xs {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    let span = (x1 - x0).max(y1 - y0).max(1e-6) * 1.08;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let (x0, y0) = (cx - span / 2.0, cy - span / 2.0);
+    // y up, as seen from above the table
+    let to_px = |x: f64, y: f64| {
+        (
+            left + ((x - x0) / span * plot_px as f64).round() as i32,
+            top + plot_px - ((y - y0) / span * plot_px as f64).round() as i32,
+        )
+    };
+    root.draw(&Rectangle::new(
+        [(left, top), (left + plot_px, top + plot_px)],
+        BLACK.stroke_width(1),
+    ))
+    .map_err(e)?;
+    let (fail, ok) = (rate_color(0.0), rate_color(1.0));
+    for p in report.points.iter().filter(|p| !p.success) {
+        root.draw(&Circle::new(to_px(p.xy[0], p.xy[1]), 2, fail.filled()))
+            .map_err(e)?;
+    }
+    for p in report.points.iter().filter(|p| p.success) {
+        root.draw(&Circle::new(to_px(p.xy[0], p.xy[1]), 2, ok.filled()))
+            .map_err(e)?;
+    }
+    let marker_colors = [BLUE, BLACK, MAGENTA, CYAN];
+    for (i, l) in landmarks.iter().enumerate() {
+        let c = marker_colors[i % marker_colors.len()];
+        let p = to_px(l.xy[0], l.xy[1]);
+        root.draw(&Circle::new(p, 8, WHITE.filled())).map_err(e)?;
+        root.draw(&Circle::new(p, 8, c.stroke_width(3)))
+            .map_err(e)?;
+        root.draw(&Cross::new(p, 4, c.stroke_width(2))).map_err(e)?;
+    }
+    if text {
+        // ticks every 5 cm
+        let step = 0.05;
+        let mut t = (x0 / step).ceil() * step;
+        while t <= x0 + span {
+            let (px, _) = to_px(t, y0);
+            root.draw(&Text::new(
+                format!("{t:.2}"),
+                (px, top + plot_px + 16),
+                font(12.0).color(&BLACK).pos(text_anchor(true)),
+            ))
+            .map_err(e)?;
+            t += step;
+        }
+        let mut t = (y0 / step).ceil() * step;
+        while t <= y0 + span {
+            let (_, py) = to_px(x0, t);
+            root.draw(&Text::new(
+                format!("{t:.2}"),
+                (left - 36, py),
+                font(12.0).color(&BLACK).pos(text_anchor_left()),
+            ))
+            .map_err(e)?;
+            t += step;
+        }
+        root.draw(&Text::new(
+            "y (m)",
+            (left - 60, top - 12),
+            font(14.0).color(&BLACK).pos(text_anchor_left()),
+        ))
+        .map_err(e)?;
+        root.draw(&Text::new(
+            "x (m)",
+            (left + plot_px / 2, top + plot_px + 40),
+            font(14.0).color(&BLACK).pos(text_anchor(true)),
+        ))
+        .map_err(e)?;
+        let legend_x = left + plot_px + 20;
+        let mut y = top + 10;
+        for (label, c) in [("success", ok), ("failure", fail)] {
+            root.draw(&Circle::new((legend_x + 6, y), 5, c.filled()))
+                .map_err(e)?;
+            root.draw(&Text::new(
+                label,
+                (legend_x + 18, y),
+                font(14.0).color(&BLACK).pos(text_anchor_left()),
+            ))
+            .map_err(e)?;
+            y += 24;
+        }
+        for (i, l) in landmarks.iter().enumerate() {
+            let c = marker_colors[i % marker_colors.len()];
+            root.draw(&Circle::new((legend_x + 6, y), 6, c.stroke_width(3)))
+                .map_err(e)?;
+            root.draw(&Text::new(
+                l.label.clone(),
+                (legend_x + 18, y),
+                font(14.0).color(&BLACK).pos(text_anchor_left()),
+            ))
+            .map_err(e)?;
+            y += 24;
+        }
+        let title = format!(
+            "{} / {}: robustness {:.1}% [{:.1}, {:.1}], in-dist {:.1}%",
+            report.env,
+            report.actor,
+            100.0 * report.robustness.rate,
+            100.0 * report.robustness.ci_low,
+            100.0 * report.robustness.ci_high,
+            100.0 * report.in_distribution.rate
+        );
+        root.draw(&Text::new(title, (left, 14), font(18.0).color(&BLACK)))
+            .map_err(e)?;
+        let sub = format!(
+            "gripper start xy of {} S_R trials (eval seed {}), seen from above",
+            report.points.len(),
+            report.eval_seed
+        );
+        root.draw(&Text::new(
+            sub,
+            (left, 38),
+            font(13.0).color(&RGBColor(60, 60, 60)),
+        ))
+        .map_err(e)?;
+    }
+    root.present().map_err(e)?;
+    Ok(())
 }
 
 fn draw(task: &MazeTask, report: &EvalReport, file: &Path) -> Result<(), String> {

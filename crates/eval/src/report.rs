@@ -73,6 +73,17 @@ pub struct EvalReport {
     pub episodes: u64,
     pub env_steps: u64,
     pub seconds: f64,
+    /// Every S_R trial's start point and outcome, for worlds with start scatter plots (not
+    /// written to JSON: 10,000 Fetch trials per report).
+    #[serde(skip)]
+    pub points: Vec<TrialPoint>,
+}
+
+/// Where one S_R trial started (see `World::start_point`) and whether it succeeded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrialPoint {
+    pub xy: [f64; 2],
+    pub success: bool,
 }
 
 impl EvalReport {

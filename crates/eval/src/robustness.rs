@@ -11,7 +11,7 @@ use funnel_core::seed;
 use funnel_envs::rollout::{RolloutError, RolloutOptions, run_episodes};
 use funnel_envs::{Actor, StartState, World};
 
-use crate::report::{Counts, EvalReport, GroupCounts};
+use crate::report::{Counts, EvalReport, GroupCounts, TrialPoint};
 
 /// How much to evaluate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -122,6 +122,19 @@ pub fn evaluate(
     // The definition: the unweighted mean over groups (equal to the pooled rate here).
     robustness.rate =
         per_group.iter().map(|g| g.counts.rate).sum::<f64>() / per_group.len().max(1) as f64;
+    let points = match starts.get(n0).and_then(|s| world.start_point(s)) {
+        Some(_) => starts[n0..]
+            .iter()
+            .zip(&results[n0..])
+            .filter_map(|(s, r)| {
+                world.start_point(s).map(|xy| TrialPoint {
+                    xy,
+                    success: r.success,
+                })
+            })
+            .collect(),
+        None => Vec::new(),
+    };
     let spec = world.spec();
     Ok(EvalReport {
         env: spec.id.clone(),
@@ -136,5 +149,6 @@ pub fn evaluate(
         episodes: results.len() as u64,
         env_steps: results.iter().map(|r| r.steps as u64).sum(),
         seconds: started.elapsed().as_secs_f64(),
+        points,
     })
 }

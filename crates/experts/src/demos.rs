@@ -57,6 +57,8 @@ pub struct DemoSet {
 /// Why demos could not be collected, written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum DemoError {
+    #[error("action noise must be a finite std >= 0, got {0}")]
+    BadNoise(f64),
     #[error("cannot read demo file {path}: {source}")]
     Read {
         path: PathBuf,
@@ -420,24 +422,74 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     result
 }
 
+/// Gaussian noise on an actor's actions (clipped to [-1, 1]): demos from a deterministic start
+/// and a deterministic expert would all be the same episode. Drawn from `derive(seed,
+/// "demo-noise")` in call order, so the same seed gives the same demos.
+struct NoisyActor<'a> {
+    inner: &'a mut dyn Actor,
+    std: f64,
+    rng: seed::Rng,
+}
+
+impl Actor for NoisyActor<'_> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+
+    fn act(
+        &mut self,
+        obs: &funnel_envs::Batch,
+    ) -> Result<funnel_envs::Batch, funnel_envs::ActError> {
+        let mut out = self.inner.act(obs)?;
+        let normal = rand_distr::Normal::new(0.0, self.std)
+            .map_err(|e| format!("action noise std {}: {e}", self.std))?;
+        for a in &mut out.data {
+            let n: f64 = rand_distr::Distribution::sample(&normal, &mut self.rng);
+            *a = (f64::from(*a) + n).clamp(-1.0, 1.0) as f32;
+        }
+        Ok(out)
+    }
+}
+
 /// Runs `expert` from S_0 until `episodes` successful episodes are collected (at most
 /// `10 * episodes` attempts) and returns them. Start `i` is drawn from the seed
 /// `derive_indexed(seed, "demo-start", i)`, so the same seed gives the same demos.
+/// `action_noise > 0` adds N(0, action_noise^2) to every action the expert takes (the demo
+/// records the action taken); the demo's `expert` metadata then names the noise.
 pub fn collect(
     world: &dyn World,
     expert: &mut dyn Actor,
     episodes: usize,
     seed: u64,
+    action_noise: f64,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<DemoSet, DemoError> {
+    if !(action_noise.is_finite() && action_noise >= 0.0) {
+        return Err(DemoError::BadNoise(action_noise));
+    }
     let spec = world.spec().clone();
+    let expert_name = if action_noise > 0.0 {
+        format!("{} + N(0, {action_noise}^2) action noise", expert.name())
+    } else {
+        expert.name().to_string()
+    };
+    let mut noisy = NoisyActor {
+        inner: expert,
+        std: action_noise,
+        rng: seed::rng(seed::derive(seed, "demo-noise")),
+    };
+    let expert: &mut dyn Actor = if action_noise > 0.0 {
+        &mut noisy
+    } else {
+        noisy.inner
+    };
     let max_attempts = episodes.saturating_mul(10).max(1);
     let mut set = DemoSet {
         meta: DemoMeta {
             env: spec.id.clone(),
             config_hash: spec.config_hash.clone(),
             seed,
-            expert: expert.name().to_string(),
+            expert: expert_name,
             code_version: funnel_core::code_version().to_string(),
             obs_dim: spec.obs_dim,
             act_dim: spec.act_dim,

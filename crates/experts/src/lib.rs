@@ -3,12 +3,14 @@
 //! * [`maze`]: BFS shortest path on the maze grid + a waypoint controller for the Point
 //!   agent. It answers "what would you do here?" for any observation, so it also serves as
 //!   the query expert for interactive methods later.
+//! * [`fetch`]: scripted Push and PickAndPlace controllers for the Fetch tasks.
 //! * [`demos`]: running an expert from S_0, keeping only successful episodes, and the
 //!   safetensors demo file (with metadata) that every method trains from.
 //!
 //! Invariant: experts act from observations only; nothing here learns from demos.
 
 pub mod demos;
+pub mod fetch;
 pub mod maze;
 
 use std::sync::Arc;
@@ -34,6 +36,12 @@ pub fn expert_names(world: &dyn World) -> Vec<&'static str> {
     if maze::PointMazeExpert::supports(world) {
         names.push(maze::PointMazeExpert::NAME);
     }
+    if fetch::FetchPushExpert::supports(world) {
+        names.push(fetch::FetchPushExpert::NAME);
+    }
+    if fetch::FetchPickPlaceExpert::supports(world) {
+        names.push(fetch::FetchPickPlaceExpert::NAME);
+    }
     names
 }
 
@@ -48,6 +56,12 @@ pub fn make_expert(world: &Arc<dyn World>, name: &str) -> Result<Box<dyn Actor>,
     match chosen {
         Some(maze::PointMazeExpert::NAME) => {
             Ok(Box::new(maze::PointMazeExpert::new(world.as_ref())?))
+        }
+        Some(fetch::FetchPushExpert::NAME) => {
+            Ok(Box::new(fetch::FetchPushExpert::new(world.as_ref())?))
+        }
+        Some(fetch::FetchPickPlaceExpert::NAME) => {
+            Ok(Box::new(fetch::FetchPickPlaceExpert::new(world.as_ref())?))
         }
         _ => Err(ExpertError::Unknown {
             env: world.spec().id.clone(),

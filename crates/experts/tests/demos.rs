@@ -19,7 +19,47 @@ fn world(id: &str) -> Arc<dyn World> {
 fn demos(id: &str, n: usize, seed: u64) -> DemoSet {
     let w = world(id);
     let mut expert = make_expert(&w, "expert").expect("expert");
-    collect(w.as_ref(), expert.as_mut(), n, seed, &|_| {}).expect("collect")
+    collect(w.as_ref(), expert.as_mut(), n, seed, 0.0, &|_| {}).expect("collect")
+}
+
+fn noisy_demos(id: &str, n: usize, seed: u64, noise: f64) -> DemoSet {
+    let w = world(id);
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    collect(w.as_ref(), expert.as_mut(), n, seed, noise, &|_| {}).expect("collect")
+}
+
+fn episode_actions(set: &DemoSet, e: i64) -> Vec<f32> {
+    let d = set.meta.act_dim;
+    (0..set.len())
+        .filter(|&i| set.episode[i] == e)
+        .flat_map(|i| set.act[i * d..(i + 1) * d].to_vec())
+        .collect()
+}
+
+#[test]
+fn action_noise_varies_fetch_demos_reproducibly() {
+    // Fetch's S_0 is one state: without noise every demo is the same episode
+    let plain = noisy_demos("fetch-push", 2, 0, 0.0);
+    assert_eq!(episode_actions(&plain, 0), episode_actions(&plain, 1));
+    assert_eq!(plain.meta.expert, "pusher");
+    let noisy = noisy_demos("fetch-push", 2, 0, 0.1);
+    assert_ne!(episode_actions(&noisy, 0), episode_actions(&noisy, 1));
+    assert!(noisy.meta.expert.contains("0.1"), "{}", noisy.meta.expert);
+    assert!(noisy.act.iter().all(|a| (-1.0..=1.0).contains(a)));
+    let again = noisy_demos("fetch-push", 2, 0, 0.1);
+    assert_eq!(noisy.act, again.act, "same seed, same demos");
+    let other = noisy_demos("fetch-push", 2, 1, 0.1);
+    assert_ne!(noisy.act, other.act, "another seed, other demos");
+}
+
+#[test]
+fn bad_action_noise_is_refused() {
+    let w = world("fetch-push");
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    for bad in [-0.1, f64::NAN, f64::INFINITY] {
+        let err = collect(w.as_ref(), expert.as_mut(), 1, 0, bad, &|_| {}).expect_err("refused");
+        assert!(matches!(err, DemoError::BadNoise(_)), "{err}");
+    }
 }
 
 #[test]

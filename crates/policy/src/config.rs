@@ -58,6 +58,14 @@ pub struct DemoConfig {
     pub episodes: usize,
     /// A demo file to use instead of collecting (must hold `episodes` episodes).
     pub file: Option<PathBuf>,
+    /// Std of Gaussian noise on the expert's actions while collecting (Fetch: its S_0 is one
+    /// state, so noise-free demos would all be the same episode).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub action_noise: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// The policy and its optimisation (shared by every method).

@@ -156,6 +156,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
                 expert.as_mut(),
                 cfg.demos.episodes,
                 demo_seed,
+                cfg.demos.action_noise,
                 &|n| progress.advance(n as u64),
             )?;
             progress.done();
@@ -225,17 +226,13 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         progress.advance(n as u64)
     })?;
     progress.done();
-    if let Some(task) = world.maze_task() {
-        for (report, name) in [
-            (&policy_report, "heatmap.png"),
-            (&expert_report, "heatmap-expert.png"),
-        ] {
-            let path = spec.out_dir.join(name);
-            plot::maze_heatmap(task, report, &path).map_err(|e| JobError::Write {
-                path: path.clone(),
+    for (report, suffix) in [(&policy_report, ""), (&expert_report, "-expert")] {
+        plot::region_plot(world.as_ref(), report, spec.out_dir, suffix).map_err(|e| {
+            JobError::Write {
+                path: spec.out_dir.to_path_buf(),
                 message: e.to_string(),
-            })?;
-        }
+            }
+        })?;
     }
 
     let result = JobResult {

@@ -30,7 +30,15 @@ fn demo_set(
     seed_value: u64,
 ) -> funnel_experts::demos::DemoSet {
     let mut expert = make_expert(w, "expert").expect("expert");
-    demos::collect(w.as_ref(), expert.as_mut(), episodes, seed_value, &|_| {}).expect("demos")
+    demos::collect(
+        w.as_ref(),
+        expert.as_mut(),
+        episodes,
+        seed_value,
+        0.0,
+        &|_| {},
+    )
+    .expect("demos")
 }
 
 /// A tiny BMIL config for fast checks.
