@@ -89,6 +89,18 @@ bench-python: setup
     cargo build --release -p funnel-models --example policy_step
     .venv-bench/bin/python crates/models/benches/compare_policy_step.py target/release/examples/policy_step 5 2000
 
+# Fetch env steps/s against the gymnasium-robotics Python env, side by side (makes .venv-fetch
+# with mujoco + gymnasium-robotics; also used by scripts/record_fetch_parity.py).
+bench-fetch: setup
+    #!/usr/bin/env bash
+    set -euo pipefail
+    if [ ! -x .venv-fetch/bin/python ] || ! .venv-fetch/bin/python -c "import gymnasium_robotics, mujoco" 2>/dev/null; then
+        python3 -m venv .venv-fetch
+        .venv-fetch/bin/pip install --quiet --disable-pip-version-check mujoco==3.17.0 gymnasium-robotics==1.4.2
+    fi
+    cargo build --release -p funnel-envs --example fetch_steps
+    .venv-fetch/bin/python crates/envs/benches/compare_fetch_step.py target/release/examples/fetch_steps 5 2000
+
 # Remove build outputs and run results (keeps .deps/).
 clean:
     cargo clean

@@ -336,6 +336,20 @@ eval.trials_per_group = 3
 "#;
 
     #[test]
+    fn every_shipped_sweep_plans() {
+        let dir = configs().join("sweeps");
+        let mut n = 0;
+        for file in std::fs::read_dir(&dir).expect("configs/sweeps").flatten() {
+            let text = std::fs::read_to_string(file.path()).expect("read");
+            let p = plan(&text, &file.path().display().to_string(), &configs())
+                .unwrap_or_else(|e| panic!("{}: {e}", file.path().display()));
+            assert!(!p.jobs.is_empty());
+            n += 1;
+        }
+        assert!(n >= 3, "{n} sweep files");
+    }
+
+    #[test]
     fn expands_envs_methods_seeds_with_overrides_and_budget() {
         let p = plan(GOOD, "t.toml", &configs()).expect("plan");
         assert_eq!(p.jobs.len(), 4);

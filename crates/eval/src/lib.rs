@@ -5,11 +5,14 @@
 //!   start states that depend only on the eval seed (paired comparisons across actors),
 //!   episodes stepped in parallel with one batched actor call per step.
 //! * [`report`]: the JSON result and the human-readable table.
-//! * [`plot`]: per-cell heat maps of maze robustness (the paper's Figure 4).
+//! * [`cache`]: expert evaluations cached on disk (deterministic experts, same starts).
+//! * [`plot`]: per-cell heat maps of maze robustness (the paper's Figure 4) and start
+//!   scatters for Fetch (Figure 3).
 //! * [`table`]: the Table-1-style summary over seeds, paired with BC, beside the paper.
 //!
 //! Invariant: evaluation never trains; it only runs actors and counts.
 
+pub mod cache;
 pub mod plot;
 pub mod report;
 pub mod robustness;

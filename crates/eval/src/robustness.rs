@@ -45,6 +45,11 @@ pub enum EvalError {
     NoTrials { what: &'static str },
     #[error(transparent)]
     Rollout(#[from] RolloutError),
+    #[error("cannot write the evaluation cache {path}: {message}")]
+    Cache {
+        path: std::path::PathBuf,
+        message: String,
+    },
 }
 
 /// The S_0 starts of an evaluation.

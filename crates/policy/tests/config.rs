@@ -57,6 +57,37 @@ fn equal_policy_steps_across_methods() {
             .collect();
         assert!(steps.iter().all(|&s| s == 200_000), "{env}: {steps:?}");
     }
+    // Fetch: 200 epochs x 100 steps, batch 64, for all four (VINS's BC prior included)
+    for env in ["fetch-push", "fetch-pick-and-place"] {
+        for m in ["bc", "bmil", "bmil-fwd", "vins"] {
+            let c = ExperimentConfig::load(&experiments().join(m).join(format!("{env}.toml")))
+                .expect("config");
+            assert_eq!(c.policy_steps(), 20_000, "{m} {env}");
+            assert_eq!(c.policy.batch_size, 64, "{m} {env}");
+            assert_eq!(
+                (c.eval.trials_per_group, c.eval.in_distribution_trials),
+                (10_000, 1_000),
+                "{m} {env}"
+            );
+            assert_eq!(c.demos.action_noise, 0.1, "{m} {env}");
+        }
+    }
+}
+
+#[test]
+fn fetch_bmil_defaults_follow_methods_md() {
+    for (env, demos, c) in [("fetch-push", 5, 3.0), ("fetch-pick-and-place", 10, 30.0)] {
+        let cfg = ExperimentConfig::load(&experiments().join(format!("bmil/{env}.toml")))
+            .expect("config");
+        let b = cfg.bmil.as_ref().expect("bmil section");
+        assert_eq!(cfg.demos.episodes, demos, "{env}");
+        assert_eq!(b.demo_ratio, 0.5, "{env}");
+        assert_eq!(
+            format!("{:?}", b.first_action),
+            format!("Scale {{ c: {c:?} }}"),
+            "{env}"
+        );
+    }
 }
 
 #[test]

@@ -6,6 +6,7 @@ use std::time::Instant;
 
 use funnel_core::{hash, seed};
 use funnel_envs::{EnvError, load_world};
+use funnel_eval::cache::evaluate_cached;
 use funnel_eval::{EvalConfig, EvalError, EvalReport, evaluate, plot};
 use funnel_experts::demos::{self, DemoError, DemoSet};
 use funnel_experts::{ExpertError, make_expert};
@@ -222,9 +223,22 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     progress.done();
     let mut expert = make_expert(&world, "expert")?;
     progress.phase("eval expert", total);
-    let expert_report = evaluate(world.as_ref(), expert.as_mut(), &eval_cfg, &|n| {
-        progress.advance(n as u64)
-    })?;
+    // the expert is deterministic: its report on these starts is shared by every method
+    let cache_dir = spec
+        .out_dir
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join(".expert-cache");
+    let (expert_report, cached) = evaluate_cached(
+        world.as_ref(),
+        expert.as_mut(),
+        &eval_cfg,
+        &cache_dir,
+        &|n| progress.advance(n as u64),
+    )?;
+    if cached {
+        tracing::info!(dir = %cache_dir.display(), "expert evaluation from the cache");
+    }
     progress.done();
     for (report, suffix) in [(&policy_report, ""), (&expert_report, "-expert")] {
         plot::region_plot(world.as_ref(), report, spec.out_dir, suffix).map_err(|e| {

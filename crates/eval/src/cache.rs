@@ -1,0 +1,108 @@
+//! Expert evaluations, cached on disk: a deterministic expert evaluated on the same starts gives
+//! the same report, and every run of a (env, seed) pair evaluates the expert on the same starts
+//! (the paired comparison). On Fetch (11,000 episodes) that is half of a run's evaluation time.
+//!
+//! The key covers everything the report depends on: env id and config hash, actor name, eval
+//! seed, trial counts and the code version. A file that cannot be read or parsed is recomputed.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use funnel_envs::{Actor, World};
+use serde::{Deserialize, Serialize};
+
+use crate::report::{EvalReport, TrialPoint};
+use crate::robustness::{EvalConfig, EvalError, evaluate};
+
+#[derive(Serialize, Deserialize)]
+struct Entry {
+    report: EvalReport,
+    /// `[x, y, success]` per S_R trial (the report's points are not part of its JSON).
+    points: Vec<(f64, f64, bool)>,
+}
+
+/// The cache file of one evaluation.
+pub fn cache_path(dir: &Path, world: &dyn World, actor: &str, cfg: &EvalConfig) -> PathBuf {
+    let spec = world.spec();
+    let key = format!(
+        "{}|{}|{actor}|{}|{}|{}|{}",
+        spec.id,
+        spec.config_hash,
+        cfg.seed,
+        cfg.trials_per_group,
+        cfg.in_distribution_trials,
+        funnel_core::code_version()
+    );
+    dir.join(format!(
+        "{}-{actor}-{}.json",
+        spec.id,
+        funnel_core::hash::short_hash(key.as_bytes())
+    ))
+}
+
+/// [`evaluate`] for a deterministic actor (an expert), reusing a report cached in `dir`.
+/// Returns the report and whether it came from the cache.
+pub fn evaluate_cached(
+    world: &dyn World,
+    actor: &mut dyn Actor,
+    cfg: &EvalConfig,
+    dir: &Path,
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<(EvalReport, bool), EvalError> {
+    let path = cache_path(dir, world, actor.name(), cfg);
+    if let Some(entry) = std::fs::read(&path)
+        .ok()
+        .and_then(|b| serde_json::from_slice::<Entry>(&b).ok())
+    {
+        let mut report = entry.report;
+        report.points = entry
+            .points
+            .into_iter()
+            .map(|(x, y, success)| TrialPoint {
+                xy: [x, y],
+                success,
+            })
+            .collect();
+        progress(report.episodes as usize);
+        return Ok((report, true));
+    }
+    let report = evaluate(world, actor, cfg, progress)?;
+    let entry = Entry {
+        report: report.clone(),
+        points: report
+            .points
+            .iter()
+            .map(|p| (p.xy[0], p.xy[1], p.success))
+            .collect(),
+    };
+    let bytes = serde_json::to_vec(&entry).map_err(|e| EvalError::Cache {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    write_atomic(&path, &bytes).map_err(|e| EvalError::Cache {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    Ok((report, false))
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir)?;
+    let tmp = dir.join(format!(
+        ".{}.{}.tmp",
+        path.file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+        std::process::id()
+    ));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
