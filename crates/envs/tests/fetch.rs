@@ -230,3 +230,60 @@ fn the_object_stays_within_5mm_when_the_arm_holds_still() {
         }
     }
 }
+
+#[test]
+fn bad_fetch_configs_name_file_and_field() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::create_dir_all(dir.path().join("envs")).expect("mkdir");
+    let base = std::fs::read_to_string(configs().join("envs/fetch-push.toml")).expect("config");
+    let cases = [
+        (
+            "missing-model",
+            base.replace("fetch/push.xml", "fetch/nothing.xml"),
+            "model",
+        ),
+        (
+            "joint-width",
+            base.replace(
+                "\"robot0:slide0\" = [0.405]",
+                "\"robot0:slide0\" = [0.405, 1.0]",
+            ),
+            "initial_qpos.robot0:slide0",
+        ),
+        (
+            "unknown-joint",
+            base.replace("\"robot0:slide0\"", "\"robot0:slide9\""),
+            "robot0:slide9",
+        ),
+        (
+            "typo",
+            base.replace("substeps = 20", "substep = 20"),
+            "substep",
+        ),
+        (
+            "zero-horizon",
+            base.replace("horizon = 50", "horizon = 0"),
+            "horizon",
+        ),
+        (
+            "no-trials",
+            base.replace("trials = 10000", "trials = 0"),
+            "eval.trials",
+        ),
+    ];
+    for (id, text, needle) in cases {
+        std::fs::write(dir.path().join("envs").join(format!("{id}.toml")), &text).expect("write");
+        let msg = match load_world(id, dir.path()) {
+            Ok(_) => panic!("{id} must be rejected"),
+            Err(e) => e.to_string(),
+        };
+        assert!(
+            msg.contains(needle),
+            "{id}: `{msg}` should mention `{needle}`"
+        );
+        assert!(
+            msg.contains(&format!("{id}.toml")),
+            "{id}: `{msg}` should name the file"
+        );
+    }
+}
