@@ -519,9 +519,7 @@ fn run_eval(
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let json_path = out.join("report.json");
     let json = serde_json::to_string_pretty(&report)?;
-    let tmp = out.join(".report.json.tmp");
-    std::fs::write(&tmp, json + "\n").with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, &json_path)
+    funnel_core::fs::write_atomic(&json_path, (json + "\n").as_bytes())
         .with_context(|| format!("writing {}", json_path.display()))?;
     print!("{}", report.table());
     println!("  wrote {}", json_path.display());

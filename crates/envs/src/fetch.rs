@@ -26,6 +26,7 @@ use rand::Rng as _;
 use serde::Deserialize;
 
 use crate::registry::{BuildContext, parse_toml};
+use crate::types::clip_action;
 use crate::{
     EnvError, EnvSpec, EvalTrials, Landmark, StartGroup, StartState, Step, SuccessRule, World,
 };
@@ -338,9 +339,7 @@ impl FetchWorld {
     pub fn robust_start_at(&self, offset: [f64; 2]) -> StartState {
         let s = &self.shared;
         let mut data = MjData::new(s.model.clone());
-        data.qpos_mut().copy_from_slice(&s.setup.qpos);
-        data.qvel_mut().copy_from_slice(&s.setup.qvel);
-        data.forward();
+        s.setup.load_into(&mut data);
         let g = s.initial_gripper;
         data.mocap_pos_mut()[s.ids.mocap] =
             [g[0] + offset[0], g[1] + offset[1], g[2] + s.cfg.robust.lift];
@@ -366,9 +365,7 @@ impl FetchWorld {
     /// The grip site position of a start state (forward kinematics).
     pub fn gripper_position(&self, start: &StartState) -> [f64; 3] {
         let mut data = MjData::new(self.shared.model.clone());
-        data.qpos_mut().copy_from_slice(&start.qpos);
-        data.qvel_mut().copy_from_slice(&start.qvel);
-        data.forward();
+        start.load_into(&mut data);
         data.site_xpos()[self.shared.ids.grip_site]
     }
 }
@@ -527,14 +524,6 @@ pub struct FetchEnv {
     t: usize,
 }
 
-fn clip_action(a: f32) -> f64 {
-    if a.is_finite() {
-        f64::from(a.clamp(-1.0, 1.0))
-    } else {
-        0.0
-    }
-}
-
 /// Euler angles of a row-major rotation matrix (the convention of gymnasium-robotics'
 /// `rotations.mat2euler`).
 pub fn mat2euler(m: &[f64; 9]) -> [f64; 3] {
@@ -573,10 +562,7 @@ impl crate::Env for FetchEnv {
     }
 
     fn reset(&mut self, start: &StartState) -> Vec<f32> {
-        self.data.reset();
-        self.data.qpos_mut().copy_from_slice(&start.qpos);
-        self.data.qvel_mut().copy_from_slice(&start.qvel);
-        self.data.forward();
+        start.load_into(&mut self.data);
         self.t = 0;
         self.observe()
     }

@@ -21,6 +21,7 @@ use serde::Deserialize;
 
 use crate::maze::{GoalConfig, Maze, MazeTask};
 use crate::registry::{BuildContext, parse_toml};
+use crate::types::clip_action;
 use crate::{Env, EnvError, EnvSpec, StartGroup, StartState, Step, SuccessRule, World};
 
 /// The config file of a point maze (`configs/envs/point-*.toml`).
@@ -346,14 +347,6 @@ fn wrap_angle(a: f64) -> f64 {
     }
 }
 
-fn clip_action(a: f32) -> f64 {
-    if a.is_finite() {
-        f64::from(a.clamp(-1.0, 1.0))
-    } else {
-        0.0
-    }
-}
-
 impl PointMazeEnv {
     fn xy(&self) -> [f64; 2] {
         let q = self.data.qpos();
@@ -367,10 +360,7 @@ impl Env for PointMazeEnv {
     }
 
     fn reset(&mut self, start: &StartState) -> Vec<f32> {
-        self.data.reset();
-        self.data.qpos_mut().copy_from_slice(&start.qpos);
-        self.data.qvel_mut().copy_from_slice(&start.qvel);
-        self.data.forward();
+        start.load_into(&mut self.data);
         self.t = 0;
         self.observe()
     }

@@ -41,6 +41,31 @@ pub struct StartState {
     pub qvel: Vec<f64>,
 }
 
+impl StartState {
+    /// Resets `data` (`mj_resetData`), puts it into this state and runs `mj_forward`.
+    ///
+    /// # Panics
+    /// If the lengths differ from the model's `nq`/`nv` (a start from another world).
+    pub fn load_into(
+        &self,
+        data: &mut mujoco_rs::prelude::MjData<std::sync::Arc<mujoco_rs::prelude::MjModel>>,
+    ) {
+        data.reset();
+        data.qpos_mut().copy_from_slice(&self.qpos);
+        data.qvel_mut().copy_from_slice(&self.qvel);
+        data.forward();
+    }
+}
+
+/// One action component as envs apply it: clipped to [-1, 1], non-finite values as 0.
+pub(crate) fn clip_action(a: f32) -> f64 {
+    if a.is_finite() {
+        f64::from(a.clamp(-1.0, 1.0))
+    } else {
+        0.0
+    }
+}
+
 /// What one step returns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Step {

@@ -5,7 +5,6 @@
 //! The key covers everything the report depends on: env id and config hash, actor name, eval
 //! seed, trial counts and the code version. A file that cannot be read or parsed is recomputed.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use funnel_envs::{Actor, World};
@@ -79,30 +78,9 @@ pub fn evaluate_cached(
         path: path.clone(),
         message: e.to_string(),
     })?;
-    write_atomic(&path, &bytes).map_err(|e| EvalError::Cache {
+    funnel_core::fs::write_atomic(&path, &bytes).map_err(|e| EvalError::Cache {
         path: path.clone(),
         message: e.to_string(),
     })?;
     Ok((report, false))
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir)?;
-    let tmp = dir.join(format!(
-        ".{}.{}.tmp",
-        path.file_name()
-            .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
-        std::process::id()
-    ));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
 }

@@ -260,28 +260,12 @@ fn draw_scatter(landmarks: &[Landmark], report: &EvalReport, file: &Path) -> Res
             .map_err(e)?;
             y += 24;
         }
-        let title = format!(
-            "{} / {}: robustness {:.1}% [{:.1}, {:.1}], in-dist {:.1}%",
-            report.env,
-            report.actor,
-            100.0 * report.robustness.rate,
-            100.0 * report.robustness.ci_low,
-            100.0 * report.robustness.ci_high,
-            100.0 * report.in_distribution.rate
-        );
-        root.draw(&Text::new(title, (left, 14), font(18.0).color(&BLACK)))
-            .map_err(e)?;
         let sub = format!(
             "gripper start xy of {} S_R trials (eval seed {}), seen from above",
             report.points.len(),
             report.eval_seed
         );
-        root.draw(&Text::new(
-            sub,
-            (left, 38),
-            font(13.0).color(&RGBColor(60, 60, 60)),
-        ))
-        .map_err(e)?;
+        draw_header(&root, report, &sub, left)?;
     }
     root.present().map_err(e)?;
     Ok(())
@@ -419,31 +403,43 @@ fn draw(task: &MazeTask, report: &EvalReport, file: &Path) -> Result<(), String>
             ))
             .map_err(e)?;
         }
-        let title = format!(
-            "{} / {}: robustness {:.1}% [{:.1}, {:.1}], in-dist {:.1}%",
-            report.env,
-            report.actor,
-            100.0 * report.robustness.rate,
-            100.0 * report.robustness.ci_low,
-            100.0 * report.robustness.ci_high,
-            100.0 * report.in_distribution.rate
-        );
-        root.draw(&Text::new(title, (left, 14), font(18.0).color(&BLACK)))
-            .map_err(e)?;
         let sub = format!(
             "per-cell success % ({} trials/cell, eval seed {}); blue frame: start cell, black: goal",
             report.groups.first().map_or(0, |g| g.counts.trials),
             report.eval_seed
         );
-        root.draw(&Text::new(
-            sub,
-            (left, 38),
-            font(13.0).color(&RGBColor(60, 60, 60)),
-        ))
-        .map_err(e)?;
+        draw_header(&root, report, &sub, left)?;
     }
     root.present().map_err(e)?;
     Ok(())
+}
+
+/// The title (env, actor, robustness with its interval, in-distribution success) and a subtitle.
+fn draw_header(
+    root: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    report: &EvalReport,
+    sub: &str,
+    left: i32,
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<_>| x.to_string();
+    let font = |size: f64| (FONT, size).into_font();
+    let title = format!(
+        "{} / {}: robustness {:.1}% [{:.1}, {:.1}], in-dist {:.1}%",
+        report.env,
+        report.actor,
+        100.0 * report.robustness.rate,
+        100.0 * report.robustness.ci_low,
+        100.0 * report.robustness.ci_high,
+        100.0 * report.in_distribution.rate
+    );
+    root.draw(&Text::new(title, (left, 14), font(18.0).color(&BLACK)))
+        .map_err(e)?;
+    root.draw(&Text::new(
+        sub.to_string(),
+        (left, 38),
+        font(13.0).color(&RGBColor(60, 60, 60)),
+    ))
+    .map_err(e)
 }
 
 fn text_anchor(centre: bool) -> plotters::style::text_anchor::Pos {

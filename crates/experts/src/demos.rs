@@ -14,7 +14,6 @@
 //! `episodes`, `obs_dim`, `act_dim`. Only successful episodes are stored.
 
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use funnel_core::seed;
@@ -231,7 +230,7 @@ impl DemoSet {
         .collect();
         let bytes = safetensors::serialize(tensors, Some(info))
             .map_err(|e| werr(std::io::Error::other(e.to_string())))?;
-        write_atomic(path, &bytes).map_err(werr)
+        funnel_core::fs::write_atomic(path, &bytes).map_err(werr)
     }
 
     /// Reads and validates a demo file; every problem is reported with what is wrong.
@@ -397,29 +396,6 @@ impl DemoSet {
         }
         Ok(())
     }
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir)?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "demos".into());
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
 }
 
 /// Gaussian noise on an actor's actions (clipped to [-1, 1]): demos from a deterministic start

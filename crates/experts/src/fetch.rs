@@ -50,7 +50,12 @@ fn parts(obs: &[f32]) -> ([f64; 3], [f64; 3], f64) {
     ([v(0), v(1), v(2)], [v(3), v(4), v(5)], v(9) + v(10))
 }
 
-fn check_cols(obs: &Batch, who: &str) -> Result<(), ActError> {
+/// One action per observation row, in parallel.
+fn act_rows(
+    obs: &Batch,
+    who: &str,
+    action: impl Fn(&[f32]) -> [f32; 4] + Sync,
+) -> Result<Batch, ActError> {
     if obs.cols < 11 {
         return Err(format!(
             "{who} needs Fetch observations (25 columns), got {} columns",
@@ -58,7 +63,11 @@ fn check_cols(obs: &Batch, who: &str) -> Result<(), ActError> {
         )
         .into());
     }
-    Ok(())
+    let rows: Vec<[f32; 4]> = (0..obs.rows)
+        .into_par_iter()
+        .map(|i| action(obs.row(i)))
+        .collect();
+    Ok(Batch::from_rows(4, &rows))
 }
 
 fn fetch_world<'a>(world: &'a dyn World, what: &str) -> Result<&'a FetchWorld, ExpertError> {
@@ -155,12 +164,7 @@ impl Actor for FetchPushExpert {
     }
 
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
-        check_cols(obs, "the push expert")?;
-        let rows: Vec<[f32; 4]> = (0..obs.rows)
-            .into_par_iter()
-            .map(|i| self.action(obs.row(i)))
-            .collect();
-        Ok(Batch::from_rows(4, &rows))
+        act_rows(obs, "the push expert", |o| self.action(o))
     }
 }
 
@@ -237,11 +241,6 @@ impl Actor for FetchPickPlaceExpert {
     }
 
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
-        check_cols(obs, "the pick-and-place expert")?;
-        let rows: Vec<[f32; 4]> = (0..obs.rows)
-            .into_par_iter()
-            .map(|i| self.action(obs.row(i)))
-            .collect();
-        Ok(Batch::from_rows(4, &rows))
+        act_rows(obs, "the pick-and-place expert", |o| self.action(o))
     }
 }

@@ -115,10 +115,7 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), JobError> {
         message,
     };
     let text = serde_json::to_string_pretty(value).map_err(|e| err(e.to_string()))?;
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, text + "\n")
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .map_err(|e| err(e.to_string()))
+    funnel_core::fs::write_atomic(path, (text + "\n").as_bytes()).map_err(|e| err(e.to_string()))
 }
 
 /// Runs one job and writes `policy.safetensors`, `train_log.json`, `result.json` and the heat
