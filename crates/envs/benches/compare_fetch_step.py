@@ -59,7 +59,18 @@ gym.register_envs(gymnasium_robotics)
 def python_side(env_id, steps):
     # the raw env (no wrappers): the fairest Python number
     env = gym.make(ENVS[env_id]).unwrapped
-    env.reset(seed=0)
+
+    def reset():
+        # funnel's S_0: the block at the initial gripper xy + 0.0375 (gymnasium-robotics
+        # samples it at random)
+        env.reset(seed=0)
+        m, d = env.model, env.data
+        q = mujoco_utils.get_joint_qpos(m, d, "object0:joint")
+        q[:2] = env.initial_gripper_xpos[:2] + 0.0375
+        mujoco_utils.set_joint_qpos(m, d, "object0:joint", q)
+        mujoco.mj_forward(m, d)
+
+    reset()
     t_env = 0
     acc = 0.0
     t = time.perf_counter()
@@ -71,7 +82,7 @@ def python_side(env_id, steps):
         acc += obs["observation"][0]
         t_env += 1
         if t_env == 50:
-            env.reset(seed=0)
+            reset()
             t_env = 0
     return {"impl": "gymnasium-robotics", "steps": steps, "seconds": time.perf_counter() - t}
 

@@ -5,7 +5,7 @@
 //! One step, as in gymnasium-robotics:
 //! ```text
 //! a = clip(action, -1, 1)
-//! finger actuators: ctrl = a3 (position actuators: qpos + a3); none if the gripper is blocked
+//! finger actuators: ctrl = a3 (position actuators: qpos + a3); a3 = 0 if the gripper is blocked
 //! mocap = xpos(gripper_link) + action_scale * a[0..3]; mocap quat = xquat(gripper_link) + q
 //! `substeps` physics steps; blocked gripper: fingers set to 0, then mj_forward
 //! ```
@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use funnel_core::seed::Rng;
-use mujoco_rs::prelude::{MjData, MjModel, MjSpec, MjtBias, MjtEq, MjtObjBase as MjtObj};
+use mujoco_rs::prelude::{MjData, MjModel, MjSpec, MjtBias, MjtEq, MjtObjBase as MjtObj, MjtTrn};
 use rand::Rng as _;
 use serde::Deserialize;
 
@@ -196,7 +196,6 @@ impl FetchWorld {
             ("substeps", cfg.substeps > 0),
             ("action_scale", cfg.action_scale > 0.0),
             ("distance_threshold", cfg.distance_threshold > 0.0),
-            ("robust.range", cfg.robust.range.iter().all(|r| *r >= 0.0)),
             ("eval.trials", cfg.eval.trials > 0),
             (
                 "eval.in_distribution_trials",
@@ -205,6 +204,33 @@ impl FetchWorld {
         ] {
             if !ok {
                 return Err(invalid(path, field, "must be positive"));
+            }
+        }
+        if !cfg.robust.range.iter().all(|r| r.is_finite() && *r >= 0.0) {
+            return Err(invalid(path, "robust.range", "must be finite and >= 0"));
+        }
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        for (field, values) in [
+            ("action_scale", vec![cfg.action_scale]),
+            ("distance_threshold", vec![cfg.distance_threshold]),
+            ("setup_gripper_offset", cfg.setup_gripper_offset.to_vec()),
+            ("gripper_quat", cfg.gripper_quat.to_vec()),
+            ("object_offset", cfg.object_offset.to_vec()),
+            ("goal_offset", cfg.goal_offset.to_vec()),
+            ("goal_height", vec![cfg.goal_height]),
+            ("robust.lift", vec![cfg.robust.lift]),
+        ] {
+            if !finite(&values) {
+                return Err(invalid(path, field, "must be finite"));
+            }
+        }
+        for (name, values) in &cfg.initial_qpos {
+            if !finite(values) {
+                return Err(invalid(
+                    path,
+                    &format!("initial_qpos.{name}"),
+                    "must be finite",
+                ));
             }
         }
         let xml: PathBuf = assets.join(&cfg.model);
@@ -409,12 +435,25 @@ fn resolve_ids(model: &MjModel, path: &Path) -> Result<Ids, EnvError> {
         ));
     }
     let nu = model.ffi().nu as usize;
-    let actuator_base = (0..nu)
-        .map(|i| {
-            (model.actuator_biastype()[i] != MjtBias::mjBIAS_NONE)
-                .then(|| model.jnt_qposadr()[model.actuator_trnid()[i][0] as usize] as usize)
-        })
-        .collect();
+    let mut actuator_base = Vec::with_capacity(nu);
+    for i in 0..nu {
+        if model.actuator_biastype()[i] == MjtBias::mjBIAS_NONE {
+            actuator_base.push(None);
+            continue;
+        }
+        // a position actuator's target is relative to the qpos of the joint it drives
+        let joint = usize::try_from(model.actuator_trnid()[i][0])
+            .ok()
+            .filter(|&j| model.actuator_trntype()[i] == MjtTrn::mjTRN_JOINT && j < njnt)
+            .ok_or_else(|| {
+                invalid(
+                    path,
+                    "model",
+                    format!("actuator {i} has a bias but does not drive a joint"),
+                )
+            })?;
+        actuator_base.push(Some(model.jnt_qposadr()[joint] as usize));
+    }
     Ok(Ids {
         grip_site: id_of(model, path, MjtObj::mjOBJ_SITE, GRIP_SITE)?,
         object_site: id_of(model, path, MjtObj::mjOBJ_SITE, OBJECT_SITE)?,

@@ -2,8 +2,11 @@
 //! the same report, and every run of a (env, seed) pair evaluates the expert on the same starts
 //! (the paired comparison). On Fetch (11,000 episodes) that is half of a run's evaluation time.
 //!
-//! The key covers everything the report depends on: env id and config hash, actor name, eval
-//! seed, trial counts and the code version. A file that cannot be read or parsed is recomputed.
+//! The key covers what the report depends on: env id and config hash, actor name, eval seed,
+//! trial counts, the code version and the running executable's size and modification time (so
+//! a rebuilt binary never reuses a report, whatever `git describe` says; the MJCF assets and
+//! MuJoCo are pinned by setup's manifest). A file that cannot be read or parsed is recomputed.
+//! A cached report keeps the `seconds` of the evaluation that produced it.
 
 use std::path::{Path, PathBuf};
 
@@ -24,19 +27,36 @@ struct Entry {
 pub fn cache_path(dir: &Path, world: &dyn World, actor: &str, cfg: &EvalConfig) -> PathBuf {
     let spec = world.spec();
     let key = format!(
-        "{}|{}|{actor}|{}|{}|{}|{}",
+        "{}|{}|{actor}|{}|{}|{}|{}|{}",
         spec.id,
         spec.config_hash,
         cfg.seed,
         cfg.trials_per_group,
         cfg.in_distribution_trials,
-        funnel_core::code_version()
+        funnel_core::code_version(),
+        executable_stamp()
     );
     dir.join(format!(
         "{}-{actor}-{}.json",
         spec.id,
         funnel_core::hash::short_hash(key.as_bytes())
     ))
+}
+
+/// Size and modification time of the running executable (`unknown` if unreadable).
+fn executable_stamp() -> String {
+    std::env::current_exe()
+        .and_then(std::fs::metadata)
+        .ok()
+        .and_then(|m| {
+            let t = m
+                .modified()
+                .ok()?
+                .duration_since(std::time::UNIX_EPOCH)
+                .ok()?;
+            Some(format!("{}-{}", m.len(), t.as_nanos()))
+        })
+        .unwrap_or_else(|| "unknown".into())
 }
 
 /// [`evaluate`] for a deterministic actor (an expert), reusing a report cached in `dir`.

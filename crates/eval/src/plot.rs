@@ -181,12 +181,10 @@ fn draw_scatter(landmarks: &[Landmark], report: &EvalReport, file: &Path) -> Res
     ))
     .map_err(e)?;
     let (fail, ok) = (rate_color(0.0), rate_color(1.0));
-    for p in report.points.iter().filter(|p| !p.success) {
-        root.draw(&Circle::new(to_px(p.xy[0], p.xy[1]), 2, fail.filled()))
-            .map_err(e)?;
-    }
-    for p in report.points.iter().filter(|p| p.success) {
-        root.draw(&Circle::new(to_px(p.xy[0], p.xy[1]), 2, ok.filled()))
+    // in trial order (random positions): neither colour is drawn on top of the other
+    for p in &report.points {
+        let c = if p.success { ok } else { fail };
+        root.draw(&Circle::new(to_px(p.xy[0], p.xy[1]), 2, c.filled()))
             .map_err(e)?;
     }
     let marker_colors = [BLUE, BLACK, MAGENTA, CYAN];

@@ -56,7 +56,9 @@ pub struct DemoSet {
 /// Why demos could not be collected, written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum DemoError {
-    #[error("action noise must be a finite std >= 0, got {0}")]
+    #[error(
+        "demo action noise (`[demos] action_noise` / `--action-noise`) must be a finite std >= 0, got {0}"
+    )]
     BadNoise(f64),
     #[error("cannot read demo file {path}: {source}")]
     Read {
@@ -400,7 +402,8 @@ impl DemoSet {
 
 /// Gaussian noise on an actor's actions (clipped to [-1, 1]): demos from a deterministic start
 /// and a deterministic expert would all be the same episode. Drawn from `derive(seed,
-/// "demo-noise")` in call order, so the same seed gives the same demos.
+/// "demo-noise")` in call order, so the same seed and episode count give the same demos (a
+/// smaller set is not a prefix of a larger one: the stream runs over whole batches).
 struct NoisyActor<'a> {
     inner: &'a mut dyn Actor,
     std: f64,

@@ -56,7 +56,7 @@ fn act_rows(
     who: &str,
     action: impl Fn(&[f32]) -> [f32; 4] + Sync,
 ) -> Result<Batch, ActError> {
-    if obs.cols < 11 {
+    if obs.cols != 25 {
         return Err(format!(
             "{who} needs Fetch observations (25 columns), got {} columns",
             obs.cols

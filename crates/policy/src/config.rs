@@ -59,7 +59,8 @@ pub struct DemoConfig {
     /// A demo file to use instead of collecting (must hold `episodes` episodes).
     pub file: Option<PathBuf>,
     /// Std of Gaussian noise on the expert's actions while collecting (Fetch: its S_0 is one
-    /// state, so noise-free demos would all be the same episode).
+    /// state, so noise-free demos would all be the same episode). Not used with `file` (the
+    /// file's `expert` metadata names the noise it was made with).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub action_noise: f64,
 }
@@ -234,6 +235,13 @@ impl ExperimentConfig {
         }
         if self.demos.episodes == 0 {
             return Err(bad("demos.episodes", "must be at least 1".into()));
+        }
+        let noise = self.demos.action_noise;
+        if !(noise.is_finite() && noise >= 0.0) {
+            return Err(bad(
+                "demos.action_noise",
+                format!("must be a finite std >= 0, got {noise}"),
+            ));
         }
         let p = &self.policy;
         if p.hidden.is_empty() || p.hidden.iter().any(|&h| h <= 0) {

@@ -237,8 +237,8 @@ impl Actor for VinsPolicy {
             .into());
         }
         // candidates x states rows per forward pass: activations of ~2,048 rows stay in cache
-        // (2.3x the throughput of 65,536-row passes on one core; the noise stream, drawn in
-        // state order, does not depend on the chunk size)
+        // (a point-maze VINS evaluation ran 1.68x faster on one core than with 65,536-row
+        // passes; the noise stream, drawn in state order, does not depend on the chunk size)
         let chunk = (ACT_ROWS / self.candidates.max(1)).max(1);
         let mut out = Vec::with_capacity(obs.rows * self.act_dim);
         for start in (0..obs.rows).step_by(chunk) {

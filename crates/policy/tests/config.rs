@@ -187,6 +187,14 @@ fn bad_configs_name_file_and_field() {
             "demos.episodes",
         ),
         (BASE.replace("episodes = 20", "episodes = -3"), "episodes"),
+        (
+            BASE.replace("episodes = 20", "episodes = 20\naction_noise = -0.1"),
+            "demos.action_noise",
+        ),
+        (
+            BASE.replace("episodes = 20", "episodes = 20\naction_noise = nan"),
+            "demos.action_noise",
+        ),
         (format!("{BASE}\n[policy]\nlr = 0.0\n"), "policy.lr"),
         (format!("{BASE}\n[policy]\nhidden = []\n"), "policy.hidden"),
     ];
