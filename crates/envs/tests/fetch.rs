@@ -270,6 +270,21 @@ fn bad_fetch_configs_name_file_and_field() {
             base.replace("trials = 10000", "trials = 0"),
             "eval.trials",
         ),
+        (
+            "nan-lift",
+            base.replace("lift = 0.02", "lift = nan"),
+            "robust.lift",
+        ),
+        (
+            "inf-offset",
+            base.replace("goal_offset = [0.075, 0.075]", "goal_offset = [inf, 0.075]"),
+            "goal_offset",
+        ),
+        (
+            "negative-range",
+            base.replace("range = [0.15, 0.15]", "range = [-0.15, 0.15]"),
+            "robust.range",
+        ),
     ];
     for (id, text, needle) in cases {
         std::fs::write(dir.path().join("envs").join(format!("{id}.toml")), &text).expect("write");
