@@ -109,6 +109,10 @@ enum Command {
         /// Threads for torch and env stepping (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
+        /// Reuse the policy.safetensors a previous run of the same config and seed left in
+        /// --out (e.g. one stopped during evaluation): training is skipped, evaluation runs.
+        #[arg(long)]
+        resume: bool,
     },
     /// Evaluate an actor: in-distribution success over S_0 and robustness over S_R.
     Eval {
@@ -183,11 +187,20 @@ fn run() -> Result<()> {
             trials,
             in_dist_trials,
             threads,
+            resume,
         } => {
             if let Some(n) = threads {
                 funnel_worker::limit_threads(n).map_err(anyhow::Error::msg)?;
             }
-            run_train(&configs, &config, seed, out, budget, trials, in_dist_trials)
+            let opts = TrainOpts {
+                seed,
+                out,
+                budget,
+                trials,
+                in_dist_trials,
+                resume,
+            };
+            run_train(&configs, &config, opts)
         }
         Command::Eval {
             env,
@@ -363,15 +376,25 @@ impl funnel_worker::job::Progress for Bars {
     }
 }
 
-fn run_train(
-    configs: &Path,
-    config: &Path,
+/// The options of `funnel train` besides its config.
+struct TrainOpts {
     seed: u64,
     out: Option<PathBuf>,
     budget: f64,
     trials: Option<usize>,
     in_dist_trials: Option<usize>,
-) -> Result<()> {
+    resume: bool,
+}
+
+fn run_train(configs: &Path, config: &Path, opts: TrainOpts) -> Result<()> {
+    let TrainOpts {
+        seed,
+        out,
+        budget,
+        trials,
+        in_dist_trials,
+        resume,
+    } = opts;
     anyhow::ensure!(
         budget > 0.0 && budget.is_finite(),
         "--budget must be a positive number, got {budget}"
@@ -396,6 +419,7 @@ fn run_train(
         seed,
         configs_dir: configs,
         out_dir: &out,
+        resume,
     };
     let r = funnel_worker::job::run(&spec, &bars)?;
     println!(

@@ -83,6 +83,22 @@ pub fn save_many(
         })
 }
 
+/// The metadata of the checkpoint at `path`, without loading its tensors.
+pub fn metadata(path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
+    let rerr = |message: String| CheckpointError::Read {
+        path: path.to_path_buf(),
+        message,
+    };
+    let bytes = std::fs::read(path).map_err(|e| rerr(e.to_string()))?;
+    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| rerr(e.to_string()))?;
+    Ok(header
+        .metadata()
+        .clone()
+        .unwrap_or_default()
+        .into_iter()
+        .collect())
+}
+
 /// Loads a checkpoint into `vs` (every variable must be present with its shape) and returns
 /// its metadata.
 pub fn load(vs: &mut VarStore, path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {

@@ -51,6 +51,14 @@ impl Trainer for Bc {
             log,
         })
     }
+
+    fn restore(
+        &self,
+        input: &TrainInput,
+        path: &std::path::Path,
+    ) -> Result<Box<dyn crate::Policy>, TrainError> {
+        crate::restore_policy(self.name(), &self.policy, input, path)
+    }
 }
 
 /// `policy.epochs` epochs of `policy.steps_per_epoch` BC steps on the demos alone (BC itself,

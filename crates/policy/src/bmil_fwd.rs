@@ -79,4 +79,12 @@ impl Trainer for BmilForward {
             },
         )
     }
+
+    fn restore(
+        &self,
+        input: &TrainInput,
+        path: &std::path::Path,
+    ) -> Result<Box<dyn crate::Policy>, TrainError> {
+        crate::restore_policy(self.name(), &self.policy, input, path)
+    }
 }

@@ -135,6 +135,8 @@ pub enum TrainError {
     Model(#[from] ModelError),
     #[error(transparent)]
     Torch(#[from] tch::TchError),
+    #[error(transparent)]
+    Checkpoint(#[from] funnel_models::checkpoint::CheckpointError),
     #[error("{0}")]
     Data(String),
 }
@@ -166,6 +168,15 @@ pub trait Trainer {
         input: &TrainInput,
         progress: &mut dyn FnMut(&EpochLog),
     ) -> Result<Trained, TrainError>;
+
+    /// The policy a previous `fit` of the same config saved at `path` (its `Policy::save`),
+    /// ready to act exactly as the freshly trained one did: same parameters, same action
+    /// noise stream.
+    fn restore(
+        &self,
+        input: &TrainInput,
+        path: &std::path::Path,
+    ) -> Result<Box<dyn Policy>, TrainError>;
 }
 
 type MakeTrainer = fn(&ExperimentConfig) -> Box<dyn Trainer>;
@@ -274,6 +285,21 @@ pub(crate) fn model_based_loop(
         policy: Box::new(policy),
         log,
     })
+}
+
+/// A policy network of `cfg`'s shape holding the parameters of the checkpoint at `path`.
+pub(crate) fn restore_policy(
+    name: &str,
+    cfg: &config::PolicyConfig,
+    input: &TrainInput,
+    path: &std::path::Path,
+) -> Result<Box<dyn Policy>, TrainError> {
+    let m = &input.demos.meta;
+    // the initial weights are overwritten by the checkpoint's
+    let mut rng = funnel_core::seed::rng(0);
+    let mut policy = TorchPolicy::new(name, m.obs_dim, m.act_dim, &cfg.hidden, cfg.head, &mut rng);
+    policy.load(path)?;
+    Ok(Box::new(policy))
 }
 
 /// The policy and its Adam optimizer, initialised from the run seed.

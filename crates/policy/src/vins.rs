@@ -144,6 +144,9 @@ impl Vins {
     }
 }
 
+/// Normalised value-net inputs are clipped to +-this.
+const OBS_CLIP: f64 = 5.0;
+
 /// Rows (states x candidates) scored per forward pass when acting.
 const ACT_ROWS: usize = 2048;
 
@@ -258,6 +261,15 @@ impl Actor for VinsPolicy {
     }
 }
 
+/// `[1.5, -2e-6]` (the `Debug` text of a `Vec<f32>`, exact for every f32) back to numbers.
+fn parse_list(text: &str) -> Option<Vec<f32>> {
+    let inner = text.trim().strip_prefix('[')?.strip_suffix(']')?.trim();
+    if inner.is_empty() {
+        return Some(Vec::new());
+    }
+    inner.split(',').map(|x| x.trim().parse().ok()).collect()
+}
+
 /// (target, source) tensor pairs of two var stores with the same variables, paired by name once.
 fn paired_variables(target: &VarStore, source: &VarStore) -> Vec<(Tensor, Tensor)> {
     let src = source.variables();
@@ -294,12 +306,86 @@ impl Trainer for Vins {
             log,
         })
     }
+
+    fn restore(&self, input: &TrainInput, path: &Path) -> Result<Box<dyn Policy>, TrainError> {
+        Ok(Box::new(self.restore_vins(input, path)?))
+    }
 }
 
 impl Vins {
     /// Trains and returns the concrete VINS policy (for inspection and tests).
     pub fn fit_vins(&self, input: &TrainInput) -> Result<VinsPolicy, TrainError> {
         self.train(input, &mut |_| {}).map(|(p, _)| p)
+    }
+
+    /// The VINS policy that a `fit` of this config saved at `path`: the three networks, the
+    /// normalisers (from the checkpoint's metadata) and the acting noise stream of the seed.
+    pub fn restore_vins(&self, input: &TrainInput, path: &Path) -> Result<VinsPolicy, TrainError> {
+        let v = &self.vins;
+        let m = &input.demos.meta;
+        let (obs_dim, act_dim) = (m.obs_dim as i64, m.act_dim as i64);
+        let mut value_vs = VarStore::new(Device::Cpu);
+        let value = ValueNet::new(&(value_vs.root() / "value"), obs_dim, &v.value_hidden);
+        let mut bc_vs = VarStore::new(Device::Cpu);
+        let bc = PolicyNet::new(
+            &(bc_vs.root() / "policy"),
+            obs_dim,
+            act_dim,
+            &self.policy.hidden,
+            self.policy.head,
+        );
+        let mut delta_vs = VarStore::new(Device::Cpu);
+        let delta = DeltaNet::new(
+            &(delta_vs.root() / "dynamics"),
+            obs_dim,
+            act_dim,
+            &v.model_hidden,
+        );
+        checkpoint::load(&mut value_vs, path)?;
+        checkpoint::load(&mut bc_vs, path)?;
+        let meta = checkpoint::load(&mut delta_vs, path)?;
+        let stat = |name: &str| -> Result<Tensor, TrainError> {
+            let key = format!("vins_{name}");
+            let bad = |what: &str| {
+                TrainError::Data(format!(
+                    "checkpoint {}: metadata `{key}` {what}",
+                    path.display()
+                ))
+            };
+            let text = meta.get(&key).ok_or_else(|| bad("is missing"))?;
+            let values = parse_list(text).ok_or_else(|| bad("is not a list of numbers"))?;
+            if values.len() != m.obs_dim {
+                return Err(bad(&format!(
+                    "has {} values, the observations have {}",
+                    values.len(),
+                    m.obs_dim
+                )));
+            }
+            Ok(Tensor::from_slice(&values).view([1, obs_dim]))
+        };
+        let obs_norm = Normalizer {
+            mean: stat("obs_mean")?,
+            std: stat("obs_std")?,
+            clip: Some(OBS_CLIP),
+        };
+        let delta_norm = Normalizer {
+            mean: stat("delta_mean")?,
+            std: stat("delta_std")?,
+            clip: None,
+        };
+        Ok(VinsPolicy {
+            stores: [value_vs, bc_vs, delta_vs],
+            bc,
+            value,
+            delta,
+            obs_norm,
+            delta_norm,
+            candidates: v.candidates,
+            alpha: v.alpha,
+            obs_dim: m.obs_dim,
+            act_dim: m.act_dim,
+            rng: seed::rng(seed::derive(input.seed, "vins-act")),
+        })
     }
 
     fn train(
@@ -323,7 +409,7 @@ impl Vins {
                 .collect::<Vec<_>>(),
         );
         let reward = &done * v.goal_reward;
-        let obs_norm = Normalizer::fit(&demos.obs, Some(5.0));
+        let obs_norm = Normalizer::fit(&demos.obs, Some(OBS_CLIP));
         let obs_std = demos.obs.std_dim([0i64].as_slice(), false, true);
         let mut mask = vec![0f32; m.obs_dim];
         for &i in &v.perturb_dims {

@@ -36,6 +36,8 @@ pub enum JobError {
     UnknownMethod(String),
     #[error("cannot write {path}: {message}")]
     Write { path: PathBuf, message: String },
+    #[error("cannot resume from {path}: {message}")]
+    Resume { path: PathBuf, message: String },
 }
 
 /// What a job needs.
@@ -46,6 +48,10 @@ pub struct JobSpec<'a> {
     pub configs_dir: &'a Path,
     /// Where the job writes its files (created if missing).
     pub out_dir: &'a Path,
+    /// Reuse `out_dir/policy.safetensors` (and its `train_log.json`) when a previous run of the
+    /// same method, config and seed saved it: training is skipped, evaluation runs. A
+    /// checkpoint of anything else is an error, never silently replaced.
+    pub resume: bool,
 }
 
 /// How a job reports progress (the CLI shows bars; tests ignore it).
@@ -88,6 +94,9 @@ pub struct TrainSummary {
     pub model_steps: usize,
     pub final_policy_loss: Option<f64>,
     pub seconds: f64,
+    /// Set when training was skipped (`resume`): the code version that trained the checkpoint.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resumed_from: Option<String>,
 }
 
 /// Everything a job produces, as written to `result.json`.
@@ -116,6 +125,42 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), JobError> {
     };
     let text = serde_json::to_string_pretty(value).map_err(|e| err(e.to_string()))?;
     funnel_core::fs::write_atomic(path, (text + "\n").as_bytes()).map_err(|e| err(e.to_string()))
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, JobError> {
+    let err = |message: String| JobError::Resume {
+        path: path.to_path_buf(),
+        message,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| err(e.to_string()))
+}
+
+/// Checks that the checkpoint at `path` was saved by a run with this job's identity (`meta`:
+/// method, env, seed, config and env config hashes) and returns the code version that
+/// trained it.
+fn resumable(path: &Path, meta: &BTreeMap<String, String>) -> Result<String, JobError> {
+    let saved = funnel_models::checkpoint::metadata(path).map_err(|e| JobError::Resume {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    for key in ["method", "env", "seed", "config_hash", "env_config_hash"] {
+        let (have, want) = (saved.get(key), meta.get(key));
+        if have != want {
+            return Err(JobError::Resume {
+                path: path.to_path_buf(),
+                message: format!(
+                    "it was saved with {key} {}, this run has {}; use another --out or remove it",
+                    have.map_or("(none)", String::as_str),
+                    want.map_or("(none)", String::as_str)
+                ),
+            });
+        }
+    }
+    Ok(saved
+        .get("code_version")
+        .cloned()
+        .unwrap_or_else(|| "unknown".to_string()))
 }
 
 /// Runs one job and writes `policy.safetensors`, `train_log.json`, `result.json` and the heat
@@ -163,7 +208,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     };
     tracing::info!(env = %cfg.env, method = %cfg.method, seed = spec.seed, transitions = demos.len(), "demos ready");
 
-    // 2. train
+    // 2. train (or restore) and 3. checkpoint
     let trainer = trainer(cfg).ok_or_else(|| JobError::UnknownMethod(cfg.method.clone()))?;
     let (obs_low, obs_high) = world.obs_bounds();
     let input = TrainInput {
@@ -172,16 +217,6 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         obs_high,
         seed: spec.seed,
     };
-    progress.phase("train", cfg.policy.epochs as u64);
-    let trained = trainer.fit(&input, &mut |e| {
-        progress.epoch(e);
-        progress.advance(1);
-    })?;
-    progress.done();
-    let log: TrainLog = trained.log;
-    let mut policy = trained.policy;
-
-    // 3. checkpoint
     let meta: BTreeMap<String, String> = [
         ("env", cfg.env.clone()),
         ("method", cfg.method.clone()),
@@ -198,11 +233,30 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     .map(|(k, v)| (k.to_string(), v))
     .collect();
     let ckpt = spec.out_dir.join("policy.safetensors");
-    policy.save(&ckpt, &meta).map_err(|e| JobError::Write {
-        path: ckpt.clone(),
-        message: e.to_string(),
-    })?;
-    write_json(&spec.out_dir.join("train_log.json"), &log)?;
+    let log_path = spec.out_dir.join("train_log.json");
+    let (mut policy, log, resumed_from) = if spec.resume && ckpt.is_file() {
+        let trained_by = resumable(&ckpt, &meta)?;
+        let policy = trainer.restore(&input, &ckpt)?;
+        let log: TrainLog = read_json(&log_path)?;
+        tracing::info!(checkpoint = %ckpt.display(), trained_by = %trained_by, "resuming: training skipped, evaluating the saved policy");
+        (policy, log, Some(trained_by))
+    } else {
+        progress.phase("train", cfg.policy.epochs as u64);
+        let trained = trainer.fit(&input, &mut |e| {
+            progress.epoch(e);
+            progress.advance(1);
+        })?;
+        progress.done();
+        trained
+            .policy
+            .save(&ckpt, &meta)
+            .map_err(|e| JobError::Write {
+                path: ckpt.clone(),
+                message: e.to_string(),
+            })?;
+        write_json(&log_path, &trained.log)?;
+        (trained.policy, trained.log, None)
+    };
 
     // 4. evaluate the policy and the expert on the same starts
     let eval_cfg = EvalConfig {
@@ -266,6 +320,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
             model_steps: log.model_steps,
             final_policy_loss: log.final_policy_loss(),
             seconds: log.seconds,
+            resumed_from,
         },
         policy: policy_report,
         expert: expert_report,

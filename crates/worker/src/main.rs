@@ -101,6 +101,7 @@ fn run() -> Result<()> {
                 seed,
                 configs_dir: &configs,
                 out_dir: &out,
+                resume: false,
             };
             let r = job::run(&spec, &LineProgress::default())?;
             tracing::info!(

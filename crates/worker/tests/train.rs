@@ -229,6 +229,7 @@ fn a_job_writes_a_loadable_checkpoint_and_paired_results() {
         seed: 4,
         configs_dir: &root().join("configs"),
         out_dir: dir.path(),
+        resume: false,
     };
     let r = job::run(&spec, &Quiet).expect("job");
     for f in [
@@ -300,6 +301,7 @@ fn bmil_full_budget_solves_umaze_from_s0() {
             seed: 0,
             configs_dir: &root().join("configs"),
             out_dir: dir.path(),
+            resume: false,
         },
         &Quiet,
     )
@@ -374,6 +376,7 @@ fn vins_job_runs_and_logs_its_phases() {
             seed: 1,
             configs_dir: &root().join("configs"),
             out_dir: dir.path(),
+            resume: false,
         },
         &Quiet,
     )
@@ -390,4 +393,167 @@ fn vins_job_runs_and_logs_its_phases() {
     .expect("json");
     let phases: Vec<&str> = log.phases.iter().map(|p| p.phase.as_str()).collect();
     assert_eq!(phases, vec!["value", "dynamics"]);
+}
+
+/// Records the phases a job goes through.
+#[derive(Default)]
+struct Phases(std::sync::Mutex<Vec<String>>);
+
+impl job::Progress for Phases {
+    fn phase(&self, name: &str, _: u64) {
+        if let Ok(mut p) = self.0.lock() {
+            p.push(name.to_string());
+        }
+    }
+    fn advance(&self, _: u64) {}
+    fn epoch(&self, _: &funnel_policy::EpochLog) {}
+    fn done(&self) {}
+}
+
+impl Phases {
+    fn names(&self) -> Vec<String> {
+        self.0.lock().map(|p| p.clone()).unwrap_or_default()
+    }
+}
+
+#[test]
+fn a_resumed_job_skips_training_and_reproduces_the_counts() {
+    let mut vins = tiny_vins();
+    vins.eval.trials_per_group = 1;
+    vins.eval.in_distribution_trials = 2;
+    for c in [tiny_bmil(), vins] {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let spec = JobSpec {
+            config: &c,
+            seed: 3,
+            configs_dir: &root().join("configs"),
+            out_dir: dir.path(),
+            // nothing to resume from yet: trains
+            resume: true,
+        };
+        let first_phases = Phases::default();
+        let first = job::run(&spec, &first_phases).expect("job");
+        assert!(first_phases.names().contains(&"train".to_string()));
+        assert_eq!(first.train.resumed_from, None);
+        // a run stopped after training: its result is gone, its checkpoint and log remain
+        std::fs::remove_file(dir.path().join("result.json")).expect("rm");
+        let phases = Phases::default();
+        let resumed = job::run(&spec, &phases).expect("resumed job");
+        assert!(
+            !phases.names().contains(&"train".to_string()),
+            "{}: resuming trained again: {:?}",
+            c.method,
+            phases.names()
+        );
+        assert_eq!(
+            resumed.train.resumed_from.as_deref(),
+            Some(funnel_core::code_version())
+        );
+        assert_eq!(resumed.train.policy_steps, first.train.policy_steps);
+        assert_eq!(
+            resumed.train.final_policy_loss,
+            first.train.final_policy_loss
+        );
+        assert_eq!(
+            (
+                &resumed.policy.in_distribution,
+                &resumed.policy.robustness,
+                &resumed.policy.groups,
+                resumed.policy.env_steps
+            ),
+            (
+                &first.policy.in_distribution,
+                &first.policy.robustness,
+                &first.policy.groups,
+                first.policy.env_steps
+            ),
+            "{}: the restored policy acts as the trained one did",
+            c.method
+        );
+    }
+}
+
+#[test]
+fn every_method_restores_the_policy_it_saved_bit_for_bit() {
+    let w = world("point-umaze");
+    let d = demo_set(&w, 2, 9);
+    let (lo, hi) = w.obs_bounds();
+    let input = TrainInput {
+        demos: &d,
+        obs_low: lo,
+        obs_high: hi,
+        seed: 2,
+    };
+    let mut configs = vec![tiny_bmil(), tiny_vins()];
+    for m in ["bc", "bmil-fwd"] {
+        let mut c = tiny_bmil();
+        c.method = m.into();
+        if m == "bc" {
+            c.bmil = None;
+        }
+        configs.push(c);
+    }
+    let n = 64;
+    let obs = Batch {
+        rows: n,
+        cols: 7,
+        data: d.obs[..n * 7].iter().map(|x| x + 0.3).collect(),
+    };
+    for c in configs {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("policy.safetensors");
+        let t = trainer(&c).expect("trainer");
+        let mut trained = t.fit(&input, &mut |_| {}).expect("train").policy;
+        trained.save(&path, &Default::default()).expect("save");
+        let mut restored = t.restore(&input, &path).expect("restore");
+        // twice: VINS's candidate noise stream continues identically too
+        for _ in 0..2 {
+            let (a, b) = (
+                trained.act(&obs).expect("act"),
+                restored.act(&obs).expect("act"),
+            );
+            assert_eq!(a.data, b.data, "{}: restored actions differ", c.method);
+        }
+    }
+}
+
+#[test]
+fn resume_refuses_a_checkpoint_of_another_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let c = tiny_bmil();
+    let spec = JobSpec {
+        config: &c,
+        seed: 4,
+        configs_dir: &root().join("configs"),
+        out_dir: dir.path(),
+        resume: false,
+    };
+    job::run(&spec, &Quiet).expect("job");
+    let err = job::run(
+        &JobSpec {
+            seed: 5,
+            resume: true,
+            ..spec
+        },
+        &Quiet,
+    )
+    .expect_err("another seed's checkpoint must not be reused");
+    let text = err.to_string();
+    assert!(matches!(err, job::JobError::Resume { .. }), "{text}");
+    assert!(
+        text.contains("policy.safetensors") && text.contains("seed 4") && text.contains("has 5"),
+        "{text}"
+    );
+    let mut other = tiny_bmil();
+    other.policy.lr *= 2.0;
+    let err = job::run(
+        &JobSpec {
+            config: &other,
+            resume: true,
+            ..spec
+        },
+        &Quiet,
+    )
+    .expect_err("another config's checkpoint must not be reused");
+    assert!(err.to_string().contains("config_hash"), "{err}");
 }
