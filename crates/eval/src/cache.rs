@@ -1,20 +1,24 @@
-//! Expert evaluations, cached on disk: a deterministic expert evaluated on the same starts gives
-//! the same report, and every run of a (env, seed) pair evaluates the expert on the same starts
-//! (the paired comparison). On Fetch (11,000 episodes) that is half of a run's evaluation time.
+//! Evaluation work shared by the runs of one (env, seed), cached on disk:
 //!
-//! The key covers what the report depends on: env id and config hash, actor name, eval seed,
+//! * start states ([`starts_cached`]): every run of a seed evaluates on the same starts (the
+//!   paired comparison); drawing a Fetch S_R start settles the arm for 200 MuJoCo steps, a
+//!   sixth of its episode's cost. Stored as raw f64 (bit-exact).
+//! * expert reports ([`evaluate_cached`]): a deterministic expert on the same starts gives the
+//!   same report. On Fetch (11,000 episodes) that is half of a run's evaluation time.
+//!
+//! The keys cover what the entry depends on: env id and config hash, actor name, eval seed,
 //! trial counts, the code version and the running executable's size and modification time (so
-//! a rebuilt binary never reuses a report, whatever `git describe` says; the MJCF assets and
+//! a rebuilt binary never reuses an entry, whatever `git describe` says; the MJCF assets and
 //! MuJoCo are pinned by setup's manifest). A file that cannot be read or parsed is recomputed.
 //! A cached report keeps the `seconds` of the evaluation that produced it.
 
 use std::path::{Path, PathBuf};
 
-use funnel_envs::{Actor, World};
+use funnel_envs::{Actor, StartState, World};
 use serde::{Deserialize, Serialize};
 
 use crate::report::{EvalReport, TrialPoint};
-use crate::robustness::{EvalConfig, EvalError, evaluate};
+use crate::robustness::{EvalConfig, EvalError, all_starts, evaluate_on};
 
 #[derive(Serialize, Deserialize)]
 struct Entry {
@@ -23,7 +27,7 @@ struct Entry {
     points: Vec<(f64, f64, bool)>,
 }
 
-/// The cache file of one evaluation.
+/// The cache file of one evaluation (`actor` = `starts` for its start states).
 pub fn cache_path(dir: &Path, world: &dyn World, actor: &str, cfg: &EvalConfig) -> PathBuf {
     let spec = world.spec();
     let key = format!(
@@ -59,8 +63,82 @@ fn executable_stamp() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-/// [`evaluate`] for a deterministic actor (an expert), reusing a report cached in `dir`.
-/// Returns the report and whether it came from the cache.
+/// Magic first bytes of a start-state file (then count, nq, nv as u64 and the f64 values, all
+/// little-endian).
+const STARTS_MAGIC: &[u8; 16] = b"funnel-starts-v1";
+
+/// The starts of `cfg` ([`all_starts`]), read from `dir` when an earlier run drew them.
+/// Returns the starts and whether they came from the cache.
+pub fn starts_cached(
+    world: &dyn World,
+    cfg: &EvalConfig,
+    dir: &Path,
+) -> Result<(Vec<StartState>, bool), EvalError> {
+    let path = cache_path(dir, world, "starts", cfg).with_extension("bin");
+    if let Some(starts) = std::fs::read(&path).ok().and_then(|b| decode_starts(&b)) {
+        return Ok((starts, true));
+    }
+    let starts = all_starts(world, cfg);
+    funnel_core::fs::write_atomic(&path, &encode_starts(&starts)).map_err(|e| {
+        EvalError::Cache {
+            path: path.clone(),
+            message: e.to_string(),
+        }
+    })?;
+    Ok((starts, false))
+}
+
+fn encode_starts(starts: &[StartState]) -> Vec<u8> {
+    let (nq, nv) = starts
+        .first()
+        .map_or((0, 0), |s| (s.qpos.len(), s.qvel.len()));
+    let mut out = Vec::with_capacity(40 + starts.len() * (nq + nv) * 8);
+    out.extend_from_slice(STARTS_MAGIC);
+    for n in [starts.len(), nq, nv] {
+        out.extend_from_slice(&(n as u64).to_le_bytes());
+    }
+    for s in starts {
+        for x in s.qpos.iter().chain(&s.qvel) {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    out
+}
+
+/// `None` unless `bytes` is exactly a start file as [`encode_starts`] writes it.
+fn decode_starts(bytes: &[u8]) -> Option<Vec<StartState>> {
+    let rest = bytes.strip_prefix(STARTS_MAGIC.as_slice())?;
+    let word = |i: usize| -> Option<usize> {
+        let b: [u8; 8] = rest.get(i * 8..i * 8 + 8)?.try_into().ok()?;
+        usize::try_from(u64::from_le_bytes(b)).ok()
+    };
+    let (count, nq, nv) = (word(0)?, word(1)?, word(2)?);
+    if nq + nv == 0 {
+        return None;
+    }
+    let values = rest.get(24..)?;
+    if values.len() != count.checked_mul(nq.checked_add(nv)?)?.checked_mul(8)? {
+        return None;
+    }
+    let floats: Vec<f64> = values
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+        .collect();
+    Some(
+        floats
+            .chunks_exact(nq + nv)
+            .take(count)
+            .map(|s| StartState {
+                qpos: s[..nq].to_vec(),
+                qvel: s[nq..].to_vec(),
+            })
+            .collect(),
+    )
+}
+
+/// [`evaluate`](crate::evaluate) for a deterministic actor (an expert), reusing a report cached
+/// in `dir` (and the starts of [`starts_cached`]). Returns the report and whether it came from
+/// the cache.
 pub fn evaluate_cached(
     world: &dyn World,
     actor: &mut dyn Actor,
@@ -85,7 +163,8 @@ pub fn evaluate_cached(
         progress(report.episodes as usize);
         return Ok((report, true));
     }
-    let report = evaluate(world, actor, cfg, progress)?;
+    let (starts, _) = starts_cached(world, cfg, dir)?;
+    let report = evaluate_on(world, actor, cfg, &starts, progress)?;
     let entry = Entry {
         report: report.clone(),
         points: report

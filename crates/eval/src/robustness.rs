@@ -43,6 +43,8 @@ impl EvalConfig {
 pub enum EvalError {
     #[error("evaluation needs at least one trial (got {what} = 0)")]
     NoTrials { what: &'static str },
+    #[error("evaluation needs {expected} start states for its trial counts, got {found}")]
+    StartCount { expected: usize, found: usize },
     #[error(transparent)]
     Rollout(#[from] RolloutError),
     #[error("cannot write the evaluation cache {path}: {message}")]
@@ -76,6 +78,16 @@ pub fn robust_starts(world: &dyn World, cfg: &EvalConfig, group: usize) -> Vec<S
         .collect()
 }
 
+/// Every start of an evaluation, in the order [`evaluate_on`] expects: the S_0 trials, then
+/// each S_R group's.
+pub fn all_starts(world: &dyn World, cfg: &EvalConfig) -> Vec<StartState> {
+    let mut starts = train_starts(world, cfg);
+    for g in 0..world.robust_groups().len() {
+        starts.extend(robust_starts(world, cfg, g));
+    }
+    starts
+}
+
 /// Evaluates `actor`: in-distribution success over S_0 and robustness over S_R.
 /// `progress(n)` is told whenever `n` more episodes have finished.
 pub fn evaluate(
@@ -84,6 +96,12 @@ pub fn evaluate(
     cfg: &EvalConfig,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<EvalReport, EvalError> {
+    check(cfg)?;
+    let starts = all_starts(world, cfg);
+    evaluate_on(world, actor, cfg, &starts, progress)
+}
+
+fn check(cfg: &EvalConfig) -> Result<(), EvalError> {
     if cfg.trials_per_group == 0 {
         return Err(EvalError::NoTrials {
             what: "trials_per_group",
@@ -94,17 +112,33 @@ pub fn evaluate(
             what: "in_distribution_trials",
         });
     }
+    Ok(())
+}
+
+/// [`evaluate`] on the starts [`all_starts`] drew for `cfg` (e.g. read back from
+/// [`crate::cache::starts_cached`]): the same report.
+pub fn evaluate_on(
+    world: &dyn World,
+    actor: &mut dyn Actor,
+    cfg: &EvalConfig,
+    starts: &[StartState],
+    progress: &(dyn Fn(usize) + Sync),
+) -> Result<EvalReport, EvalError> {
+    check(cfg)?;
     let started = Instant::now();
     let groups = world.robust_groups();
-    let mut starts = train_starts(world, cfg);
-    for g in 0..groups.len() {
-        starts.extend(robust_starts(world, cfg, g));
+    let expected = cfg.in_distribution_trials + cfg.trials_per_group * groups.len();
+    if starts.len() != expected {
+        return Err(EvalError::StartCount {
+            expected,
+            found: starts.len(),
+        });
     }
     let opts = RolloutOptions {
         record: false,
         chunk: cfg.chunk,
     };
-    let results = run_episodes(world, actor, &starts, opts, progress)?;
+    let results = run_episodes(world, actor, starts, opts, progress)?;
     let successes =
         |rs: &[funnel_envs::EpisodeResult]| rs.iter().filter(|r| r.success).count() as u64;
     let n0 = cfg.in_distribution_trials;

@@ -6,8 +6,9 @@ use std::time::Instant;
 
 use funnel_core::{hash, seed};
 use funnel_envs::{EnvError, load_world};
-use funnel_eval::cache::evaluate_cached;
-use funnel_eval::{EvalConfig, EvalError, EvalReport, evaluate, plot};
+use funnel_eval::cache::{evaluate_cached, starts_cached};
+use funnel_eval::robustness::evaluate_on;
+use funnel_eval::{EvalConfig, EvalError, EvalReport, plot};
 use funnel_experts::demos::{self, DemoError, DemoSet};
 use funnel_experts::{ExpertError, make_expert};
 use funnel_policy::{EpochLog, ExperimentConfig, TrainError, TrainInput, TrainLog, trainer};
@@ -267,19 +268,21 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     };
     let total = (eval_cfg.in_distribution_trials
         + eval_cfg.trials_per_group * world.robust_groups().len()) as u64;
+    // every method of a seed faces the same starts, and the deterministic expert's report on
+    // them is shared by every method: both are drawn once and kept beside the runs
+    let cache_dir = spec
+        .out_dir
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join(".eval-cache");
+    let (starts, _) = starts_cached(world.as_ref(), &eval_cfg, &cache_dir)?;
     progress.phase("eval policy", total);
-    let policy_report = evaluate(world.as_ref(), policy.as_mut(), &eval_cfg, &|n| {
+    let policy_report = evaluate_on(world.as_ref(), policy.as_mut(), &eval_cfg, &starts, &|n| {
         progress.advance(n as u64)
     })?;
     progress.done();
     let mut expert = make_expert(&world, "expert")?;
     progress.phase("eval expert", total);
-    // the expert is deterministic: its report on these starts is shared by every method
-    let cache_dir = spec
-        .out_dir
-        .parent()
-        .unwrap_or(Path::new("."))
-        .join(".expert-cache");
     let (expert_report, cached) = evaluate_cached(
         world.as_ref(),
         expert.as_mut(),
