@@ -70,6 +70,9 @@ enum Command {
         /// The result.json files.
         #[arg(required = true)]
         results: Vec<PathBuf>,
+        /// Print a GitHub markdown table (as in the README) instead of aligned text.
+        #[arg(long)]
+        markdown: bool,
     },
     /// Talk to a sweep coordinator: submit, status, watch, cancel.
     Sweep {
@@ -178,7 +181,7 @@ fn run() -> Result<()> {
         } => run_demos(&configs, &env, episodes, seed, &expert, action_noise, &out),
         Command::InspectDemos { file, env } => inspect_demos(&configs, &file, env.as_deref()),
         Command::Summarize { reports } => summarize(&reports),
-        Command::Table { results } => table(&configs, &results),
+        Command::Table { results, markdown } => table(&configs, &results, markdown),
         Command::Train {
             config,
             seed,
@@ -445,7 +448,7 @@ fn run_train(configs: &Path, config: &Path, opts: TrainOpts) -> Result<()> {
     Ok(())
 }
 
-fn table(configs: &Path, paths: &[PathBuf]) -> Result<()> {
+fn table(configs: &Path, paths: &[PathBuf], markdown: bool) -> Result<()> {
     let mut rows = Vec::new();
     for path in paths {
         let text =
@@ -463,7 +466,11 @@ fn table(configs: &Path, paths: &[PathBuf]) -> Result<()> {
     }
     let paper = funnel_eval::table::load_paper_numbers(&configs.join("paper/bmil-table1.toml"))
         .map_err(anyhow::Error::msg)?;
-    print!("{}", funnel_eval::table::render(&rows, &paper));
+    if markdown {
+        print!("{}", funnel_eval::table::render_markdown(&rows, &paper));
+    } else {
+        print!("{}", funnel_eval::table::render(&rows, &paper));
+    }
     Ok(())
 }
 

@@ -187,6 +187,47 @@ fn train_then_table() {
         row.contains(" bc ") && row.contains("49.0 +- 1.9"),
         "the paper's BC number is printed beside ours: {row}"
     );
+    let out = funnel(&["table", "--markdown", "run/result.json"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    assert!(
+        t.lines()
+            .any(|l| l.starts_with("| point-umaze | bc | 1 |")
+                && l.ends_with("| 49.0 +- 1.9 | 1.00 |")),
+        "{t}"
+    );
+
+    // a run stopped after training resumes with --resume: evaluation only, same counts
+    let result = |d: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("run/result.json")).expect("read"))
+            .expect("json")
+    };
+    let first = result(dir.path());
+    std::fs::remove_file(dir.path().join("run/result.json")).expect("rm");
+    let out = funnel(
+        &[
+            "train",
+            "--config",
+            &config,
+            "--seed",
+            "3",
+            "--budget",
+            "0.005",
+            "--trials",
+            "2",
+            "--in-dist-trials",
+            "3",
+            "--out",
+            "run",
+            "--resume",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let again = result(dir.path());
+    assert!(again["train"]["resumed_from"].is_string(), "{again}");
+    assert_eq!(again["policy"]["robustness"], first["policy"]["robustness"]);
+    assert_eq!(again["policy"]["env_steps"], first["policy"]["env_steps"]);
 }
 
 #[test]

@@ -41,8 +41,26 @@ fn pct(v: Option<(f64, f64)>) -> String {
     }
 }
 
-/// The summary table as text.
-pub fn render(rows: &[RunRow], paper: &PaperNumbers) -> String {
+/// One line of the summary: a method on an env over its seeds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SummaryRow {
+    pub env: String,
+    pub method: String,
+    pub seeds: usize,
+    /// Mean and 95% CI half-width over seeds (fractions).
+    pub in_distribution: Option<(f64, f64)>,
+    pub robustness: Option<(f64, f64)>,
+    /// Mean and CI of the per-seed ratios to BC's robustness on the same seed.
+    pub relative_to_bc: Option<(f64, f64)>,
+    /// Mean expert robustness on the same starts (fraction).
+    pub expert: Option<f64>,
+    /// The paper's robustness (mean %, CI %) and its ratio to the paper's BC.
+    pub paper: Option<(f64, f64)>,
+    pub paper_relative_to_bc: Option<f64>,
+}
+
+/// The rows of the summary, by env then method.
+pub fn summarize(rows: &[RunRow], paper: &PaperNumbers) -> Vec<SummaryRow> {
     let mut groups: BTreeMap<(String, String), Vec<&RunRow>> = BTreeMap::new();
     for r in rows {
         groups
@@ -50,19 +68,7 @@ pub fn render(rows: &[RunRow], paper: &PaperNumbers) -> String {
             .or_default()
             .push(r);
     }
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "{:<20} {:<9} {:>5} {:>16} {:>16} {:>16} {:>10} {:>16}",
-        "env",
-        "method",
-        "seeds",
-        "in-dist %",
-        "robustness %",
-        "rel. to BC",
-        "expert %",
-        "paper robust. %"
-    );
+    let mut out = Vec::new();
     let envs: BTreeSet<&String> = groups.keys().map(|(e, _)| e).collect();
     for env in envs {
         let bc: BTreeMap<u64, f64> = rows
@@ -70,6 +76,11 @@ pub fn render(rows: &[RunRow], paper: &PaperNumbers) -> String {
             .filter(|r| &r.env == env && r.method == "bc")
             .map(|r| (r.seed, r.robustness))
             .collect();
+        let paper_env = paper.get(env.as_str());
+        let paper_bc = paper_env
+            .and_then(|m| m.get("bc"))
+            .map(|p| p.0)
+            .filter(|b| *b > 0.0);
         for ((_, method), runs) in groups.iter().filter(|((e, _), _)| e == env) {
             let vals = |f: fn(&RunRow) -> f64| runs.iter().map(|r| f(r)).collect::<Vec<f64>>();
             let ratios: Vec<f64> = runs
@@ -80,32 +91,96 @@ pub fn render(rows: &[RunRow], paper: &PaperNumbers) -> String {
                         .map(|b| r.robustness / b)
                 })
                 .collect();
-            let rel = mean_ci95(&ratios).map_or("-".into(), |(m, h)| format!("{m:5.2} +- {h:4.2}"));
-            let paper = paper
-                .get(env.as_str())
-                .and_then(|m| m.get(method.as_str()))
-                .map_or("-".into(), |(m, h)| format!("{m:5.1} +- {h:3.1}"));
-            let expert = mean_ci95(&vals(|r| r.expert_robustness))
-                .map_or("-".into(), |(m, _)| format!("{:5.1}", 100.0 * m));
-            let _ = writeln!(
-                s,
-                "{:<20} {:<9} {:>5} {:>16} {:>16} {:>16} {:>10} {:>16}",
-                env,
-                method,
-                runs.len(),
-                pct(mean_ci95(&vals(|r| r.in_distribution))),
-                pct(mean_ci95(&vals(|r| r.robustness))),
-                rel,
-                expert,
-                paper
-            );
+            let paper_row = paper_env.and_then(|m| m.get(method.as_str())).copied();
+            out.push(SummaryRow {
+                env: env.clone(),
+                method: method.clone(),
+                seeds: runs.len(),
+                in_distribution: mean_ci95(&vals(|r| r.in_distribution)),
+                robustness: mean_ci95(&vals(|r| r.robustness)),
+                relative_to_bc: mean_ci95(&ratios),
+                expert: mean_ci95(&vals(|r| r.expert_robustness)).map(|(m, _)| m),
+                paper: paper_row,
+                paper_relative_to_bc: paper_row.zip(paper_bc).map(|((m, _), b)| m / b),
+            });
         }
     }
+    out
+}
+
+const FOOTNOTE: &str = "mean +- 1.96 s / sqrt(n) over seeds; relative to BC: mean of per-seed ratios, same demos and starts";
+
+/// The summary table as text.
+pub fn render(rows: &[RunRow], paper: &PaperNumbers) -> String {
+    let mut s = String::new();
     let _ = writeln!(
         s,
-        "(mean +- 1.96 s / sqrt(n) over seeds; relative to BC: mean of per-seed ratios, same demos and starts)"
+        "{:<20} {:<9} {:>5} {:>16} {:>16} {:>16} {:>10} {:>16} {:>9}",
+        "env",
+        "method",
+        "seeds",
+        "in-dist %",
+        "robustness %",
+        "rel. to BC",
+        "expert %",
+        "paper robust. %",
+        "paper rel"
     );
+    for r in summarize(rows, paper) {
+        let _ = writeln!(
+            s,
+            "{:<20} {:<9} {:>5} {:>16} {:>16} {:>16} {:>10} {:>16} {:>9}",
+            r.env,
+            r.method,
+            r.seeds,
+            pct(r.in_distribution),
+            pct(r.robustness),
+            ratio(r.relative_to_bc),
+            r.expert
+                .map_or("-".into(), |m| format!("{:5.1}", 100.0 * m)),
+            r.paper
+                .map_or("-".into(), |(m, h)| format!("{m:5.1} +- {h:3.1}")),
+            r.paper_relative_to_bc
+                .map_or("-".into(), |v| format!("{v:.2}")),
+        );
+    }
+    let _ = writeln!(s, "({FOOTNOTE})");
     s
+}
+
+/// The summary table as GitHub markdown (what the README shows).
+pub fn render_markdown(rows: &[RunRow], paper: &PaperNumbers) -> String {
+    let mut s = String::from(
+        "| env | method | seeds | in-dist % | robustness % | rel. to BC | expert % | paper robustness % | paper rel. to BC |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let one = |v: Option<(f64, f64)>, seeds: usize, scale: f64, digits: usize| match v {
+        Some((m, _)) if seeds < 2 => format!("{:.*}", digits, scale * m),
+        Some((m, h)) => format!("{:.*} +- {:.*}", digits, scale * m, digits, scale * h),
+        None => "-".into(),
+    };
+    for r in summarize(rows, paper) {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            r.env,
+            r.method,
+            r.seeds,
+            one(r.in_distribution, r.seeds, 100.0, 1),
+            one(r.robustness, r.seeds, 100.0, 1),
+            one(r.relative_to_bc, r.seeds, 1.0, 2),
+            r.expert.map_or("-".into(), |m| format!("{:.1}", 100.0 * m)),
+            r.paper
+                .map_or("-".into(), |(m, h)| format!("{m:.1} +- {h:.1}")),
+            r.paper_relative_to_bc
+                .map_or("-".into(), |v| format!("{v:.2}")),
+        );
+    }
+    let _ = writeln!(s, "\n({FOOTNOTE}.)");
+    s
+}
+
+fn ratio(v: Option<(f64, f64)>) -> String {
+    v.map_or("-".into(), |(m, h)| format!("{m:5.2} +- {h:4.2}"))
 }
 
 #[cfg(test)]
@@ -144,6 +219,27 @@ mod tests {
         assert!(bmil.contains("47.8 +- 3.5"), "{bmil}");
         let bc = t.lines().find(|l| l.contains(" bc ")).expect("bc row");
         assert!(bc.contains(" 1.00 +- 0.00"), "{bc}");
+    }
+
+    #[test]
+    fn markdown_rows_carry_the_paper_ratio_to_bc() {
+        let rows = vec![row("bc", 0, 0.2), row("bmil", 0, 0.5), row("vins", 0, 0.1)];
+        let mut paper = PaperNumbers::new();
+        let env = paper.entry("point-umaze".into()).or_default();
+        env.insert("bc".into(), (4.0, 0.1));
+        env.insert("bmil".into(), (17.0, 0.9));
+        let md = render_markdown(&rows, &paper);
+        let lines: Vec<&str> = md.lines().collect();
+        assert!(lines[0].starts_with("| env | method |"), "{md}");
+        assert_eq!(
+            lines[3],
+            "| point-umaze | bmil | 1 | 100.0 | 50.0 | 2.50 | 99.0 | 17.0 +- 0.9 | 4.25 |",
+            "{md}"
+        );
+        // no paper number: no paper ratio
+        assert!(lines[4].ends_with("| - | - |"), "{md}");
+        let s = summarize(&rows, &paper);
+        assert_eq!(s[0].paper_relative_to_bc, Some(1.0));
     }
 
     #[test]
