@@ -24,7 +24,7 @@ use funnel_envs::{ActError, Actor, Batch};
 use funnel_models::checkpoint::{self, CheckpointError};
 use funnel_models::policy::PolicyNet;
 use funnel_models::random::{init_var_store, normal, uniform};
-use funnel_models::tensor::{matrix, rows, scalar, to_vec};
+use funnel_models::tensor::{flush_subnormals, matrix, rows, scalar, to_vec};
 use funnel_models::vins::{DeltaNet, Normalizer, ValueNet};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -344,6 +344,10 @@ impl Vins {
         checkpoint::load(&mut value_vs, path)?;
         checkpoint::load(&mut bc_vs, path)?;
         let meta = checkpoint::load(&mut delta_vs, path)?;
+        // checkpoints written before `flush_subnormals` ran at the end of training hold them
+        for vs in [&value_vs, &bc_vs, &delta_vs] {
+            flush_subnormals(vs);
+        }
         let stat = |name: &str| -> Result<Tensor, TrainError> {
             let key = format!("vins_{name}");
             let bad = |what: &str| {
@@ -554,6 +558,10 @@ impl Vins {
             elapsed(t0),
         );
 
+        // acting scores 500 candidates per step through these nets: no subnormal weights
+        for vs in [&value_vs, &bc_vs, &delta_vs] {
+            flush_subnormals(vs);
+        }
         let policy = VinsPolicy {
             stores: [value_vs, bc_vs, delta_vs],
             bc,
