@@ -70,6 +70,19 @@ pub struct ModelTrainConfig {
     pub patience: usize,
     /// Hard cap on passes per call (a guard; convergence normally stops far earlier).
     pub max_passes: usize,
+    /// Copies of every transition in the training data (the reference's
+    /// `demonstration.repeat`, 10 on Fetch): a pass takes `repeat` times as many steps, and
+    /// the holdout split is drawn over the copies, as the reference drew it from its buffer.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub repeat: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(x: &usize) -> bool {
+    *x == 1
 }
 
 impl Default for ModelTrainConfig {
@@ -83,6 +96,7 @@ impl Default for ModelTrainConfig {
             improvement_threshold: 1e-3,
             patience: 3,
             max_passes: 500,
+            repeat: 1,
         }
     }
 }
@@ -121,7 +135,8 @@ impl StateBounds {
 
 /// Trains with minibatches of `train_loss(idx)` until the holdout MSE stops improving.
 ///
-/// `train_loss` returns the loss on the given rows; `holdout_mse` the MSE on the given rows.
+/// `train_loss` returns the loss on the given rows; `holdout_mse` the MSE on the given rows
+/// (of the `n` rows; with `cfg.repeat` copies a row can appear in both parts and in a batch).
 pub fn fit_to_convergence(
     n: usize,
     cfg: &ModelTrainConfig,
@@ -139,9 +154,10 @@ pub fn fit_to_convergence(
             min,
         });
     }
-    let mut idx: Vec<usize> = (0..n).collect();
+    let copies = n * cfg.repeat.max(1);
+    let mut idx: Vec<usize> = (0..copies).map(|i| i % n).collect();
     idx.shuffle(rng);
-    let n_hold = ((n as f64 * cfg.holdout_ratio).round() as usize).clamp(1, n - 1);
+    let n_hold = ((copies as f64 * cfg.holdout_ratio).round() as usize).clamp(1, copies - 1);
     let (hold, train) = idx.split_at(n_hold);
     let mut train = train.to_vec();
     let mut log = FitLog {

@@ -126,3 +126,45 @@ fn checkpoint_round_trip_and_mismatch() {
     std::fs::write(&path, b"garbage").expect("write");
     assert!(checkpoint::load(&mut b.vs, &path).is_err());
 }
+
+#[test]
+fn repeat_makes_a_pass_go_over_copies_of_every_row() {
+    use std::cell::RefCell;
+    use tch::nn::OptimizerConfig;
+    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+    let w = vs.root().zeros("w", &[1]);
+    let mut opt = tch::nn::Adam::default()
+        .build(&vs, 1e-2)
+        .expect("optimizer");
+    let (trained, held) = (RefCell::new(Vec::new()), RefCell::new(Vec::new()));
+    let cfg = ModelTrainConfig {
+        batch_size: 16,
+        max_passes: 1,
+        repeat: 10,
+        ..Default::default()
+    };
+    let log = funnel_models::dynamics::fit_to_convergence(
+        50,
+        &cfg,
+        &mut seed::rng(1),
+        &mut opt,
+        "toy",
+        |rows| {
+            trained.borrow_mut().extend_from_slice(rows);
+            (&w - 1.0).square().sum(Kind::Float)
+        },
+        |rows| {
+            held.borrow_mut().extend_from_slice(rows);
+            1.0
+        },
+    )
+    .expect("fit");
+    // 500 copies: 100 held out, 400 trained on in batches of 16
+    assert_eq!(log.grad_steps, 25);
+    assert_eq!((trained.borrow().len(), held.borrow().len()), (400, 100));
+    let mut counts = [0usize; 50];
+    for &r in trained.borrow().iter().chain(held.borrow().iter()) {
+        counts[r] += 1;
+    }
+    assert!(counts.iter().all(|&c| c == 10), "{counts:?}");
+}

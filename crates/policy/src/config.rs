@@ -300,10 +300,14 @@ impl ExperimentConfig {
                     format!("must be in (0, 1), got {}", m.holdout_ratio),
                 ));
             }
-            if !(m.lr.is_finite() && m.lr > 0.0) || m.batch_size == 0 || m.max_passes == 0 {
+            if !(m.lr.is_finite() && m.lr > 0.0)
+                || m.batch_size == 0
+                || m.max_passes == 0
+                || m.repeat == 0
+            {
                 return Err(bad(
                     "bmil.model",
-                    "lr must be positive, batch_size and max_passes at least 1".into(),
+                    "lr must be positive, batch_size, max_passes and repeat at least 1".into(),
                 ));
             }
         }

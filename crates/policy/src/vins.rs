@@ -1,7 +1,7 @@
 //! VINS: Value Iteration with Negative Sampling (Luo et al. 2020), the paper's baseline.
 //!
 //! ```text
-//! 1. value function V on the demos, `value_epochs` passes:
+//! 1. value function V on the demos (every transition `repeat` times), `value_epochs` passes:
 //!      target(s)   = r + (1 - done) * gamma * V_target(s')        (r = goal_reward at the goal)
 //!      negatives   = n_perturb copies s + mask * eps * std_demo_obs, labelled
 //!                    target(s) - ns_coef * ||mask * eps|| / ||mask||        (eps ~ N(0, I))
@@ -64,6 +64,14 @@ pub struct VinsConfig {
     /// Candidate actions per state and their spread around the BC prior.
     pub candidates: usize,
     pub alpha: f64,
+    /// Copies of every demo transition in the data the value and dynamics passes go over (the
+    /// reference's `demonstration.repeat`: 10 on Fetch, so an epoch is 10x as many steps).
+    #[serde(skip_serializing_if = "is_one")]
+    pub repeat: usize,
+}
+
+fn is_one(x: &usize) -> bool {
+    *x == 1
 }
 
 impl Default for VinsConfig {
@@ -89,6 +97,7 @@ impl Default for VinsConfig {
             perturb_scale: 0.5,
             candidates: 500,
             alpha: 0.05,
+            repeat: 1,
         }
     }
 }
@@ -100,6 +109,7 @@ impl VinsConfig {
             ("value_batch_size", self.value_batch_size),
             ("model_batch_size", self.model_batch_size),
             ("candidates", self.candidates),
+            ("repeat", self.repeat),
         ] {
             if v == 0 {
                 return Err((f.into(), "must be at least 1".into()));
@@ -453,7 +463,7 @@ impl Vins {
         // 1. the value function with negative sampling and interpolation
         let mut vopt = nn::Adam::default().build(&value_vs, v.value_lr)?;
         let mut polyak = paired_variables(&target_vs, &value_vs);
-        let mut order: Vec<usize> = (0..n).collect();
+        let mut order: Vec<usize> = (0..n * v.repeat.max(1)).map(|i| i % n).collect();
         let t0 = Instant::now();
         let mut loss_sum = 0.0;
         let mut steps = 0;
