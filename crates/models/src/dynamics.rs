@@ -13,9 +13,10 @@
 use funnel_core::seed::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
-use tch::nn::{self, OptimizerConfig};
+use tch::nn;
 use tch::{Device, Kind, Tensor};
 
+use crate::adam::Adam;
 use crate::prob::ProbabilisticNet;
 use crate::random::init_var_store;
 use crate::tensor::{rows, scalar};
@@ -137,11 +138,13 @@ impl StateBounds {
 ///
 /// `train_loss` returns the loss on the given rows; `holdout_mse` the MSE on the given rows
 /// (of the `n` rows; with `cfg.repeat` copies a row can appear in both parts and in a batch).
+/// `opt` is [`Adam`], which keeps no subnormal parameters (they slow every matmul several
+/// times over).
 pub fn fit_to_convergence(
     n: usize,
     cfg: &ModelTrainConfig,
     rng: &mut Rng,
-    opt: &mut nn::Optimizer,
+    opt: &mut Adam,
     what: &str,
     train_loss: impl Fn(&[usize]) -> Tensor,
     holdout_mse: impl Fn(&[usize]) -> f64,
@@ -218,7 +221,7 @@ pub struct BackwardModel {
     pub vs: nn::VarStore,
     pub act_net: ProbabilisticNet,
     pub obs_net: ProbabilisticNet,
-    opt: nn::Optimizer,
+    opt: Adam,
     bounds: StateBounds,
     cfg: ModelTrainConfig,
 }
@@ -241,11 +244,7 @@ impl BackwardModel {
             &cfg.hidden,
         );
         init_var_store(&vs, rng);
-        let opt = nn::Adam {
-            wd: cfg.weight_decay,
-            ..Default::default()
-        }
-        .build(&vs, cfg.lr)?;
+        let opt = Adam::new(&vs, cfg.lr, cfg.weight_decay);
         Ok(Self {
             vs,
             act_net,
@@ -311,7 +310,7 @@ impl BackwardModel {
 pub struct ForwardModel {
     pub vs: nn::VarStore,
     pub obs_net: ProbabilisticNet,
-    opt: nn::Optimizer,
+    opt: Adam,
     bounds: StateBounds,
     cfg: ModelTrainConfig,
 }
@@ -333,11 +332,7 @@ impl ForwardModel {
             &cfg.hidden,
         );
         init_var_store(&vs, rng);
-        let opt = nn::Adam {
-            wd: cfg.weight_decay,
-            ..Default::default()
-        }
-        .build(&vs, cfg.lr)?;
+        let opt = Adam::new(&vs, cfg.lr, cfg.weight_decay);
         Ok(Self {
             vs,
             obs_net,

@@ -12,6 +12,7 @@
 //!
 //! Invariant: this crate never steps an environment.
 
+pub mod adam;
 pub mod checkpoint;
 pub mod dynamics;
 pub mod policy;

@@ -130,12 +130,9 @@ fn checkpoint_round_trip_and_mismatch() {
 #[test]
 fn repeat_makes_a_pass_go_over_copies_of_every_row() {
     use std::cell::RefCell;
-    use tch::nn::OptimizerConfig;
     let vs = tch::nn::VarStore::new(tch::Device::Cpu);
     let w = vs.root().zeros("w", &[1]);
-    let mut opt = tch::nn::Adam::default()
-        .build(&vs, 1e-2)
-        .expect("optimizer");
+    let mut opt = funnel_models::adam::Adam::new(&vs, 1e-2, 0.0);
     let (trained, held) = (RefCell::new(Vec::new()), RefCell::new(Vec::new()));
     let cfg = ModelTrainConfig {
         batch_size: 16,
