@@ -90,7 +90,12 @@ pub fn metadata(path: &Path) -> Result<BTreeMap<String, String>, CheckpointError
         message,
     };
     let bytes = std::fs::read(path).map_err(|e| rerr(e.to_string()))?;
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| rerr(e.to_string()))?;
+    header_metadata(&bytes).map_err(rerr)
+}
+
+/// The string metadata in the header of the safetensors `bytes`.
+fn header_metadata(bytes: &[u8]) -> Result<BTreeMap<String, String>, String> {
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| e.to_string())?;
     Ok(header
         .metadata()
         .clone()
@@ -107,7 +112,7 @@ pub fn load(vs: &mut VarStore, path: &Path) -> Result<BTreeMap<String, String>, 
         message,
     };
     let bytes = std::fs::read(path).map_err(|e| rerr(e.to_string()))?;
-    let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| rerr(e.to_string()))?;
+    let metadata = header_metadata(&bytes).map_err(rerr)?;
     let st = SafeTensors::deserialize(&bytes).map_err(|e| rerr(e.to_string()))?;
     let mismatch = |message: String| CheckpointError::Mismatch {
         path: path.to_path_buf(),
@@ -133,10 +138,5 @@ pub fn load(vs: &mut VarStore, path: &Path) -> Result<BTreeMap<String, String>, 
         let src = tch::Tensor::from_slice(&values).view(var.size().as_slice());
         tch::no_grad(|| var.copy_(&src));
     }
-    Ok(header
-        .metadata()
-        .clone()
-        .unwrap_or_default()
-        .into_iter()
-        .collect())
+    Ok(metadata)
 }

@@ -353,11 +353,8 @@ impl Vins {
         );
         checkpoint::load(&mut value_vs, path)?;
         checkpoint::load(&mut bc_vs, path)?;
+        // (checkpoints written before VINS flushed subnormal weights hold some: flushed below)
         let meta = checkpoint::load(&mut delta_vs, path)?;
-        // checkpoints written before `flush_subnormals` ran at the end of training hold them
-        for vs in [&value_vs, &bc_vs, &delta_vs] {
-            flush_subnormals(vs);
-        }
         let stat = |name: &str| -> Result<Tensor, TrainError> {
             let key = format!("vins_{name}");
             let bad = |what: &str| {
@@ -387,19 +384,45 @@ impl Vins {
             std: stat("delta_std")?,
             clip: None,
         };
-        Ok(VinsPolicy {
-            stores: [value_vs, bc_vs, delta_vs],
+        Ok(self.acting_policy(
+            input,
+            [value_vs, bc_vs, delta_vs],
+            bc,
+            value,
+            delta,
+            [obs_norm, delta_norm],
+        ))
+    }
+
+    /// The acting policy from trained or restored networks (value, BC prior, dynamics) and
+    /// normalisers (observations, deltas): subnormal weights set to 0 (acting scores 500
+    /// candidates per step through these nets), the seed's acting noise stream.
+    fn acting_policy(
+        &self,
+        input: &TrainInput,
+        stores: [VarStore; 3],
+        bc: PolicyNet,
+        value: ValueNet,
+        delta: DeltaNet,
+        [obs_norm, delta_norm]: [Normalizer; 2],
+    ) -> VinsPolicy {
+        for vs in &stores {
+            flush_subnormals(vs);
+        }
+        let m = &input.demos.meta;
+        VinsPolicy {
+            stores,
             bc,
             value,
             delta,
             obs_norm,
             delta_norm,
-            candidates: v.candidates,
-            alpha: v.alpha,
+            candidates: self.vins.candidates,
+            alpha: self.vins.alpha,
             obs_dim: m.obs_dim,
             act_dim: m.act_dim,
             rng: seed::rng(seed::derive(input.seed, "vins-act")),
-        })
+        }
     }
 
     fn train(
@@ -568,23 +591,14 @@ impl Vins {
             elapsed(t0),
         );
 
-        // acting scores 500 candidates per step through these nets: no subnormal weights
-        for vs in [&value_vs, &bc_vs, &delta_vs] {
-            flush_subnormals(vs);
-        }
-        let policy = VinsPolicy {
-            stores: [value_vs, bc_vs, delta_vs],
+        let policy = self.acting_policy(
+            input,
+            [value_vs, bc_vs, delta_vs],
             bc,
             value,
             delta,
-            obs_norm,
-            delta_norm,
-            candidates: v.candidates,
-            alpha: v.alpha,
-            obs_dim: m.obs_dim,
-            act_dim: m.act_dim,
-            rng: seed::rng(seed::derive(input.seed, "vins-act")),
-        };
+            [obs_norm, delta_norm],
+        );
         Ok((policy, log))
     }
 }
