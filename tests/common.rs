@@ -261,11 +261,22 @@ pub async fn scalar(db: &Path, sql: &str) -> i64 {
 
 /// A tiny sweep on point-umaze (seconds per job).
 pub fn tiny_sweep(name: &str, methods: &[&str], seeds: &[u64], lease_seconds: u32) -> String {
+    sweep_with_budget(name, methods, seeds, lease_seconds, 0.004)
+}
+
+/// [`tiny_sweep`] at another budget (for jobs that must still be training when looked at).
+pub fn sweep_with_budget(
+    name: &str,
+    methods: &[&str],
+    seeds: &[u64],
+    lease_seconds: u32,
+    budget: f64,
+) -> String {
     let m: Vec<String> = methods.iter().map(|m| format!("\"{m}\"")).collect();
     let s: Vec<String> = seeds.iter().map(u64::to_string).collect();
     format!(
         "name = \"{name}\"\nenvs = [\"point-umaze\"]\nmethods = [{}]\nseeds = [{}]\n\
-         budget = 0.004\nmax_attempts = 3\nlease_seconds = {lease_seconds}\n\
+         budget = {budget}\nmax_attempts = 3\nlease_seconds = {lease_seconds}\n\
          [overrides]\neval.trials_per_group = 2\neval.in_distribution_trials = 4\n",
         m.join(", "),
         s.join(", ")

@@ -92,8 +92,9 @@ async fn a_worker_killed_mid_job_has_its_job_leased_again_and_done_once() {
     let dir = tempfile::tempdir().expect("tmp");
     let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
     let c = client(&coord.url());
-    // BMIL with a 2 s lease: long enough to heartbeat, short enough to expire quickly
-    let s = submit(&c, &tiny_sweep("kill", &["bmil"], &[0], 2)).await;
+    // BMIL (16 epochs: still training at a heartbeat) with a 2 s lease: long enough to
+    // heartbeat, short enough to expire quickly
+    let s = submit(&c, &sweep_with_budget("kill", &["bmil"], &[0], 2, 0.02)).await;
     let work = dir.path().join("work");
     let mut a = Worker::start(&coord.url(), "doomed", &work, false);
     wait_for(
@@ -201,7 +202,9 @@ async fn a_worker_stopped_with_sigterm_gives_its_job_back() {
     let dir = tempfile::tempdir().expect("tmp");
     let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
     let c = client(&coord.url());
-    let s = submit(&c, &tiny_sweep("term", &["bmil"], &[0], 60)).await;
+    // long enough (40 BMIL epochs) to be seen training: a heartbeat reports progress every
+    // lease/3 = 5 s
+    let s = submit(&c, &sweep_with_budget("term", &["bmil"], &[0], 15, 0.05)).await;
     let work = dir.path().join("work");
     let mut a = Worker::start(&coord.url(), "leaving", &work, false);
     wait_for(
