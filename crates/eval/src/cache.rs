@@ -136,13 +136,15 @@ fn decode_starts(bytes: &[u8]) -> Option<Vec<StartState>> {
     )
 }
 
-/// [`evaluate`](crate::evaluate) for a deterministic actor (an expert), reusing a report cached
-/// in `dir` (and the starts of [`starts_cached`]). Returns the report and whether it came from
-/// the cache.
+/// [`evaluate_on`] for a deterministic actor (an expert), reusing a report cached in `dir`.
+/// `starts` are the starts of `cfg` as [`starts_cached`] (or [`all_starts`]) gives them: the
+/// entry's key is `cfg`, not the start states. Returns the report and whether it came from the
+/// cache.
 pub fn evaluate_cached(
     world: &dyn World,
     actor: &mut dyn Actor,
     cfg: &EvalConfig,
+    starts: &[StartState],
     dir: &Path,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<(EvalReport, bool), EvalError> {
@@ -163,8 +165,7 @@ pub fn evaluate_cached(
         progress(report.episodes as usize);
         return Ok((report, true));
     }
-    let (starts, _) = starts_cached(world, cfg, dir)?;
-    let report = evaluate_on(world, actor, cfg, &starts, progress)?;
+    let report = evaluate_on(world, actor, cfg, starts, progress)?;
     let entry = Entry {
         report: report.clone(),
         points: report

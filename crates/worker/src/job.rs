@@ -287,6 +287,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         world.as_ref(),
         expert.as_mut(),
         &eval_cfg,
+        &starts,
         &cache_dir,
         &|n| progress.advance(n as u64),
     )?;
