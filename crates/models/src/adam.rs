@@ -18,6 +18,8 @@
 use tch::Tensor;
 use tch::nn::VarStore;
 
+use crate::tensor::zero_subnormals;
+
 /// Adam over every trainable variable of a var store.
 #[derive(Debug)]
 pub struct Adam {
@@ -59,7 +61,6 @@ impl Adam {
         self.step += 1;
         let bc1 = 1.0 - self.beta1.powi(self.step);
         let bc2_sqrt = (1.0 - self.beta2.powi(self.step)).sqrt();
-        let tiny = f64::from(f32::MIN_POSITIVE);
         tch::no_grad(|| {
             for ((p, m), v) in self.params.iter_mut().zip(&mut self.m).zip(&mut self.v) {
                 let grad = p.grad();
@@ -77,8 +78,7 @@ impl Adam {
                 let denom = v.sqrt() / bc2_sqrt + self.eps;
                 let _ = p.g_sub_(&(&*m / denom * (self.lr / bc1)));
                 for t in [&mut *p, &mut *m, &mut *v] {
-                    let small = t.abs().lt(tiny);
-                    let _ = t.masked_fill_(&small, 0.0);
+                    zero_subnormals(t);
                 }
             }
         });

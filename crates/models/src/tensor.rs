@@ -38,18 +38,19 @@ pub fn flush_subnormals(vs: &tch::nn::VarStore) -> usize {
     let mut flushed = 0;
     tch::no_grad(|| {
         for (_, mut t) in vs.variables() {
-            let tiny = t
-                .abs()
-                .lt(f64::from(f32::MIN_POSITIVE))
-                .logical_and(&t.ne(0.0));
-            let n = tiny.sum(Kind::Int64).int64_value(&[]);
-            if n > 0 {
-                let _ = t.masked_fill_(&tiny, 0.0);
-                flushed += n as usize;
-            }
+            let before = t.count_nonzero(None).int64_value(&[]);
+            zero_subnormals(&mut t);
+            flushed += (before - t.count_nonzero(None).int64_value(&[])) as usize;
         }
     });
     flushed
+}
+
+/// Sets the entries of `t` below `f32::MIN_POSITIVE` in magnitude (the subnormals) to 0, in
+/// place; call it under `tch::no_grad` on parameters.
+pub fn zero_subnormals(t: &mut Tensor) {
+    let small = t.abs().lt(f64::from(f32::MIN_POSITIVE));
+    let _ = t.masked_fill_(&small, 0.0);
 }
 
 /// The scalar value of a one-element tensor.
