@@ -160,6 +160,16 @@ const OBS_CLIP: f64 = 5.0;
 /// Rows (states x candidates) scored per forward pass when acting.
 const ACT_ROWS: usize = 2048;
 
+/// The three trained networks of VINS and their var stores.
+struct Networks {
+    value_vs: VarStore,
+    value: ValueNet,
+    bc_vs: VarStore,
+    bc: PolicyNet,
+    delta_vs: VarStore,
+    delta: DeltaNet,
+}
+
 /// The acting part of VINS: BC prior, dynamics model, value function and their normalisers.
 pub struct VinsPolicy {
     /// value, BC prior, dynamics
@@ -331,30 +341,13 @@ impl Vins {
     /// The VINS policy that a `fit` of this config saved at `path`: the three networks, the
     /// normalisers (from the checkpoint's metadata) and the acting noise stream of the seed.
     pub fn restore_vins(&self, input: &TrainInput, path: &Path) -> Result<VinsPolicy, TrainError> {
-        let v = &self.vins;
         let m = &input.demos.meta;
-        let (obs_dim, act_dim) = (m.obs_dim as i64, m.act_dim as i64);
-        let mut value_vs = VarStore::new(Device::Cpu);
-        let value = ValueNet::new(&(value_vs.root() / "value"), obs_dim, &v.value_hidden);
-        let mut bc_vs = VarStore::new(Device::Cpu);
-        let bc = PolicyNet::new(
-            &(bc_vs.root() / "policy"),
-            obs_dim,
-            act_dim,
-            &self.policy.hidden,
-            self.policy.head,
-        );
-        let mut delta_vs = VarStore::new(Device::Cpu);
-        let delta = DeltaNet::new(
-            &(delta_vs.root() / "dynamics"),
-            obs_dim,
-            act_dim,
-            &v.model_hidden,
-        );
-        checkpoint::load(&mut value_vs, path)?;
-        checkpoint::load(&mut bc_vs, path)?;
+        let obs_dim = m.obs_dim as i64;
+        let mut nets = self.networks(input);
+        checkpoint::load(&mut nets.value_vs, path)?;
+        checkpoint::load(&mut nets.bc_vs, path)?;
         // (checkpoints written before VINS flushed subnormal weights hold some: flushed below)
-        let meta = checkpoint::load(&mut delta_vs, path)?;
+        let meta = checkpoint::load(&mut nets.delta_vs, path)?;
         let stat = |name: &str| -> Result<Tensor, TrainError> {
             let key = format!("vins_{name}");
             let bad = |what: &str| {
@@ -384,14 +377,43 @@ impl Vins {
             std: stat("delta_std")?,
             clip: None,
         };
-        Ok(self.acting_policy(
-            input,
-            [value_vs, bc_vs, delta_vs],
-            bc,
+        Ok(self.acting_policy(input, nets, [obs_norm, delta_norm]))
+    }
+
+    /// The value net, BC prior and dynamics net of this config, freshly built, each in its own
+    /// var store (so that each optimizer touches only its own network).
+    fn networks(&self, input: &TrainInput) -> Networks {
+        let m = &input.demos.meta;
+        let (obs_dim, act_dim) = (m.obs_dim as i64, m.act_dim as i64);
+        let value_vs = VarStore::new(Device::Cpu);
+        let value = ValueNet::new(
+            &(value_vs.root() / "value"),
+            obs_dim,
+            &self.vins.value_hidden,
+        );
+        let bc_vs = VarStore::new(Device::Cpu);
+        let bc = PolicyNet::new(
+            &(bc_vs.root() / "policy"),
+            obs_dim,
+            act_dim,
+            &self.policy.hidden,
+            self.policy.head,
+        );
+        let delta_vs = VarStore::new(Device::Cpu);
+        let delta = DeltaNet::new(
+            &(delta_vs.root() / "dynamics"),
+            obs_dim,
+            act_dim,
+            &self.vins.model_hidden,
+        );
+        Networks {
+            value_vs,
             value,
+            bc_vs,
+            bc,
+            delta_vs,
             delta,
-            [obs_norm, delta_norm],
-        ))
+        }
     }
 
     /// The acting policy from trained or restored networks (value, BC prior, dynamics) and
@@ -400,21 +422,19 @@ impl Vins {
     fn acting_policy(
         &self,
         input: &TrainInput,
-        stores: [VarStore; 3],
-        bc: PolicyNet,
-        value: ValueNet,
-        delta: DeltaNet,
+        nets: Networks,
         [obs_norm, delta_norm]: [Normalizer; 2],
     ) -> VinsPolicy {
+        let stores = [nets.value_vs, nets.bc_vs, nets.delta_vs];
         for vs in &stores {
             flush_subnormals(vs);
         }
         let m = &input.demos.meta;
         VinsPolicy {
             stores,
-            bc,
-            value,
-            delta,
+            bc: nets.bc,
+            value: nets.value,
+            delta: nets.delta,
             obs_norm,
             delta_norm,
             candidates: self.vins.candidates,
@@ -432,7 +452,7 @@ impl Vins {
     ) -> Result<(VinsPolicy, TrainLog), TrainError> {
         let v = &self.vins;
         let m = &input.demos.meta;
-        let (obs_dim, act_dim) = (m.obs_dim as i64, m.act_dim as i64);
+        let obs_dim = m.obs_dim as i64;
         v.validate(Some(m.obs_dim))
             .map_err(|(f, msg)| TrainError::Data(format!("vins.{f}: {msg}")))?;
         let demos = DemoTensors::new(input.demos);
@@ -455,37 +475,20 @@ impl Vins {
         let mask = Tensor::from_slice(&mask).view([1, obs_dim]);
         let mask_norm = scalar(&mask.norm()).max(1e-6);
 
-        // one var store per network, so that each optimizer touches only its own
+        let nets = self.networks(input);
         let mut init = seed::rng(seed::derive(input.seed, "vins-init"));
-        let value_vs = VarStore::new(Device::Cpu);
-        let value = ValueNet::new(&(value_vs.root() / "value"), obs_dim, &v.value_hidden);
-        init_var_store(&value_vs, &mut init);
+        for vs in [&nets.value_vs, &nets.bc_vs, &nets.delta_vs] {
+            init_var_store(vs, &mut init);
+        }
         let mut target_vs = VarStore::new(Device::Cpu);
         let target = ValueNet::new(&(target_vs.root() / "value"), obs_dim, &v.value_hidden);
-        target_vs.copy(&value_vs)?;
-        let bc_vs = VarStore::new(Device::Cpu);
-        let bc = PolicyNet::new(
-            &(bc_vs.root() / "policy"),
-            obs_dim,
-            act_dim,
-            &self.policy.hidden,
-            self.policy.head,
-        );
-        init_var_store(&bc_vs, &mut init);
-        let delta_vs = VarStore::new(Device::Cpu);
-        let delta = DeltaNet::new(
-            &(delta_vs.root() / "dynamics"),
-            obs_dim,
-            act_dim,
-            &v.model_hidden,
-        );
-        init_var_store(&delta_vs, &mut init);
+        target_vs.copy(&nets.value_vs)?;
         let mut log = TrainLog::new("vins");
         let mut rng = seed::rng(seed::derive(input.seed, "vins-value"));
 
         // 1. the value function with negative sampling and interpolation
-        let mut vopt = nn::Adam::default().build(&value_vs, v.value_lr)?;
-        let mut polyak = paired_variables(&target_vs, &value_vs);
+        let mut vopt = nn::Adam::default().build(&nets.value_vs, v.value_lr)?;
+        let mut polyak = paired_variables(&target_vs, &nets.value_vs);
         let mut order: Vec<usize> = (0..n * v.repeat.max(1)).map(|i| i % n).collect();
         let t0 = Instant::now();
         let mut loss_sum = 0.0;
@@ -512,7 +515,7 @@ impl Vins {
                     ys.push(&tgt * t + (&tgt + 1.0) * (1.0 - t));
                 }
                 let (x, y) = (Tensor::cat(&xs, 0), Tensor::cat(&ys, 0));
-                let loss = (value.forward(&obs_norm.transform(&x)) - y)
+                let loss = (nets.value.forward(&obs_norm.transform(&x)) - y)
                     .square()
                     .mean(Kind::Float);
                 let lv = scalar(&loss);
@@ -538,9 +541,9 @@ impl Vins {
         );
 
         // 2. the BC prior: the same policy steps as BC and BMIL
-        let mut popt = nn::Adam::default().build(&bc_vs, self.policy.lr)?;
+        let mut popt = nn::Adam::default().build(&nets.bc_vs, self.policy.lr)?;
         crate::bc::clone_demos(
-            &bc,
+            &nets.bc,
             &mut popt,
             &demos,
             &self.policy,
@@ -557,14 +560,16 @@ impl Vins {
             wd: v.model_weight_decay,
             ..Default::default()
         }
-        .build(&delta_vs, v.model_lr)?;
+        .build(&nets.delta_vs, v.model_lr)?;
         let mut mrng = seed::rng(seed::derive(input.seed, "vins-model"));
         let t0 = Instant::now();
         let (mut msum, mut msteps) = (0.0, 0);
         for epoch in 0..v.model_epochs {
             order.shuffle(&mut mrng);
             for chunk in order.chunks(v.model_batch_size) {
-                let pred = delta.forward(&rows(&demos.obs, chunk), &rows(&demos.act, chunk));
+                let pred = nets
+                    .delta
+                    .forward(&rows(&demos.obs, chunk), &rows(&demos.act, chunk));
                 let loss = (pred - rows(&target_delta, chunk))
                     .square()
                     .mean_dim([1i64].as_slice(), false, Kind::Float)
@@ -591,14 +596,7 @@ impl Vins {
             elapsed(t0),
         );
 
-        let policy = self.acting_policy(
-            input,
-            [value_vs, bc_vs, delta_vs],
-            bc,
-            value,
-            delta,
-            [obs_norm, delta_norm],
-        );
+        let policy = self.acting_policy(input, nets, [obs_norm, delta_norm]);
         Ok((policy, log))
     }
 }
