@@ -88,6 +88,9 @@ enum Command {
         /// Only this sweep (its name or id).
         #[arg(long)]
         sweep: Option<String>,
+        /// GitHub markdown tables (as the README shows them).
+        #[arg(long)]
+        markdown: bool,
     },
     /// Train a method from an experiment config, save the policy, evaluate it and the expert.
     Train {
@@ -166,10 +169,15 @@ fn run() -> Result<()> {
     match cli.command {
         Command::Envs => list_envs(&configs),
         Command::Sweep { command } => sweep::run(command),
-        Command::Report { db, sweep } => sweep::report(
+        Command::Report {
+            db,
+            sweep,
+            markdown,
+        } => sweep::report(
             &db,
             sweep.as_deref(),
             &configs.join("paper").join("bmil-table1.toml"),
+            markdown,
         ),
         Command::Demos {
             env,

@@ -259,7 +259,7 @@ async fn watch(client: &Client, sweep: i64) -> Result<()> {
 }
 
 /// `funnel report`: the summary table of a results store.
-pub fn report(db: &Path, sweep: Option<&str>, paper: &Path) -> Result<()> {
+pub fn report(db: &Path, sweep: Option<&str>, paper: &Path, markdown: bool) -> Result<()> {
     if !db.exists() {
         bail!(
             "no results store at {} (run `just sweep`, or pass --db)",
@@ -270,7 +270,10 @@ pub fn report(db: &Path, sweep: Option<&str>, paper: &Path) -> Result<()> {
     runtime()?.block_on(async {
         let store = funnel_coordinator::Store::open(db).await?;
         let rows = funnel_coordinator::report::summary(store.pool(), sweep).await?;
-        print!("{}", funnel_coordinator::report::render(&rows, &paper));
+        print!(
+            "{}",
+            funnel_coordinator::report::render(&rows, &paper, markdown)
+        );
         store.close().await;
         Ok(())
     })

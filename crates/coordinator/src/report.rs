@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use funnel_eval::table::PaperNumbers;
+use funnel_eval::table::{self, PaperNumbers};
 use sqlx::{Row, SqlitePool};
 
 /// One row of the `summary` view.
@@ -63,63 +63,59 @@ pub async fn summary(
         .collect())
 }
 
-fn pct(m: f64, h: Option<f64>) -> String {
-    match h {
-        Some(h) => format!("{:5.1} +- {:4.1}", 100.0 * m, 100.0 * h),
-        None => format!("{:5.1}        ", 100.0 * m),
+/// A view row as a row of the runs table of [`funnel_eval::table`] (the paper's number
+/// looked up in `paper`), so that the store and `funnel table` print the same table.
+pub fn table_row(r: &SummaryRow, paper: &PaperNumbers) -> table::SummaryRow {
+    let (paper_row, paper_relative_to_bc) = table::paper_entry(paper, &r.env, &r.method);
+    table::SummaryRow {
+        env: r.env.clone(),
+        method: r.method.clone(),
+        seeds: usize::try_from(r.seeds).unwrap_or(0),
+        in_distribution: Some((r.in_dist, r.in_dist_ci95.unwrap_or(0.0))),
+        robustness: Some((r.robustness, r.robustness_ci95.unwrap_or(0.0))),
+        relative_to_bc: r.vs_bc.map(|m| (m, r.vs_bc_ci95.unwrap_or(0.0))),
+        expert: Some(r.expert_robustness),
+        paper: paper_row,
+        paper_relative_to_bc,
     }
 }
 
-/// The report as text, one block per sweep.
-pub fn render(rows: &[SummaryRow], paper: &PaperNumbers) -> String {
-    let mut s = String::new();
-    let mut current = None;
-    for r in rows {
-        if current != Some(&r.sweep) {
-            current = Some(&r.sweep);
-            let _ = writeln!(s, "sweep '{}'", r.sweep);
-            let _ = writeln!(
-                s,
-                "{:<20} {:<9} {:>5} {:>14} {:>14} {:>13} {:>8} {:>13}  code",
-                "env",
-                "method",
-                "seeds",
-                "in-dist %",
-                "robustness %",
-                "rel. to BC",
-                "expert %",
-                "paper robust."
-            );
-        }
-        let rel = match (r.vs_bc, r.vs_bc_ci95) {
-            (Some(m), Some(h)) => format!("{m:5.2} +- {h:4.2}"),
-            (Some(m), None) => format!("{m:5.2}        "),
-            _ => "-".into(),
-        };
-        let p = paper
-            .get(&r.env)
-            .and_then(|m| m.get(&r.method))
-            .map_or("-".into(), |(m, h)| format!("{m:5.1} +- {h:3.1}"));
-        let _ = writeln!(
-            s,
-            "{:<20} {:<9} {:>5} {:>14} {:>14} {:>13} {:>8.1} {:>13}  {}",
-            r.env,
-            r.method,
-            r.seeds,
-            pct(r.in_dist, r.in_dist_ci95),
-            pct(r.robustness, r.robustness_ci95),
-            rel,
-            100.0 * r.expert_robustness,
-            p,
-            r.code_version
-        );
-    }
+/// The report, one table per sweep (text, or GitHub markdown as the README shows it), each
+/// with the code versions of its runs.
+pub fn render(rows: &[SummaryRow], paper: &PaperNumbers, markdown: bool) -> String {
     if rows.is_empty() {
-        s.push_str("no finished runs yet\n");
-    } else {
-        s.push_str(
-            "(mean +- 1.96 s / sqrt(n) over seeds; rel. to BC: mean of per-seed ratios on the same demos and starts;\n paper: Park & Wong 2022, Tables 1-2, their envs and experts)\n",
-        );
+        return "no finished runs yet\n".into();
     }
+    let mut s = String::new();
+    let mut sweeps: Vec<&str> = Vec::new();
+    for r in rows {
+        if !sweeps.contains(&r.sweep.as_str()) {
+            sweeps.push(&r.sweep);
+        }
+    }
+    for (i, sweep) in sweeps.into_iter().enumerate() {
+        let of_sweep: Vec<&SummaryRow> = rows.iter().filter(|r| r.sweep == sweep).collect();
+        let mut versions: Vec<&str> = of_sweep.iter().map(|r| r.code_version.as_str()).collect();
+        versions.sort_unstable();
+        versions.dedup();
+        let table_rows: Vec<table::SummaryRow> =
+            of_sweep.iter().map(|r| table_row(r, paper)).collect();
+        if i > 0 {
+            s.push('\n');
+        }
+        let _ = writeln!(s, "sweep '{sweep}' (code {})", versions.join(", "));
+        if markdown {
+            s.push('\n');
+            s.push_str(&table::render_rows_markdown(&table_rows));
+            s.push('\n');
+        } else {
+            s.push_str(&table::render_rows(&table_rows));
+        }
+    }
+    let _ = writeln!(
+        s,
+        "({}; paper: Park & Wong 2022, Tables 1-2, their envs and experts)",
+        table::FOOTNOTE
+    );
     s
 }

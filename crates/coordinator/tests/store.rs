@@ -310,8 +310,41 @@ async fn summary_view_matches_the_rust_statistics() {
     assert!((bmil.vs_bc_ci95.expect("ratio ci") - rh).abs() < 1e-9);
     assert!((bc.vs_bc.expect("bc ratio") - 1.0).abs() < 1e-12);
     assert!((bc.expert_robustness - 0.99).abs() < 1e-12);
-    let text = funnel_coordinator::report::render(&rows, &Default::default());
-    assert!(text.contains("point-umaze"), "{text}");
+    // the store's report prints the table `funnel table` prints for the same runs
+    let runs: Vec<funnel_eval::table::RunRow> = [("bc", [20, 40, 30]), ("bmil", [30, 40, 60])]
+        .into_iter()
+        .flat_map(|(method, r)| {
+            r.into_iter()
+                .enumerate()
+                .map(move |(seed, k)| funnel_eval::table::RunRow {
+                    env: "point-umaze".into(),
+                    method: method.into(),
+                    seed: seed as u64,
+                    in_distribution: bc.in_dist,
+                    robustness: f64::from(k) / 100.0,
+                    expert_robustness: 0.99,
+                })
+        })
+        .collect();
+    let paper = funnel_eval::table::PaperNumbers::from([(
+        "point-umaze".to_string(),
+        [
+            ("bc".to_string(), (49.0, 1.9)),
+            ("bmil".to_string(), (47.8, 3.5)),
+        ]
+        .into(),
+    )]);
+    let mut from_runs = funnel_eval::table::summarize(&runs, &paper);
+    from_runs.sort_by_key(|r| r.method != "bc");
+    let text = funnel_coordinator::report::render(&rows, &paper, false);
+    let table = funnel_eval::table::render_rows(&from_runs);
+    assert!(text.starts_with("sweep 's' (code "), "{text}");
+    assert!(text.contains(&table), "{text}\nwithout\n{table}");
+    let md = funnel_coordinator::report::render(&rows, &paper, true);
+    assert!(
+        md.contains(&funnel_eval::table::render_rows_markdown(&from_runs)),
+        "{md}"
+    );
 }
 
 /// The README's SQL examples run against a store shaped like `just sweep`'s and return the

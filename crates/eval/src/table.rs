@@ -76,11 +76,6 @@ pub fn summarize(rows: &[RunRow], paper: &PaperNumbers) -> Vec<SummaryRow> {
             .filter(|r| &r.env == env && r.method == "bc")
             .map(|r| (r.seed, r.robustness))
             .collect();
-        let paper_env = paper.get(env.as_str());
-        let paper_bc = paper_env
-            .and_then(|m| m.get("bc"))
-            .map(|p| p.0)
-            .filter(|b| *b > 0.0);
         for ((_, method), runs) in groups.iter().filter(|((e, _), _)| e == env) {
             let vals = |f: fn(&RunRow) -> f64| runs.iter().map(|r| f(r)).collect::<Vec<f64>>();
             let ratios: Vec<f64> = runs
@@ -91,7 +86,7 @@ pub fn summarize(rows: &[RunRow], paper: &PaperNumbers) -> Vec<SummaryRow> {
                         .map(|b| r.robustness / b)
                 })
                 .collect();
-            let paper_row = paper_env.and_then(|m| m.get(method.as_str())).copied();
+            let (paper, paper_relative_to_bc) = paper_entry(paper, env, method);
             out.push(SummaryRow {
                 env: env.clone(),
                 method: method.clone(),
@@ -100,18 +95,41 @@ pub fn summarize(rows: &[RunRow], paper: &PaperNumbers) -> Vec<SummaryRow> {
                 robustness: mean_ci95(&vals(|r| r.robustness)),
                 relative_to_bc: mean_ci95(&ratios),
                 expert: mean_ci95(&vals(|r| r.expert_robustness)).map(|(m, _)| m),
-                paper: paper_row,
-                paper_relative_to_bc: paper_row.zip(paper_bc).map(|((m, _), b)| m / b),
+                paper,
+                paper_relative_to_bc,
             });
         }
     }
     out
 }
 
-const FOOTNOTE: &str = "mean +- 1.96 s / sqrt(n) over seeds; relative to BC: mean of per-seed ratios, same demos and starts";
+/// The paper's robustness of `method` on `env` (mean %, CI %) and its ratio to the paper's BC.
+pub fn paper_entry(
+    paper: &PaperNumbers,
+    env: &str,
+    method: &str,
+) -> (Option<(f64, f64)>, Option<f64>) {
+    let paper_env = paper.get(env);
+    let row = paper_env.and_then(|m| m.get(method)).copied();
+    let bc = paper_env
+        .and_then(|m| m.get("bc"))
+        .map(|p| p.0)
+        .filter(|b| *b > 0.0);
+    (row, row.zip(bc).map(|((m, _), b)| m / b))
+}
 
-/// The summary table as text.
+/// What the summary's numbers are (printed under every rendered table).
+pub const FOOTNOTE: &str = "mean +- 1.96 s / sqrt(n) over seeds; relative to BC: mean of per-seed ratios, same demos and starts";
+
+/// The summary table of `rows` as text.
 pub fn render(rows: &[RunRow], paper: &PaperNumbers) -> String {
+    let mut s = render_rows(&summarize(rows, paper));
+    let _ = writeln!(s, "({FOOTNOTE})");
+    s
+}
+
+/// Summary rows as a text table (header and one line per row, no footnote).
+pub fn render_rows(rows: &[SummaryRow]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -126,7 +144,7 @@ pub fn render(rows: &[RunRow], paper: &PaperNumbers) -> String {
         "paper robust. %",
         "paper rel"
     );
-    for r in summarize(rows, paper) {
+    for r in rows {
         let _ = writeln!(
             s,
             "{:<20} {:<9} {:>5} {:>16} {:>16} {:>16} {:>10} {:>16} {:>9}",
@@ -144,12 +162,18 @@ pub fn render(rows: &[RunRow], paper: &PaperNumbers) -> String {
                 .map_or("-".into(), |v| format!("{v:.2}")),
         );
     }
-    let _ = writeln!(s, "({FOOTNOTE})");
     s
 }
 
-/// The summary table as GitHub markdown (what the README shows).
+/// The summary table of `rows` as GitHub markdown (what the README shows).
 pub fn render_markdown(rows: &[RunRow], paper: &PaperNumbers) -> String {
+    let mut s = render_rows_markdown(&summarize(rows, paper));
+    let _ = writeln!(s, "\n({FOOTNOTE}.)");
+    s
+}
+
+/// Summary rows as a GitHub markdown table (no footnote).
+pub fn render_rows_markdown(rows: &[SummaryRow]) -> String {
     let mut s = String::from(
         "| env | method | seeds | in-dist % | robustness % | rel. to BC | expert % | paper robustness % | paper rel. to BC |\n|---|---|---|---|---|---|---|---|---|\n",
     );
@@ -158,7 +182,7 @@ pub fn render_markdown(rows: &[RunRow], paper: &PaperNumbers) -> String {
         Some((m, h)) => format!("{:.*} +- {:.*}", digits, scale * m, digits, scale * h),
         None => "-".into(),
     };
-    for r in summarize(rows, paper) {
+    for r in rows {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -175,7 +199,6 @@ pub fn render_markdown(rows: &[RunRow], paper: &PaperNumbers) -> String {
                 .map_or("-".into(), |v| format!("{v:.2}")),
         );
     }
-    let _ = writeln!(s, "\n({FOOTNOTE}.)");
     s
 }
 
