@@ -46,6 +46,10 @@ enum Command {
         /// start state, e.g. 0.1 for Fetch).
         #[arg(long, default_value_t = 0.0)]
         action_noise: f64,
+        /// End every episode at its first success (Fetch judges success at the last step, so
+        /// its demos otherwise hold the block at the goal until the horizon).
+        #[arg(long)]
+        stop_at_success: bool,
         /// Output file (safetensors).
         #[arg(long)]
         out: PathBuf,
@@ -185,8 +189,20 @@ fn run() -> Result<()> {
             seed,
             expert,
             action_noise,
+            stop_at_success,
             out,
-        } => run_demos(&configs, &env, episodes, seed, &expert, action_noise, &out),
+        } => run_demos(
+            &configs,
+            &env,
+            episodes,
+            seed,
+            &expert,
+            demos::CollectOptions {
+                action_noise,
+                stop_at_success,
+            },
+            &out,
+        ),
         Command::InspectDemos { file, env } => inspect_demos(&configs, &file, env.as_deref()),
         Command::Summarize { reports } => summarize(&reports),
         Command::Table { results, markdown } => table(&configs, &results, markdown),
@@ -273,7 +289,7 @@ fn run_demos(
     episodes: usize,
     seed: u64,
     expert: &str,
-    action_noise: f64,
+    opts: demos::CollectOptions,
     out: &Path,
 ) -> Result<()> {
     anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
@@ -284,18 +300,14 @@ fn run_demos(
         expert = actor.name(),
         episodes,
         seed,
-        action_noise,
+        action_noise = opts.action_noise,
+        stop_at_success = opts.stop_at_success,
         "collecting demos"
     );
     let pb = bar(episodes as u64, "demos");
-    let set = demos::collect(
-        world.as_ref(),
-        actor.as_mut(),
-        episodes,
-        seed,
-        action_noise,
-        &|n| pb.inc(n as u64),
-    )?;
+    let set = demos::collect(world.as_ref(), actor.as_mut(), episodes, seed, opts, &|n| {
+        pb.inc(n as u64)
+    })?;
     pb.finish_and_clear();
     set.save(out)
         .with_context(|| format!("writing {}", out.display()))?;

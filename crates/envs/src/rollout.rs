@@ -12,6 +12,10 @@ pub struct RolloutOptions {
     pub record: bool,
     /// Episodes simulated at once (bounds memory; each holds its own simulation data).
     pub chunk: usize,
+    /// End an episode at its first successful step, whatever the env's success rule (demos:
+    /// the reference recorded Fetch demos with `terminate_on_success`). Evaluation keeps
+    /// the env's rule.
+    pub stop_at_success: bool,
 }
 
 impl Default for RolloutOptions {
@@ -19,6 +23,7 @@ impl Default for RolloutOptions {
         Self {
             record: false,
             chunk: 2048,
+            stop_at_success: false,
         }
     }
 }
@@ -76,7 +81,7 @@ pub fn run_episodes(
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<Vec<EpisodeResult>, RolloutError> {
     let spec = world.spec();
-    let first_hit = spec.success_rule == SuccessRule::FirstHit;
+    let first_hit = spec.success_rule == SuccessRule::FirstHit || opts.stop_at_success;
     let mut out = Vec::with_capacity(starts.len());
     for chunk in starts.chunks(opts.chunk.max(1)) {
         let mut slots: Vec<Slot> = chunk
@@ -138,7 +143,7 @@ pub fn run_episodes(
                     }
                     slot.result.steps += 1;
                     slot.obs = step.obs;
-                    slot.done = step.done;
+                    slot.done = step.done || (opts.stop_at_success && step.success);
                     if first_hit {
                         slot.result.success |= step.success;
                     } else if step.done {

@@ -134,9 +134,10 @@ pub fn evaluate_on(
             found: starts.len(),
         });
     }
+    // the env's own success rule: no stopping at a first success on Fetch
     let opts = RolloutOptions {
-        record: false,
         chunk: cfg.chunk,
+        ..Default::default()
     };
     let results = run_episodes(world, actor, starts, opts, progress)?;
     let successes =

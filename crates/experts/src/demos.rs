@@ -430,28 +430,42 @@ impl Actor for NoisyActor<'_> {
     }
 }
 
+/// How demos are collected, beyond the expert, the count and the seed.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CollectOptions {
+    /// `> 0` adds N(0, action_noise^2) to every action the expert takes (the demo records the
+    /// action taken).
+    pub action_noise: f64,
+    /// End each episode at its first successful step (on Fetch, whose success is judged at
+    /// the last step, a demo otherwise goes on holding the block at the goal).
+    pub stop_at_success: bool,
+}
+
 /// Runs `expert` from S_0 until `episodes` successful episodes are collected (at most
 /// `10 * episodes` attempts) and returns them. Start `i` is drawn from the seed
-/// `derive_indexed(seed, "demo-start", i)`, so the same seed gives the same demos.
-/// `action_noise > 0` adds N(0, action_noise^2) to every action the expert takes (the demo
-/// records the action taken); the demo's `expert` metadata then names the noise.
+/// `derive_indexed(seed, "demo-start", i)`, so the same seed gives the same demos. The demo's
+/// `expert` metadata names the options (noise, stopping at success) beside the expert.
 pub fn collect(
     world: &dyn World,
     expert: &mut dyn Actor,
     episodes: usize,
     seed: u64,
-    action_noise: f64,
+    opts: CollectOptions,
     progress: &(dyn Fn(usize) + Sync),
 ) -> Result<DemoSet, DemoError> {
+    let action_noise = opts.action_noise;
     if !(action_noise.is_finite() && action_noise >= 0.0) {
         return Err(DemoError::BadNoise(action_noise));
     }
     let spec = world.spec().clone();
-    let expert_name = if action_noise > 0.0 {
+    let mut expert_name = if action_noise > 0.0 {
         format!("{} + N(0, {action_noise}^2) action noise", expert.name())
     } else {
         expert.name().to_string()
     };
+    if opts.stop_at_success {
+        expert_name.push_str(", stopped at the first success");
+    }
     let mut noisy = NoisyActor {
         inner: expert,
         std: action_noise,
@@ -499,6 +513,7 @@ pub fn collect(
             &starts,
             RolloutOptions {
                 record: true,
+                stop_at_success: opts.stop_at_success,
                 ..Default::default()
             },
             &|_| {},

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use funnel_envs::{World, load_world};
-use funnel_experts::demos::{DemoError, DemoSet, FORMAT, collect};
+use funnel_experts::demos::{CollectOptions, DemoError, DemoSet, FORMAT, collect};
 use funnel_experts::make_expert;
 use safetensors::tensor::{Dtype, TensorView};
 
@@ -19,13 +19,25 @@ fn world(id: &str) -> Arc<dyn World> {
 fn demos(id: &str, n: usize, seed: u64) -> DemoSet {
     let w = world(id);
     let mut expert = make_expert(&w, "expert").expect("expert");
-    collect(w.as_ref(), expert.as_mut(), n, seed, 0.0, &|_| {}).expect("collect")
+    collect(
+        w.as_ref(),
+        expert.as_mut(),
+        n,
+        seed,
+        CollectOptions::default(),
+        &|_| {},
+    )
+    .expect("collect")
 }
 
 fn noisy_demos(id: &str, n: usize, seed: u64, noise: f64) -> DemoSet {
     let w = world(id);
     let mut expert = make_expert(&w, "expert").expect("expert");
-    collect(w.as_ref(), expert.as_mut(), n, seed, noise, &|_| {}).expect("collect")
+    let opts = CollectOptions {
+        action_noise: noise,
+        ..Default::default()
+    };
+    collect(w.as_ref(), expert.as_mut(), n, seed, opts, &|_| {}).expect("collect")
 }
 
 fn episode_actions(set: &DemoSet, e: i64) -> Vec<f32> {
@@ -53,11 +65,51 @@ fn action_noise_varies_fetch_demos_reproducibly() {
 }
 
 #[test]
+fn stop_at_success_ends_a_fetch_demo_at_its_first_success() {
+    let w = world("fetch-pick-and-place");
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    let opts = |stop_at_success| CollectOptions {
+        action_noise: 0.1,
+        stop_at_success,
+    };
+    let full = collect(w.as_ref(), expert.as_mut(), 1, 3, opts(false), &|_| {}).expect("full");
+    let short = collect(w.as_ref(), expert.as_mut(), 1, 3, opts(true), &|_| {}).expect("short");
+    let horizon = w.spec().horizon;
+    assert_eq!(
+        full.len(),
+        horizon,
+        "success is judged at the last step: all of it"
+    );
+    let k = short.len();
+    assert!(k > 0 && k < horizon, "{k} steps");
+    assert!(
+        short.meta.expert.ends_with("stopped at the first success"),
+        "{}",
+        short.meta.expert
+    );
+    // the same episode up to there (same start, same noise stream), ending where it succeeds
+    let (od, ad) = (short.meta.obs_dim, short.meta.act_dim);
+    assert_eq!(short.obs, full.obs[..k * od]);
+    assert_eq!(short.act, full.act[..k * ad]);
+    assert_eq!(short.done.iter().filter(|d| **d).count(), 1);
+    let mut env = w.make_env();
+    env.reset(&w.sample_train_start(&mut funnel_core::seed::rng(0)));
+    let hits: Vec<bool> = (0..k)
+        .map(|t| env.step(&short.act[t * ad..(t + 1) * ad]).success)
+        .collect();
+    assert_eq!(hits.iter().position(|h| *h), Some(k - 1), "{hits:?}");
+}
+
+#[test]
 fn bad_action_noise_is_refused() {
     let w = world("fetch-push");
     let mut expert = make_expert(&w, "expert").expect("expert");
     for bad in [-0.1, f64::NAN, f64::INFINITY] {
-        let err = collect(w.as_ref(), expert.as_mut(), 1, 0, bad, &|_| {}).expect_err("refused");
+        let opts = CollectOptions {
+            action_noise: bad,
+            ..Default::default()
+        };
+        let err = collect(w.as_ref(), expert.as_mut(), 1, 0, opts, &|_| {}).expect_err("refused");
         assert!(matches!(err, DemoError::BadNoise(_)), "{err}");
     }
 }

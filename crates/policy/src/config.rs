@@ -63,6 +63,15 @@ pub struct DemoConfig {
     /// file's `expert` metadata names the noise it was made with).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub action_noise: f64,
+    /// End every demo episode at its first success (the reference's Fetch demos were recorded
+    /// with `terminate_on_success`; without it a Fetch demo holds the block at the goal until
+    /// step 50). Not used with `file`.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub stop_at_success: bool,
+}
+
+fn is_false(x: &bool) -> bool {
+    !*x
 }
 
 fn is_zero(x: &f64) -> bool {

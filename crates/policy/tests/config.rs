@@ -70,6 +70,10 @@ fn equal_policy_steps_across_methods() {
                 "{m} {env}"
             );
             assert_eq!(c.demos.action_noise, 0.1, "{m} {env}");
+            assert!(
+                c.demos.stop_at_success,
+                "{m} {env}: the reference's demos stop there"
+            );
         }
     }
 }

@@ -200,7 +200,10 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
                 expert.as_mut(),
                 cfg.demos.episodes,
                 demo_seed,
-                cfg.demos.action_noise,
+                demos::CollectOptions {
+                    action_noise: cfg.demos.action_noise,
+                    stop_at_success: cfg.demos.stop_at_success,
+                },
                 &|n| progress.advance(n as u64),
             )?;
             progress.done();

@@ -35,7 +35,7 @@ fn demo_set(
         expert.as_mut(),
         episodes,
         seed_value,
-        0.0,
+        demos::CollectOptions::default(),
         &|_| {},
     )
     .expect("demos")
