@@ -461,6 +461,20 @@ fn run_train(configs: &Path, config: &Path, opts: TrainOpts) -> Result<()> {
             rep.robustness.display()
         );
     }
+    if let (Some(p), Some(e)) = (&r.policy.reached, &r.expert.reached) {
+        println!(
+            "  goal reached at any step (the success above is judged at step {}):",
+            r.policy.horizon
+        );
+        for (name, x) in [(r.method.as_str(), p), ("expert", e)] {
+            println!(
+                "  {:<8} {:>26} {:>26}",
+                name,
+                x.in_distribution.display(),
+                x.robustness.display()
+            );
+        }
+    }
     println!(
         "  wrote {}/{{result.json, train_log.json, policy.safetensors}}",
         out.display()

@@ -41,6 +41,9 @@ pub struct Trace {
 pub struct EpisodeResult {
     /// Success under the env's rule (first hit at any `t <= horizon`, or at the last step).
     pub success: bool,
+    /// The goal was reached at some step (the start included), whatever the env's rule: the
+    /// same as `success` under first-hit success.
+    pub reached: bool,
     /// Steps taken.
     pub steps: usize,
     /// Transitions, when recording.
@@ -96,6 +99,7 @@ pub fn run_episodes(
                     done: first_hit && at_goal,
                     result: EpisodeResult {
                         success: first_hit && at_goal,
+                        reached: at_goal,
                         steps: 0,
                         trace: opts.record.then(Trace::default),
                     },
@@ -144,6 +148,7 @@ pub fn run_episodes(
                     slot.result.steps += 1;
                     slot.obs = step.obs;
                     slot.done = step.done || (opts.stop_at_success && step.success);
+                    slot.result.reached |= step.success;
                     if first_hit {
                         slot.result.success |= step.success;
                     } else if step.done {

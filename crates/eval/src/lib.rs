@@ -19,5 +19,5 @@ pub mod robustness;
 pub mod stats;
 pub mod table;
 
-pub use report::{Counts, EvalReport, GroupCounts};
+pub use report::{Counts, EvalReport, GroupCounts, Reached};
 pub use robustness::{EvalConfig, EvalError, evaluate};

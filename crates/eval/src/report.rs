@@ -53,6 +53,13 @@ pub struct GroupCounts {
     pub counts: Counts,
 }
 
+/// Trials in which the goal was reached at some step, success at the last step or not.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Reached {
+    pub in_distribution: Counts,
+    pub robustness: Counts,
+}
+
 /// Everything one evaluation reports.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalReport {
@@ -70,6 +77,10 @@ pub struct EvalReport {
     /// Wilson interval of the pooled counts.
     pub robustness: Counts,
     pub groups: Vec<GroupCounts>,
+    /// For envs that judge success at the last step (Fetch): the goal reached at any step,
+    /// the paper's definition of robustness (Eq. 3, "exists t <= T"), over S_0 and S_R.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reached: Option<Reached>,
     pub episodes: u64,
     pub env_steps: u64,
     pub seconds: f64,
@@ -118,6 +129,25 @@ impl EvalReport {
             self.robustness.display(),
             format!("{}/{}", self.robustness.successes, self.robustness.trials)
         );
+        if let Some(r) = &self.reached {
+            for (name, c) in [
+                ("reached, S_0", &r.in_distribution),
+                ("reached, S_R", &r.robustness),
+            ] {
+                let _ = writeln!(
+                    s,
+                    "  {:<18} {:>26}  {:>12}",
+                    name,
+                    c.display(),
+                    format!("{}/{}", c.successes, c.trials)
+                );
+            }
+            let _ = writeln!(
+                s,
+                "  (reached: the goal at any step; success above is judged at step {})",
+                self.horizon
+            );
+        }
         let cells: Vec<_> = self
             .groups
             .iter()

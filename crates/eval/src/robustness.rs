@@ -11,7 +11,7 @@ use funnel_core::seed;
 use funnel_envs::rollout::{RolloutError, RolloutOptions, run_episodes};
 use funnel_envs::{Actor, StartState, World};
 
-use crate::report::{Counts, EvalReport, GroupCounts, TrialPoint};
+use crate::report::{Counts, EvalReport, GroupCounts, Reached, TrialPoint};
 
 /// How much to evaluate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -176,6 +176,18 @@ pub fn evaluate_on(
         None => Vec::new(),
     };
     let spec = world.spec();
+    let reached = (spec.success_rule == funnel_envs::SuccessRule::FinalStep).then(|| {
+        let count = |rs: &[funnel_envs::EpisodeResult]| {
+            Counts::new(
+                rs.iter().filter(|r| r.reached).count() as u64,
+                rs.len() as u64,
+            )
+        };
+        Reached {
+            in_distribution: count(&results[..n0]),
+            robustness: count(&results[n0..]),
+        }
+    });
     Ok(EvalReport {
         env: spec.id.clone(),
         config_hash: spec.config_hash.clone(),
@@ -186,6 +198,7 @@ pub fn evaluate_on(
         in_distribution,
         robustness,
         groups: per_group,
+        reached,
         episodes: results.len() as u64,
         env_steps: results.iter().map(|r| r.steps as u64).sum(),
         seconds: started.elapsed().as_secs_f64(),

@@ -218,3 +218,69 @@ fn report_serialises_to_json_and_back() {
         "{table}"
     );
 }
+
+/// The picker, except that it opens its fingers from step 35 on (the block has been at the
+/// goal since about step 20 and then falls).
+struct LetsGo {
+    inner: Box<dyn Actor>,
+    calls: usize,
+}
+
+impl Actor for LetsGo {
+    fn name(&self) -> &str {
+        "lets-go"
+    }
+
+    fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
+        let mut out = self.inner.act(obs)?;
+        self.calls += 1;
+        if self.calls > 35 {
+            for r in 0..out.rows {
+                out.row_mut(r).copy_from_slice(&[0.0, 0.0, 0.0, 1.0]);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// On Fetch (success judged at step 50) the report also counts the trials that reached the
+/// goal at any step; on the mazes (first-hit success) that would be the same number, so
+/// there is none.
+#[test]
+fn reached_counts_the_goal_at_any_step_where_success_is_judged_at_the_end() {
+    let w = world("fetch-pick-and-place");
+    let cfg = EvalConfig {
+        trials_per_group: 4,
+        in_distribution_trials: 2,
+        ..EvalConfig::new(3)
+    };
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    let held = evaluate(w.as_ref(), expert.as_mut(), &cfg, &|_| {}).expect("eval");
+    let reached = held.reached.as_ref().expect("Fetch reports reached");
+    assert_eq!(held.in_distribution.successes, 2);
+    assert_eq!(reached.in_distribution.successes, 2);
+    assert_eq!(reached.robustness.trials, 4);
+    assert!(reached.robustness.successes >= held.robustness.successes);
+
+    let mut dropper = LetsGo {
+        inner: make_expert(&w, "expert").expect("expert"),
+        calls: 0,
+    };
+    let dropped = evaluate(w.as_ref(), &mut dropper, &cfg, &|_| {}).expect("eval");
+    let reached = dropped.reached.as_ref().expect("reached");
+    assert_eq!(dropped.in_distribution.successes, 0, "the block fell");
+    assert_eq!(reached.in_distribution.successes, 2, "it was at the goal");
+    let json = serde_json::to_string(&dropped).expect("json");
+    assert!(json.contains("\"reached\""), "{json}");
+
+    let maze = world("point-umaze");
+    let mut expert = make_expert(&maze, "expert").expect("expert");
+    let cfg = EvalConfig {
+        trials_per_group: 1,
+        in_distribution_trials: 1,
+        ..EvalConfig::new(3)
+    };
+    let r = evaluate(maze.as_ref(), expert.as_mut(), &cfg, &|_| {}).expect("eval");
+    assert!(r.reached.is_none());
+    assert!(!serde_json::to_string(&r).expect("json").contains("reached"));
+}
