@@ -32,26 +32,21 @@ fn a_cached_expert_report_is_the_computed_one() {
     let mut expert = make_expert(&w, "expert").expect("expert");
     let c = cfg(5, 6);
     let starts = all_starts(w.as_ref(), &c);
-    let (first, hit) = evaluate_cached(
-        w.as_ref(),
-        expert.as_mut(),
-        &c,
-        &starts,
-        dir.path(),
-        &|_| {},
-    )
-    .expect("evaluate");
+    let mut run = || {
+        evaluate_cached(
+            w.as_ref(),
+            expert.as_mut(),
+            &c,
+            &starts,
+            dir.path(),
+            &|_| {},
+        )
+        .expect("evaluate")
+    };
+    let (first, hit) = run();
     assert!(!hit);
     assert_eq!(first.points.len(), 6, "one start point per S_R trial");
-    let (second, hit) = evaluate_cached(
-        w.as_ref(),
-        expert.as_mut(),
-        &c,
-        &starts,
-        dir.path(),
-        &|_| {},
-    )
-    .expect("evaluate");
+    let (second, hit) = run();
     assert!(hit);
     assert_eq!(first, second, "report and points from the cache");
 
@@ -69,15 +64,7 @@ fn a_cached_expert_report_is_the_computed_one() {
         b"{not json",
     )
     .expect("write");
-    let (third, hit) = evaluate_cached(
-        w.as_ref(),
-        expert.as_mut(),
-        &c,
-        &starts,
-        dir.path(),
-        &|_| {},
-    )
-    .expect("evaluate");
+    let (third, hit) = run();
     assert!(!hit);
     assert_eq!(third.robustness, first.robustness);
     assert_eq!(third.points, first.points);
