@@ -38,6 +38,7 @@ async fn lease(c: &funnel_proto::Client, worker: &str) -> v1::Job {
         .lease_job(v1::LeaseJobRequest {
             worker_id: worker.into(),
             code_version: "test".into(),
+            methods: Vec::new(),
         })
         .await
         .expect("lease")
@@ -71,6 +72,7 @@ async fn a_wrong_or_missing_token_is_refused_and_changes_nothing() {
         .lease_job(v1::LeaseJobRequest {
             worker_id: "w".into(),
             code_version: "v".into(),
+            methods: Vec::new(),
         })
         .await
         .expect_err("wrong token");
@@ -95,6 +97,64 @@ async fn a_wrong_or_missing_token_is_refused_and_changes_nothing() {
         .expect_err("wrong token");
     assert_eq!(e.code(), Code::Unauthenticated);
     assert_eq!(scalar(&coord.db, "SELECT cancelled FROM sweeps").await, 0);
+}
+
+#[tokio::test]
+async fn a_worker_asking_for_some_methods_gets_only_those_and_unknown_ones_are_refused() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
+    let c = client(&coord.url());
+    assert_eq!(
+        submit(&c, &tiny_sweep("t", &["bc", "bmil"], &[0], 60))
+            .await
+            .jobs,
+        2
+    );
+    let ask = |methods: &[&str]| v1::LeaseJobRequest {
+        worker_id: "w".into(),
+        code_version: "test".into(),
+        methods: methods.iter().map(|m| m.to_string()).collect(),
+    };
+    let e = c
+        .clone()
+        .lease_job(ask(&["bmil", "dagger"]))
+        .await
+        .expect_err("unknown method");
+    assert_eq!(e.code(), Code::InvalidArgument, "{}", e.message());
+    assert!(e.message().contains("'dagger'"), "{}", e.message());
+    assert_eq!(
+        scalar(
+            &coord.db,
+            "SELECT COUNT(*) FROM jobs WHERE state = 'queued'"
+        )
+        .await,
+        2
+    );
+    // the bc job is older, but this worker asked for bmil
+    let out = c
+        .clone()
+        .lease_job(ask(&["bmil"]))
+        .await
+        .expect("lease")
+        .into_inner();
+    assert_eq!(out.job.expect("the bmil job").method, "bmil");
+    let out = c
+        .clone()
+        .lease_job(ask(&["bmil"]))
+        .await
+        .expect("lease")
+        .into_inner();
+    assert!(
+        out.job.is_none() && !out.drained,
+        "bmil is leased, not drained"
+    );
+    let out = c
+        .clone()
+        .lease_job(ask(&[]))
+        .await
+        .expect("lease")
+        .into_inner();
+    assert_eq!(out.job.expect("the bc job").method, "bc");
 }
 
 #[tokio::test]

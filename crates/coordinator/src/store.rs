@@ -221,31 +221,44 @@ impl Store {
         Ok(())
     }
 
-    /// Hands the oldest queued job of a live sweep to `worker`.
+    /// Hands the oldest queued job of a live sweep to `worker`; with `methods` not empty, the
+    /// oldest of those methods (and `drained` then speaks of those methods only).
     pub async fn lease(
         &self,
         worker: &str,
         code_version: &str,
+        methods: &[String],
         now: i64,
     ) -> Result<LeaseOutcome, StoreError> {
         let _w = self.write.lock().await;
         let mut tx = self.pool.begin().await?;
         Self::expire(&mut tx, now).await?;
-        let row = sqlx::query(
+        let only = if methods.is_empty() {
+            String::new()
+        } else {
+            format!(" AND j.method IN ({})", vec!["?"; methods.len()].join(", "))
+        };
+        let sql = format!(
             "SELECT j.id, j.sweep_id, j.method, j.env, j.seed, j.config_toml, j.config_hash,
                     j.attempts, j.max_attempts, j.lease_seconds
              FROM jobs j JOIN sweeps s ON s.id = j.sweep_id
-             WHERE j.state = 'queued' AND s.cancelled = 0 ORDER BY j.id LIMIT 1",
-        )
-        .fetch_optional(&mut *tx)
-        .await?;
-        let Some(row) = row else {
-            let busy: i64 = sqlx::query_scalar(
-                "SELECT COUNT(*) FROM jobs j JOIN sweeps s ON s.id = j.sweep_id
-                 WHERE j.state IN ('queued', 'leased') AND s.cancelled = 0",
-            )
-            .fetch_one(&mut *tx)
+             WHERE j.state = 'queued' AND s.cancelled = 0{only} ORDER BY j.id LIMIT 1"
+        );
+        let row = methods
+            .iter()
+            .fold(sqlx::query(&sql), |q, m| q.bind(m))
+            .fetch_optional(&mut *tx)
             .await?;
+        let Some(row) = row else {
+            let sql = format!(
+                "SELECT COUNT(*) FROM jobs j JOIN sweeps s ON s.id = j.sweep_id
+                 WHERE j.state IN ('queued', 'leased') AND s.cancelled = 0{only}"
+            );
+            let busy: i64 = methods
+                .iter()
+                .fold(sqlx::query_scalar(&sql), |q, m| q.bind(m))
+                .fetch_one(&mut *tx)
+                .await?;
             tx.commit().await?;
             return Ok(LeaseOutcome {
                 job: None,

@@ -90,14 +90,14 @@ async fn lease_report_duplicate_stale_and_foreign() {
     assert_eq!(count(&store, "SELECT COUNT(*) FROM jobs").await, 6);
 
     let a = store
-        .lease("wa", "v", 1000)
+        .lease("wa", "v", &[], 1000)
         .await
         .expect("lease")
         .job
         .expect("job");
     assert_eq!((a.attempt, a.lease_deadline_ms), (1, 11_000));
     let b = store
-        .lease("wb", "v", 1000)
+        .lease("wb", "v", &[], 1000)
         .await
         .expect("lease")
         .job
@@ -151,7 +151,7 @@ async fn lease_report_duplicate_stale_and_foreign() {
     // the job is queued again and leased with attempt 2
     let again = loop {
         let j = store
-            .lease("wc", "v", 16_000)
+            .lease("wc", "v", &[], 16_000)
             .await
             .expect("lease")
             .job
@@ -181,6 +181,39 @@ async fn lease_report_duplicate_stale_and_foreign() {
 }
 
 #[tokio::test]
+async fn a_method_filter_leases_only_those_methods_and_drains_on_them_alone() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let store = Store::open(&dir.path().join("r.db")).await.expect("open");
+    store.submit(&plan(SWEEP), 0).await.expect("submit");
+    let bmil = ["bmil".to_string()];
+    for i in 0..3 {
+        let out = store.lease("w", "v", &bmil, 100 + i).await.expect("lease");
+        let j = out.job.expect("a bmil job");
+        assert_eq!(j.method, "bmil");
+        store
+            .report_result(&report(&j.lease_id, "w", 40), 200 + i)
+            .await
+            .expect("report");
+    }
+    // every bmil job is done: drained for this worker, while the bc jobs wait for others
+    let out = store.lease("w", "v", &bmil, 300).await.expect("lease");
+    assert!(out.job.is_none() && out.drained);
+    let any = store.lease("w", "v", &[], 300).await.expect("lease");
+    assert_eq!(any.job.expect("a bc job").method, "bc");
+    let both = ["bc".to_string(), "bmil".to_string()];
+    let out = store.lease("w2", "v", &both, 300).await.expect("lease");
+    assert_eq!(out.job.expect("a bc job").method, "bc");
+    assert_eq!(
+        count(
+            &store,
+            "SELECT COUNT(*) FROM jobs WHERE method = 'bc' AND state = 'queued'"
+        )
+        .await,
+        1
+    );
+}
+
+#[tokio::test]
 async fn failures_give_backs_cancel_and_restart() {
     let dir = tempfile::tempdir().expect("tmp");
     let db = dir.path().join("r.db");
@@ -193,7 +226,12 @@ async fn failures_give_backs_cancel_and_restart() {
             .await
             .expect("submit")
             .sweep_id;
-        let j = store.lease("w", "v", 0).await.expect("l").job.expect("job");
+        let j = store
+            .lease("w", "v", &[], 0)
+            .await
+            .expect("l")
+            .job
+            .expect("job");
         // given back: queued again, attempt not used up
         let st = store
             .report_failure(
@@ -209,7 +247,7 @@ async fn failures_give_backs_cancel_and_restart() {
             .expect("give back");
         assert_eq!(st, "queued");
         let j2 = store
-            .lease("w", "v", 200)
+            .lease("w", "v", &[], 200)
             .await
             .expect("l")
             .job
@@ -230,7 +268,7 @@ async fn failures_give_backs_cancel_and_restart() {
             "queued"
         );
         let j3 = store
-            .lease("w", "v", 400)
+            .lease("w", "v", &[], 400)
             .await
             .expect("l")
             .job
@@ -246,7 +284,7 @@ async fn failures_give_backs_cancel_and_restart() {
         // a second failure report on the same lease is refused
         assert!(store.report_failure(&fail(j3.lease_id), 600).await.is_err());
         kept = store
-            .lease("w", "v", 700)
+            .lease("w", "v", &[], 700)
             .await
             .expect("l")
             .job
@@ -269,7 +307,7 @@ async fn failures_give_backs_cancel_and_restart() {
         matches!(e, Err(StoreError::Lease { ref why, .. }) if why.contains("cancelled")),
         "{e:?}"
     );
-    let out = store.lease("w", "v", 1200).await.expect("lease");
+    let out = store.lease("w", "v", &[], 1200).await.expect("lease");
     assert!(out.job.is_none() && out.drained);
     assert!(matches!(
         store.cancel(999, 0).await,
@@ -291,7 +329,7 @@ async fn summary_view_matches_the_rust_statistics() {
         (_, 1) => 40,
         _ => 60,
     };
-    while let Some(j) = store.lease("w", "v", 10).await.expect("lease").job {
+    while let Some(j) = store.lease("w", "v", &[], 10).await.expect("lease").job {
         let r = report(&j.lease_id, "w", want(&j.method, j.seed));
         store.report_result(&r, 20).await.expect("report");
     }
@@ -362,7 +400,7 @@ async fn readme_sql_examples_run_and_return_the_columns_shown() {
         .await
         .expect("submit");
     let mut k = 0;
-    while let Some(j) = store.lease("w", "v", 10).await.expect("lease").job {
+    while let Some(j) = store.lease("w", "v", &[], 10).await.expect("lease").job {
         k += 7;
         store
             .report_result(&report(&j.lease_id, "w", 20 + k % 50), 20)

@@ -199,7 +199,7 @@ impl ExperimentConfig {
             field: field.to_string(),
             message,
         };
-        let methods: Vec<&str> = crate::METHODS.iter().map(|(m, _)| *m).collect();
+        let methods = crate::method_names();
         if !methods.contains(&self.method.as_str()) {
             return Err(bad(
                 "method",

@@ -189,6 +189,11 @@ pub const METHODS: &[(&str, MakeTrainer)] = &[
     ("vins", |c| Box::new(vins::Vins::new(c))),
 ];
 
+/// The names of every method, in [`METHODS`] order.
+pub fn method_names() -> Vec<&'static str> {
+    METHODS.iter().map(|(m, _)| *m).collect()
+}
+
 /// The trainer for a validated config.
 pub fn trainer(cfg: &ExperimentConfig) -> Option<Box<dyn Trainer>> {
     METHODS

@@ -41,7 +41,10 @@ enum Command {
         /// Worker id (default: <host>-<pid>).
         #[arg(long)]
         id: Option<String>,
-        /// Exit when the coordinator has nothing queued or running.
+        /// Only take jobs of these methods, e.g. `--methods bc,bmil` (default: any method).
+        #[arg(long, value_delimiter = ',')]
+        methods: Vec<String>,
+        /// Exit when the coordinator has nothing queued or running (of --methods).
         #[arg(long)]
         until_drained: bool,
         /// Seconds between lease requests when nothing is queued.
@@ -118,10 +121,18 @@ fn run() -> Result<()> {
             tls_ca,
             work_dir,
             id,
+            methods,
             until_drained,
             poll_seconds,
             configs,
         } => {
+            let known = funnel_policy::method_names();
+            if let Some(m) = methods.iter().find(|m| !known.contains(&m.as_str())) {
+                anyhow::bail!(
+                    "--methods: unknown method '{m}'; known: {}",
+                    known.join(", ")
+                );
+            }
             anyhow::ensure!(
                 poll_seconds.is_finite() && poll_seconds > 0.0,
                 "--poll-seconds must be positive"
@@ -133,6 +144,7 @@ fn run() -> Result<()> {
                 threads: threads.max(1),
                 work_dir,
                 configs_dir: configs.unwrap_or_else(funnel_core::paths::configs_dir),
+                methods,
                 until_drained,
                 poll: Duration::from_secs_f64(poll_seconds),
                 exe: std::env::current_exe().context("locating this executable")?,

@@ -38,7 +38,9 @@ pub struct RunnerOptions {
     pub work_dir: PathBuf,
     /// Env configs for the jobs (passed to the child).
     pub configs_dir: PathBuf,
-    /// Exit once the coordinator has nothing queued or running.
+    /// Only jobs of these methods (empty: any).
+    pub methods: Vec<String>,
+    /// Exit once the coordinator has nothing queued or running (of `methods`).
     pub until_drained: bool,
     /// Wait between lease requests when nothing is queued.
     pub poll: Duration,
@@ -139,11 +141,12 @@ fn fatal(s: Status) -> Option<RunnerError> {
 /// The lease loop. Returns when drained (with `until_drained`) or stopped.
 pub async fn run(client: Client, opts: RunnerOptions, stop: Stop) -> Result<(), RunnerError> {
     let code_version = funnel_core::code_version().to_string();
-    tracing::info!(worker = %opts.worker_id, threads = opts.threads, "worker started");
+    tracing::info!(worker = %opts.worker_id, threads = opts.threads, methods = ?opts.methods, "worker started");
     while !stop.is_set() {
         let req = v1::LeaseJobRequest {
             worker_id: opts.worker_id.clone(),
             code_version: code_version.clone(),
+            methods: opts.methods.clone(),
         };
         let out = match with_retry("LeaseJob", Some(&stop), || {
             let mut c = client.clone();
