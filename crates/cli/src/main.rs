@@ -453,13 +453,16 @@ fn run_train(configs: &Path, config: &Path, opts: TrainOpts) -> Result<()> {
         "  {:<8} {:>26} {:>26}",
         "", "in-distribution [95% CI]", "robustness [95% CI]"
     );
-    for (name, rep) in [(r.method.as_str(), &r.policy), ("expert", &r.expert)] {
+    let row = |name: &str, in_dist: &funnel_eval::Counts, robust: &funnel_eval::Counts| {
         println!(
             "  {:<8} {:>26} {:>26}",
             name,
-            rep.in_distribution.display(),
-            rep.robustness.display()
-        );
+            in_dist.display(),
+            robust.display()
+        )
+    };
+    for (name, rep) in [(r.method.as_str(), &r.policy), ("expert", &r.expert)] {
+        row(name, &rep.in_distribution, &rep.robustness);
     }
     if let (Some(p), Some(e)) = (&r.policy.reached, &r.expert.reached) {
         println!(
@@ -467,12 +470,7 @@ fn run_train(configs: &Path, config: &Path, opts: TrainOpts) -> Result<()> {
             r.policy.horizon
         );
         for (name, x) in [(r.method.as_str(), p), ("expert", e)] {
-            println!(
-                "  {:<8} {:>26} {:>26}",
-                name,
-                x.in_distribution.display(),
-                x.robustness.display()
-            );
+            row(name, &x.in_distribution, &x.robustness);
         }
     }
     println!(

@@ -112,36 +112,24 @@ impl EvalReport {
             "  {:<18} {:>26}  {:>12}",
             "metric", "rate [95% CI]", "trials"
         );
-        let _ = writeln!(
-            s,
-            "  {:<18} {:>26}  {:>12}",
-            "in-distribution",
-            self.in_distribution.display(),
-            format!(
-                "{}/{}",
-                self.in_distribution.successes, self.in_distribution.trials
-            )
-        );
-        let _ = writeln!(
-            s,
-            "  {:<18} {:>26}  {:>12}",
-            "robustness",
-            self.robustness.display(),
-            format!("{}/{}", self.robustness.successes, self.robustness.trials)
-        );
+        let mut rows = vec![
+            ("in-distribution", &self.in_distribution),
+            ("robustness", &self.robustness),
+        ];
         if let Some(r) = &self.reached {
-            for (name, c) in [
-                ("reached, S_0", &r.in_distribution),
-                ("reached, S_R", &r.robustness),
-            ] {
-                let _ = writeln!(
-                    s,
-                    "  {:<18} {:>26}  {:>12}",
-                    name,
-                    c.display(),
-                    format!("{}/{}", c.successes, c.trials)
-                );
-            }
+            rows.push(("reached, S_0", &r.in_distribution));
+            rows.push(("reached, S_R", &r.robustness));
+        }
+        for (name, c) in rows {
+            let _ = writeln!(
+                s,
+                "  {:<18} {:>26}  {:>12}",
+                name,
+                c.display(),
+                format!("{}/{}", c.successes, c.trials)
+            );
+        }
+        if self.reached.is_some() {
             let _ = writeln!(
                 s,
                 "  (reached: the goal at any step; success above is judged at step {})",

@@ -140,10 +140,9 @@ pub fn evaluate_on(
         ..Default::default()
     };
     let results = run_episodes(world, actor, starts, opts, progress)?;
-    let successes =
-        |rs: &[funnel_envs::EpisodeResult]| rs.iter().filter(|r| r.success).count() as u64;
+    let successes = |rs: &[funnel_envs::EpisodeResult]| counts(rs, |r| r.success);
     let n0 = cfg.in_distribution_trials;
-    let in_distribution = Counts::new(successes(&results[..n0]), n0 as u64);
+    let in_distribution = successes(&results[..n0]);
     let per_group: Vec<GroupCounts> = groups
         .iter()
         .enumerate()
@@ -152,7 +151,7 @@ pub fn evaluate_on(
             GroupCounts {
                 label: info.label.clone(),
                 cell: info.cell,
-                counts: Counts::new(successes(rs), rs.len() as u64),
+                counts: successes(rs),
             }
         })
         .collect();
@@ -177,15 +176,10 @@ pub fn evaluate_on(
     };
     let spec = world.spec();
     let reached = (spec.success_rule == funnel_envs::SuccessRule::FinalStep).then(|| {
-        let count = |rs: &[funnel_envs::EpisodeResult]| {
-            Counts::new(
-                rs.iter().filter(|r| r.reached).count() as u64,
-                rs.len() as u64,
-            )
-        };
+        let reached = |rs: &[funnel_envs::EpisodeResult]| counts(rs, |r| r.reached);
         Reached {
-            in_distribution: count(&results[..n0]),
-            robustness: count(&results[n0..]),
+            in_distribution: reached(&results[..n0]),
+            robustness: reached(&results[n0..]),
         }
     });
     Ok(EvalReport {
@@ -204,4 +198,15 @@ pub fn evaluate_on(
         seconds: started.elapsed().as_secs_f64(),
         points,
     })
+}
+
+/// The episodes of `results` for which `hit` holds, out of all of them.
+fn counts(
+    results: &[funnel_envs::EpisodeResult],
+    hit: impl Fn(&funnel_envs::EpisodeResult) -> bool,
+) -> Counts {
+    Counts::new(
+        results.iter().filter(|r| hit(r)).count() as u64,
+        results.len() as u64,
+    )
 }

@@ -272,6 +272,17 @@ fn reached_counts_the_goal_at_any_step_where_success_is_judged_at_the_end() {
     assert_eq!(reached.in_distribution.successes, 2, "it was at the goal");
     let json = serde_json::to_string(&dropped).expect("json");
     assert!(json.contains("\"reached\""), "{json}");
+    let table = dropped.table();
+    let line = |name: &str| {
+        table
+            .lines()
+            .find(|l| l.trim_start().starts_with(name))
+            .unwrap_or_else(|| panic!("no '{name}' line in:\n{table}"))
+            .to_string()
+    };
+    assert!(line("in-distribution").ends_with(" 0/2"), "{table}");
+    assert!(line("reached, S_0").ends_with(" 2/2"), "{table}");
+    assert!(line("reached, S_R").ends_with(&format!(" {}/4", reached.robustness.successes)));
 
     let maze = world("point-umaze");
     let mut expert = make_expert(&maze, "expert").expect("expert");
@@ -283,4 +294,5 @@ fn reached_counts_the_goal_at_any_step_where_success_is_judged_at_the_end() {
     let r = evaluate(maze.as_ref(), expert.as_mut(), &cfg, &|_| {}).expect("eval");
     assert!(r.reached.is_none());
     assert!(!serde_json::to_string(&r).expect("json").contains("reached"));
+    assert!(!r.table().contains("reached"), "{}", r.table());
 }
