@@ -250,3 +250,42 @@ async fn a_worker_stopped_with_sigterm_gives_its_job_back() {
     .await;
     assert_eq!(st.jobs[0].attempts, 1);
 }
+
+/// The directory of a job that already holds the checkpoint this code trained for it (the
+/// same job run again into another store here; in practice an attempt stopped after
+/// training) is evaluated without training again, with the same counts.
+#[tokio::test]
+async fn a_job_dir_with_its_own_checkpoint_is_evaluated_without_training_again() {
+    let _heavy = HEAVY.lock().await;
+    let dir = tempfile::tempdir().expect("tmp");
+    let work = dir.path().join("work");
+    let sweep = tiny_sweep("again", &["bmil"], &[0], 60);
+    let mut robust = Vec::new();
+    for store in ["first.db", "second.db"] {
+        let coord = Coordinator::start(&dir.path().join(store), 0, &[]);
+        let c = client(&coord.url());
+        let s = submit(&c, &sweep).await;
+        let mut w = Worker::start(&coord.url(), "w", &work, true);
+        wait_for(
+            &c,
+            s.sweep_id,
+            Duration::from_secs(300),
+            "the job done",
+            &[&w.log, &coord.log],
+            |s| s.done == 1,
+        )
+        .await;
+        assert!(
+            wait_exit(&mut w.child, Duration::from_secs(30)),
+            "worker did not exit"
+        );
+        let resumed = scalar(
+            &coord.db,
+            "SELECT COUNT(*) FROM runs WHERE json_extract(result_json, '$.train.resumed_from') IS NOT NULL",
+        )
+        .await;
+        assert_eq!(resumed, i64::from(store == "second.db"), "{store}");
+        robust.push(scalar(&coord.db, "SELECT robust_successes FROM runs").await);
+    }
+    assert_eq!(robust[0], robust[1]);
+}

@@ -442,7 +442,11 @@ fn run_train(configs: &Path, config: &Path, opts: TrainOpts) -> Result<()> {
         seed,
         configs_dir: configs,
         out_dir: &out,
-        resume,
+        resume: if resume {
+            funnel_worker::job::Resume::Strict
+        } else {
+            funnel_worker::job::Resume::Never
+        },
     };
     let r = funnel_worker::job::run(&spec, &bars)?;
     println!(

@@ -49,10 +49,24 @@ pub struct JobSpec<'a> {
     pub configs_dir: &'a Path,
     /// Where the job writes its files (created if missing).
     pub out_dir: &'a Path,
-    /// Reuse `out_dir/policy.safetensors` (and its `train_log.json`) when a previous run of the
-    /// same method, config and seed saved it: training is skipped, evaluation runs. A
-    /// checkpoint of anything else is an error, never silently replaced.
-    pub resume: bool,
+    /// What to do with a checkpoint already in `out_dir`.
+    pub resume: Resume,
+}
+
+/// Whether a job reuses `out_dir/policy.safetensors` (and its `train_log.json`) instead of
+/// training: then training is skipped and evaluation runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Resume {
+    /// Always train (a checkpoint there is overwritten).
+    Never,
+    /// Reuse a checkpoint of the same method, env, seed and config (`funnel train --resume`);
+    /// a checkpoint of anything else is an error, never silently replaced.
+    Strict,
+    /// Reuse a checkpoint that this very code saved for the same method, env, seed and config
+    /// (an attempt of a sweep job that was stopped after training); anything else (another
+    /// run's files, another code version, a half-written log) is trained over, with a warning.
+    /// What `worker run` does with a job's directory.
+    IfIdentical,
 }
 
 /// How a job reports progress (the CLI shows bars; tests ignore it).
@@ -238,10 +252,41 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     .collect();
     let ckpt = spec.out_dir.join("policy.safetensors");
     let log_path = spec.out_dir.join("train_log.json");
-    let (mut policy, log, resumed_from) = if spec.resume && ckpt.is_file() {
-        let trained_by = resumable(&ckpt, &meta)?;
-        let policy = trainer.restore(&input, &ckpt)?;
-        let log: TrainLog = read_json(&log_path)?;
+    let restored = match spec.resume {
+        Resume::Never => None,
+        Resume::Strict if ckpt.is_file() => {
+            let trained_by = resumable(&ckpt, &meta)?;
+            let policy = trainer.restore(&input, &ckpt)?;
+            let log: TrainLog = read_json(&log_path)?;
+            Some((policy, log, trained_by))
+        }
+        Resume::Strict => None,
+        Resume::IfIdentical if ckpt.is_file() => {
+            let same = || -> Result<_, JobError> {
+                let trained_by = resumable(&ckpt, &meta)?;
+                if trained_by != funnel_core::code_version() {
+                    return Err(JobError::Resume {
+                        path: ckpt.clone(),
+                        message: format!(
+                            "it was trained by code {trained_by}, this is {}",
+                            funnel_core::code_version()
+                        ),
+                    });
+                }
+                let log: TrainLog = read_json(&log_path)?;
+                Ok((trainer.restore(&input, &ckpt)?, log, trained_by))
+            };
+            match same() {
+                Ok(r) => Some(r),
+                Err(e) => {
+                    tracing::warn!(error = %e, "not reusing the checkpoint there: training");
+                    None
+                }
+            }
+        }
+        Resume::IfIdentical => None,
+    };
+    let (mut policy, log, resumed_from) = if let Some((policy, log, trained_by)) = restored {
         tracing::info!(checkpoint = %ckpt.display(), trained_by = %trained_by, "resuming: training skipped, evaluating the saved policy");
         (policy, log, Some(trained_by))
     } else {

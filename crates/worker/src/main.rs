@@ -9,7 +9,7 @@ use clap::{Parser, Subcommand};
 use funnel_policy::ExperimentConfig;
 use funnel_proto::Token;
 use funnel_worker::exec::{LineProgress, exit_with_parent};
-use funnel_worker::job::{self, JobSpec};
+use funnel_worker::job::{self, JobSpec, Resume};
 use funnel_worker::runner::{self, RunnerOptions, Stop};
 
 #[derive(Parser)]
@@ -67,6 +67,9 @@ enum Command {
         threads: usize,
         #[arg(long)]
         configs: Option<PathBuf>,
+        /// Reuse a checkpoint in --out that this code saved for this job (see `Resume`).
+        #[arg(long)]
+        resume: bool,
     },
 }
 
@@ -94,6 +97,7 @@ fn run() -> Result<()> {
             out,
             threads,
             configs,
+            resume,
         } => {
             exit_with_parent();
             funnel_worker::limit_threads(threads).map_err(anyhow::Error::msg)?;
@@ -104,7 +108,11 @@ fn run() -> Result<()> {
                 seed,
                 configs_dir: &configs,
                 out_dir: &out,
-                resume: false,
+                resume: if resume {
+                    Resume::IfIdentical
+                } else {
+                    Resume::Never
+                },
             };
             let r = job::run(&spec, &LineProgress::default())?;
             tracing::info!(

@@ -203,6 +203,9 @@ async fn run_job(
         message: e.to_string(),
     };
     std::fs::create_dir_all(&dir).map_err(prep)?;
+    if let Some(from) = adopt_checkpoint(&opts.work_dir, &job, &dir).map_err(prep)? {
+        tracing::info!(job = job.job_id, from = %from.display(), "checkpoint of an earlier attempt copied");
+    }
     let config = dir.join("config.toml");
     std::fs::write(&config, &job.config_toml).map_err(prep)?;
     let log_path = dir.join("job.log");
@@ -221,6 +224,9 @@ async fn run_job(
         .arg(opts.threads.to_string())
         .arg("--configs")
         .arg(&opts.configs_dir)
+        // a checkpoint this code saved for this job (an attempt stopped after training) is
+        // evaluated instead of trained again; anything else is trained over
+        .arg("--resume")
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::from(log))
@@ -300,6 +306,33 @@ async fn run_job(
             report_failure(client, opts, &job, "worker stopped".into(), true).await
         }
     }
+}
+
+/// The files that let an attempt skip training.
+const CHECKPOINT: [&str; 2] = ["policy.safetensors", "train_log.json"];
+
+/// When `dir` holds no checkpoint, copies the newest one of the job's earlier attempts in
+/// `work_dir` (an attempt whose lease expired after training) into it; returns where from.
+/// Whether it is reused is the job process's decision (`Resume::IfIdentical`).
+pub fn adopt_checkpoint(
+    work_dir: &Path,
+    job: &v1::Job,
+    dir: &Path,
+) -> std::io::Result<Option<PathBuf>> {
+    if dir.join(CHECKPOINT[0]).is_file() {
+        return Ok(None);
+    }
+    for attempt in (1..job.attempt).rev() {
+        let from = work_dir.join(format!("job{}-attempt{attempt}", job.job_id));
+        if CHECKPOINT.iter().all(|f| from.join(f).is_file()) {
+            // the log first: a checkpoint without its log is not reused
+            for f in CHECKPOINT.iter().rev() {
+                funnel_core::fs::write_atomic(&dir.join(f), &std::fs::read(from.join(f))?)?;
+            }
+            return Ok(Some(from));
+        }
+    }
+    Ok(None)
 }
 
 fn tail(path: &Path, n: usize) -> String {

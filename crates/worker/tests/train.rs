@@ -9,7 +9,7 @@ use funnel_envs::{Batch, World, load_world};
 use funnel_eval::{EvalConfig, evaluate};
 use funnel_experts::{demos, make_expert};
 use funnel_policy::{ExperimentConfig, TrainError, TrainInput, trainer};
-use funnel_worker::job::{self, JobSpec, Quiet};
+use funnel_worker::job::{self, JobSpec, Quiet, Resume};
 
 fn root() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
@@ -229,7 +229,7 @@ fn a_job_writes_a_loadable_checkpoint_and_paired_results() {
         seed: 4,
         configs_dir: &root().join("configs"),
         out_dir: dir.path(),
-        resume: false,
+        resume: Resume::Never,
     };
     let r = job::run(&spec, &Quiet).expect("job");
     for f in [
@@ -301,7 +301,7 @@ fn bmil_full_budget_solves_umaze_from_s0() {
             seed: 0,
             configs_dir: &root().join("configs"),
             out_dir: dir.path(),
-            resume: false,
+            resume: Resume::Never,
         },
         &Quiet,
     )
@@ -376,7 +376,7 @@ fn vins_job_runs_and_logs_its_phases() {
             seed: 1,
             configs_dir: &root().join("configs"),
             out_dir: dir.path(),
-            resume: false,
+            resume: Resume::Never,
         },
         &Quiet,
     )
@@ -429,7 +429,7 @@ fn a_resumed_job_skips_training_and_reproduces_the_counts() {
             configs_dir: &root().join("configs"),
             out_dir: dir.path(),
             // nothing to resume from yet: trains
-            resume: true,
+            resume: Resume::Strict,
         };
         let first_phases = Phases::default();
         let first = job::run(&spec, &first_phases).expect("job");
@@ -526,13 +526,13 @@ fn resume_refuses_a_checkpoint_of_another_run() {
         seed: 4,
         configs_dir: &root().join("configs"),
         out_dir: dir.path(),
-        resume: false,
+        resume: Resume::Never,
     };
     job::run(&spec, &Quiet).expect("job");
     let err = job::run(
         &JobSpec {
             seed: 5,
-            resume: true,
+            resume: Resume::Strict,
             ..spec
         },
         &Quiet,
@@ -549,11 +549,104 @@ fn resume_refuses_a_checkpoint_of_another_run() {
     let err = job::run(
         &JobSpec {
             config: &other,
-            resume: true,
+            resume: Resume::Strict,
             ..spec
         },
         &Quiet,
     )
     .expect_err("another config's checkpoint must not be reused");
     assert!(err.to_string().contains("config_hash"), "{err}");
+}
+
+#[test]
+fn a_worker_job_reuses_only_a_checkpoint_this_code_saved_for_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let c = tiny_bmil();
+    let spec = JobSpec {
+        config: &c,
+        seed: 4,
+        configs_dir: &root().join("configs"),
+        out_dir: dir.path(),
+        resume: Resume::IfIdentical,
+    };
+    let first = job::run(&spec, &Quiet).expect("job");
+    assert_eq!(first.train.resumed_from, None, "nothing there yet: trained");
+    let phases = Phases::default();
+    let again = job::run(&spec, &phases).expect("job again");
+    assert!(
+        !phases.names().contains(&"train".to_string()),
+        "{:?}",
+        phases.names()
+    );
+    assert_eq!(
+        again.train.resumed_from.as_deref(),
+        Some(funnel_core::code_version())
+    );
+    assert_eq!(again.policy.robustness, first.policy.robustness);
+    // another seed's checkpoint: trained over, where Strict refuses it
+    let other = JobSpec { seed: 5, ..spec };
+    let phases = Phases::default();
+    let fifth = job::run(&other, &phases).expect("trains over another seed's checkpoint");
+    assert!(phases.names().contains(&"train".to_string()));
+    assert_eq!(fifth.train.resumed_from, None);
+    // a checkpoint without its log (stopped between the two writes): trained over too
+    std::fs::remove_file(dir.path().join("train_log.json")).expect("rm");
+    assert!(
+        job::run(
+            &JobSpec {
+                resume: Resume::Strict,
+                ..other
+            },
+            &Quiet
+        )
+        .is_err(),
+        "Strict needs the log"
+    );
+    let phases = Phases::default();
+    let redone = job::run(&other, &phases).expect("trains again");
+    assert!(phases.names().contains(&"train".to_string()));
+    assert_eq!(
+        redone.train.final_policy_loss,
+        fifth.train.final_policy_loss
+    );
+}
+
+#[test]
+fn a_new_attempt_adopts_the_newest_complete_checkpoint_of_the_earlier_ones() {
+    let work = tempfile::tempdir().expect("tempdir");
+    let attempt = |n: u32| work.path().join(format!("job7-attempt{n}"));
+    let put = |n: u32, files: &[&str]| {
+        std::fs::create_dir_all(attempt(n)).expect("mkdir");
+        for f in files {
+            std::fs::write(attempt(n).join(f), format!("{f} of attempt {n}")).expect("write");
+        }
+    };
+    put(1, &["policy.safetensors", "train_log.json"]);
+    put(2, &["policy.safetensors"]); // stopped before its log was written
+    put(4, &["policy.safetensors", "train_log.json"]); // a later attempt: not looked at
+    let job = |attempt: u32| funnel_proto::v1::Job {
+        job_id: 7,
+        attempt,
+        ..Default::default()
+    };
+    let dir = attempt(3);
+    std::fs::create_dir_all(&dir).expect("mkdir");
+    let adopt = funnel_worker::runner::adopt_checkpoint;
+    assert_eq!(
+        adopt(work.path(), &job(3), &dir).expect("adopt"),
+        Some(attempt(1))
+    );
+    for f in ["policy.safetensors", "train_log.json"] {
+        assert_eq!(
+            std::fs::read_to_string(dir.join(f)).expect("copied"),
+            format!("{f} of attempt 1")
+        );
+    }
+    // a directory with its own checkpoint keeps it
+    assert_eq!(adopt(work.path(), &job(3), &dir).expect("adopt"), None);
+    // the first attempt has nothing earlier
+    let first = work.path().join("job8-attempt1");
+    std::fs::create_dir_all(&first).expect("mkdir");
+    assert_eq!(adopt(work.path(), &job(1), &first).expect("adopt"), None);
+    assert!(!first.join("policy.safetensors").exists());
 }
