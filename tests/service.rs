@@ -130,30 +130,22 @@ async fn a_worker_asking_for_some_methods_gets_only_those_and_unknown_ones_are_r
         .await,
         2
     );
+    let lease = async |methods: &[&str]| {
+        c.clone()
+            .lease_job(ask(methods))
+            .await
+            .expect("lease")
+            .into_inner()
+    };
     // the bc job is older, but this worker asked for bmil
-    let out = c
-        .clone()
-        .lease_job(ask(&["bmil"]))
-        .await
-        .expect("lease")
-        .into_inner();
+    let out = lease(&["bmil"]).await;
     assert_eq!(out.job.expect("the bmil job").method, "bmil");
-    let out = c
-        .clone()
-        .lease_job(ask(&["bmil"]))
-        .await
-        .expect("lease")
-        .into_inner();
+    let out = lease(&["bmil"]).await;
     assert!(
         out.job.is_none() && !out.drained,
         "bmil is leased, not drained"
     );
-    let out = c
-        .clone()
-        .lease_job(ask(&[]))
-        .await
-        .expect("lease")
-        .into_inner();
+    let out = lease(&[]).await;
     assert_eq!(out.job.expect("the bc job").method, "bc");
 }
 

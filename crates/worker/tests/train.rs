@@ -2,7 +2,8 @@
 //! loadable checkpoints and results, divergence is an error. The full-budget BMIL check is
 //! `#[ignore]`d (minutes of CPU): `just test-slow` runs it.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::LazyLock;
 
 use funnel_core::seed;
 use funnel_envs::{Batch, World, load_world};
@@ -42,6 +43,23 @@ fn demo_set(
 }
 
 /// A tiny BMIL config for fast checks.
+/// A job of `config` and `seed` writing into `out_dir`, with the checkout's env configs.
+fn job_spec<'a>(
+    config: &'a ExperimentConfig,
+    seed: u64,
+    out_dir: &'a Path,
+    resume: Resume,
+) -> JobSpec<'a> {
+    static CONFIGS: LazyLock<PathBuf> = LazyLock::new(|| root().join("configs"));
+    JobSpec {
+        config,
+        seed,
+        configs_dir: &CONFIGS,
+        out_dir,
+        resume,
+    }
+}
+
 fn tiny_bmil() -> ExperimentConfig {
     let mut c = config("bmil", "point-umaze");
     c.policy.epochs = 3;
@@ -224,13 +242,7 @@ fn diverging_training_is_an_error() {
 fn a_job_writes_a_loadable_checkpoint_and_paired_results() {
     let dir = tempfile::tempdir().expect("tempdir");
     let c = tiny_bmil();
-    let spec = JobSpec {
-        config: &c,
-        seed: 4,
-        configs_dir: &root().join("configs"),
-        out_dir: dir.path(),
-        resume: Resume::Never,
-    };
+    let spec = job_spec(&c, 4, dir.path(), Resume::Never);
     let r = job::run(&spec, &Quiet).expect("job");
     for f in [
         "policy.safetensors",
@@ -295,17 +307,7 @@ fn a_job_writes_a_loadable_checkpoint_and_paired_results() {
 fn bmil_full_budget_solves_umaze_from_s0() {
     let dir = tempfile::tempdir().expect("tempdir");
     let c = config("bmil", "point-umaze");
-    let r = job::run(
-        &JobSpec {
-            config: &c,
-            seed: 0,
-            configs_dir: &root().join("configs"),
-            out_dir: dir.path(),
-            resume: Resume::Never,
-        },
-        &Quiet,
-    )
-    .expect("job");
+    let r = job::run(&job_spec(&c, 0, dir.path(), Resume::Never), &Quiet).expect("job");
     assert!(
         r.policy.in_distribution.rate >= 0.90,
         "BMIL in-distribution success {}",
@@ -370,17 +372,7 @@ fn vins_job_runs_and_logs_its_phases() {
     let mut c = tiny_vins();
     c.eval.trials_per_group = 1;
     c.eval.in_distribution_trials = 2;
-    let r = job::run(
-        &JobSpec {
-            config: &c,
-            seed: 1,
-            configs_dir: &root().join("configs"),
-            out_dir: dir.path(),
-            resume: Resume::Never,
-        },
-        &Quiet,
-    )
-    .expect("job");
+    let r = job::run(&job_spec(&c, 1, dir.path(), Resume::Never), &Quiet).expect("job");
     assert_eq!(r.method, "vins");
     assert_eq!(
         r.train.policy_steps, 40,
@@ -423,14 +415,8 @@ fn a_resumed_job_skips_training_and_reproduces_the_counts() {
     vins.eval.in_distribution_trials = 2;
     for c in [tiny_bmil(), vins] {
         let dir = tempfile::tempdir().expect("tempdir");
-        let spec = JobSpec {
-            config: &c,
-            seed: 3,
-            configs_dir: &root().join("configs"),
-            out_dir: dir.path(),
-            // nothing to resume from yet: trains
-            resume: Resume::Strict,
-        };
+        // nothing to resume from yet: trains
+        let spec = job_spec(&c, 3, dir.path(), Resume::Strict);
         let first_phases = Phases::default();
         let first = job::run(&spec, &first_phases).expect("job");
         assert!(first_phases.names().contains(&"train".to_string()));
@@ -521,13 +507,7 @@ fn every_method_restores_the_policy_it_saved_bit_for_bit() {
 fn resume_refuses_a_checkpoint_of_another_run() {
     let dir = tempfile::tempdir().expect("tempdir");
     let c = tiny_bmil();
-    let spec = JobSpec {
-        config: &c,
-        seed: 4,
-        configs_dir: &root().join("configs"),
-        out_dir: dir.path(),
-        resume: Resume::Never,
-    };
+    let spec = job_spec(&c, 4, dir.path(), Resume::Never);
     job::run(&spec, &Quiet).expect("job");
     let err = job::run(
         &JobSpec {
@@ -562,13 +542,7 @@ fn resume_refuses_a_checkpoint_of_another_run() {
 fn a_worker_job_reuses_only_a_checkpoint_this_code_saved_for_it() {
     let dir = tempfile::tempdir().expect("tempdir");
     let c = tiny_bmil();
-    let spec = JobSpec {
-        config: &c,
-        seed: 4,
-        configs_dir: &root().join("configs"),
-        out_dir: dir.path(),
-        resume: Resume::IfIdentical,
-    };
+    let spec = job_spec(&c, 4, dir.path(), Resume::IfIdentical);
     let first = job::run(&spec, &Quiet).expect("job");
     assert_eq!(first.train.resumed_from, None, "nothing there yet: trained");
     let phases = Phases::default();
