@@ -498,6 +498,7 @@ fn table(configs: &Path, paths: &[PathBuf], markdown: bool) -> Result<()> {
             in_distribution: r.policy.in_distribution.rate,
             robustness: r.policy.robustness.rate,
             expert_robustness: r.expert.robustness.rate,
+            reached: r.policy.reached.map(|x| x.robustness.rate),
         });
     }
     let paper = funnel_eval::table::load_paper_numbers(&configs.join("paper/bmil-table1.toml"))

@@ -73,6 +73,8 @@ pub fn table_row(r: &SummaryRow, paper: &PaperNumbers) -> table::SummaryRow {
         seeds: usize::try_from(r.seeds).unwrap_or(0),
         in_distribution: Some((r.in_dist, r.in_dist_ci95.unwrap_or(0.0))),
         robustness: Some((r.robustness, r.robustness_ci95.unwrap_or(0.0))),
+        // not in the store's columns: `funnel table` on the runs' result.json shows it
+        reached: None,
         relative_to_bc: r.vs_bc.map(|m| (m, r.vs_bc_ci95.unwrap_or(0.0))),
         expert: Some(r.expert_robustness),
         paper: paper_row,

@@ -361,6 +361,7 @@ async fn summary_view_matches_the_rust_statistics() {
                     in_distribution: bc.in_dist,
                     robustness: f64::from(k) / 100.0,
                     expert_robustness: 0.99,
+                    reached: None,
                 })
         })
         .collect();

@@ -17,6 +17,9 @@ pub struct RunRow {
     pub in_distribution: f64,
     pub robustness: f64,
     pub expert_robustness: f64,
+    /// For envs judging success at the last step: the fraction of S_R trials that reached the
+    /// goal at any step (`EvalReport::reached`).
+    pub reached: Option<f64>,
 }
 
 /// The paper's numbers: env -> method -> (mean %, CI half-width %).
@@ -50,6 +53,8 @@ pub struct SummaryRow {
     /// Mean and 95% CI half-width over seeds (fractions).
     pub in_distribution: Option<(f64, f64)>,
     pub robustness: Option<(f64, f64)>,
+    /// Mean and CI over seeds of the S_R goal reached at any step, when every run has it.
+    pub reached: Option<(f64, f64)>,
     /// Mean and CI of the per-seed ratios to BC's robustness on the same seed.
     pub relative_to_bc: Option<(f64, f64)>,
     /// Mean expert robustness on the same starts (fraction).
@@ -93,6 +98,11 @@ pub fn summarize(rows: &[RunRow], paper: &PaperNumbers) -> Vec<SummaryRow> {
                 seeds: runs.len(),
                 in_distribution: mean_ci95(&vals(|r| r.in_distribution)),
                 robustness: mean_ci95(&vals(|r| r.robustness)),
+                reached: runs
+                    .iter()
+                    .map(|r| r.reached)
+                    .collect::<Option<Vec<f64>>>()
+                    .and_then(|v| mean_ci95(&v)),
                 relative_to_bc: mean_ci95(&ratios),
                 expert: mean_ci95(&vals(|r| r.expert_robustness)).map(|(m, _)| m),
                 paper,
@@ -121,38 +131,57 @@ pub fn paper_entry(
 /// What the summary's numbers are (printed under every rendered table).
 pub const FOOTNOTE: &str = "mean +- 1.96 s / sqrt(n) over seeds; relative to BC: mean of per-seed ratios, same demos and starts";
 
+/// Added to [`FOOTNOTE`] when the table has the reached column.
+pub const REACHED_NOTE: &str =
+    "; reached: S_R trials that reached the goal at any step (success is judged at the last step)";
+
+fn footnote(rows: &[SummaryRow]) -> String {
+    let reached = rows.iter().any(|r| r.reached.is_some());
+    format!("{FOOTNOTE}{}", if reached { REACHED_NOTE } else { "" })
+}
+
 /// The summary table of `rows` as text.
 pub fn render(rows: &[RunRow], paper: &PaperNumbers) -> String {
-    let mut s = render_rows(&summarize(rows, paper));
-    let _ = writeln!(s, "({FOOTNOTE})");
+    let rows = summarize(rows, paper);
+    let mut s = render_rows(&rows);
+    let _ = writeln!(s, "({})", footnote(&rows));
     s
 }
 
-/// Summary rows as a text table (header and one line per row, no footnote).
+/// Summary rows as a text table (header and one line per row, no footnote). A "reached %"
+/// column follows robustness when any row has it (Fetch).
 pub fn render_rows(rows: &[SummaryRow]) -> String {
+    let reached = rows.iter().any(|r| r.reached.is_some());
     let mut s = String::new();
+    let _ = write!(
+        s,
+        "{:<20} {:<9} {:>5} {:>16} {:>16}",
+        "env", "method", "seeds", "in-dist %", "robustness %"
+    );
+    if reached {
+        let _ = write!(s, " {:>16}", "reached %");
+    }
     let _ = writeln!(
         s,
-        "{:<20} {:<9} {:>5} {:>16} {:>16} {:>16} {:>10} {:>16} {:>9}",
-        "env",
-        "method",
-        "seeds",
-        "in-dist %",
-        "robustness %",
-        "rel. to BC",
-        "expert %",
-        "paper robust. %",
-        "paper rel"
+        " {:>16} {:>10} {:>16} {:>9}",
+        "rel. to BC", "expert %", "paper robust. %", "paper rel"
     );
     for r in rows {
-        let _ = writeln!(
+        let _ = write!(
             s,
-            "{:<20} {:<9} {:>5} {:>16} {:>16} {:>16} {:>10} {:>16} {:>9}",
+            "{:<20} {:<9} {:>5} {:>16} {:>16}",
             r.env,
             r.method,
             r.seeds,
             pct(r.in_distribution),
-            pct(r.robustness),
+            pct(r.robustness)
+        );
+        if reached {
+            let _ = write!(s, " {:>16}", pct(r.reached));
+        }
+        let _ = writeln!(
+            s,
+            " {:>16} {:>10} {:>16} {:>9}",
             ratio(r.relative_to_bc),
             r.expert
                 .map_or("-".into(), |m| format!("{:5.1}", 100.0 * m)),
@@ -167,15 +196,23 @@ pub fn render_rows(rows: &[SummaryRow]) -> String {
 
 /// The summary table of `rows` as GitHub markdown (what the README shows).
 pub fn render_markdown(rows: &[RunRow], paper: &PaperNumbers) -> String {
-    let mut s = render_rows_markdown(&summarize(rows, paper));
-    let _ = writeln!(s, "\n({FOOTNOTE}.)");
+    let rows = summarize(rows, paper);
+    let mut s = render_rows_markdown(&rows);
+    let _ = writeln!(s, "\n({}.)", footnote(&rows));
     s
 }
 
-/// Summary rows as a GitHub markdown table (no footnote).
+/// Summary rows as a GitHub markdown table (no footnote), with the "reached %" column of
+/// [`render_rows`].
 pub fn render_rows_markdown(rows: &[SummaryRow]) -> String {
-    let mut s = String::from(
-        "| env | method | seeds | in-dist % | robustness % | rel. to BC | expert % | paper robustness % | paper rel. to BC |\n|---|---|---|---|---|---|---|---|---|\n",
+    let reached = rows.iter().any(|r| r.reached.is_some());
+    let (head, rule) = if reached {
+        ("| reached % ", "|---")
+    } else {
+        ("", "")
+    };
+    let mut s = format!(
+        "| env | method | seeds | in-dist % | robustness % {head}| rel. to BC | expert % | paper robustness % | paper rel. to BC |\n|---|---|---|---|---{rule}|---|---|---|---|\n"
     );
     let one = |v: Option<(f64, f64)>, seeds: usize, scale: f64, digits: usize| match v {
         Some((m, _)) if seeds < 2 => format!("{:.*}", digits, scale * m),
@@ -183,9 +220,14 @@ pub fn render_rows_markdown(rows: &[SummaryRow]) -> String {
         None => "-".into(),
     };
     for r in rows {
+        let reached_cell = if reached {
+            format!("| {} ", one(r.reached, r.seeds, 100.0, 1))
+        } else {
+            String::new()
+        };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} {reached_cell}| {} | {} | {} | {} |",
             r.env,
             r.method,
             r.seeds,
@@ -218,6 +260,7 @@ mod tests {
             in_distribution: 1.0,
             robustness,
             expert_robustness: 0.99,
+            reached: None,
         }
     }
 
@@ -263,6 +306,41 @@ mod tests {
         assert!(lines[4].ends_with("| - | - |"), "{md}");
         let s = summarize(&rows, &paper);
         assert_eq!(s[0].paper_relative_to_bc, Some(1.0));
+    }
+
+    #[test]
+    fn a_reached_column_appears_when_the_runs_have_it() {
+        let paper = PaperNumbers::new();
+        let plain = render_markdown(&[row("bc", 0, 0.2)], &paper);
+        assert!(!plain.contains("reached"), "{plain}");
+        let rows: Vec<RunRow> = [(0, 0.2, 0.5), (1, 0.4, 0.7)]
+            .into_iter()
+            .map(|(seed, r, reached)| RunRow {
+                env: "fetch-push".into(),
+                reached: Some(reached),
+                ..row("bmil", seed, r)
+            })
+            .collect();
+        let md = render_markdown(&rows, &paper);
+        let lines: Vec<&str> = md.lines().collect();
+        assert!(
+            lines[0].contains("| robustness % | reached % | rel. to BC |"),
+            "{md}"
+        );
+        assert_eq!(lines[0].matches('|').count(), lines[1].matches('|').count());
+        let (_, robust_h) = mean_ci95(&[20.0, 40.0]).expect("ci");
+        let (_, reached_h) = mean_ci95(&[50.0, 70.0]).expect("ci");
+        let cells = format!("| 30.0 +- {robust_h:.1} | 60.0 +- {reached_h:.1} |");
+        assert!(lines[2].contains(&cells), "{cells} not in {md}");
+        let text = render(&rows, &paper);
+        assert!(
+            text.lines().next().expect("head").contains("reached %"),
+            "{text}"
+        );
+        // a run without it (an older result file): no number rather than a partial mean
+        let mut mixed = rows.clone();
+        mixed[1].reached = None;
+        assert_eq!(summarize(&mixed, &paper)[0].reached, None);
     }
 
     #[test]
