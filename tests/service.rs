@@ -149,6 +149,26 @@ async fn a_worker_asking_for_some_methods_gets_only_those_and_unknown_ones_are_r
     assert_eq!(out.job.expect("the bc job").method, "bc");
 }
 
+#[test]
+fn a_worker_asked_for_an_unknown_method_exits_naming_it() {
+    let out = std::process::Command::new(bin("worker"))
+        .args([
+            "run",
+            "--coordinator",
+            "http://127.0.0.1:9",
+            "--methods",
+            "bc,dagger",
+        ])
+        .output()
+        .expect("run worker");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains("--methods") && err.contains("'dagger'"),
+        "{err}"
+    );
+}
+
 #[tokio::test]
 async fn bad_sweep_files_are_refused_with_the_field_named_and_nothing_queued() {
     let dir = tempfile::tempdir().expect("tmp");

@@ -69,7 +69,8 @@ enum Command {
         reports: Vec<PathBuf>,
     },
     /// Table-1-style summary of training runs (result.json files written by `funnel train`):
-    /// mean and 95% CI over seeds, relative to BC on the same seed, the paper's number beside.
+    /// mean and 95% CI over seeds, relative to BC on the same seed, the paper's number beside;
+    /// on Fetch also "reached %", the S_R trials that reached the goal at any step.
     Table {
         /// The result.json files.
         #[arg(required = true)]

@@ -91,16 +91,15 @@ impl Coordinator for CoordinatorService {
     ) -> Result<Response<v1::LeaseJobResponse>, Status> {
         let r = req.into_inner();
         required("worker_id", &r.worker_id)?;
-        let known = funnel_policy::method_names();
-        if let Some(m) = r.methods.iter().find(|m| !known.contains(&m.as_str())) {
-            return Err(Status::invalid_argument(format!(
-                "methods: unknown method '{m}'; known: {}",
-                known.join(", ")
-            )));
-        }
+        funnel_policy::check_methods(&r.methods)
+            .map_err(|e| Status::invalid_argument(format!("methods: {e}")))?;
+        // known names only, each once: at most as many binds as there are methods
+        let mut methods = r.methods;
+        methods.sort();
+        methods.dedup();
         let out = self
             .store
-            .lease(&r.worker_id, &r.code_version, &r.methods, now_ms())
+            .lease(&r.worker_id, &r.code_version, &methods, now_ms())
             .await
             .map_err(status)?;
         Ok(Response::new(v1::LeaseJobResponse {

@@ -282,7 +282,10 @@ fn reached_counts_the_goal_at_any_step_where_success_is_judged_at_the_end() {
     };
     assert!(line("in-distribution").ends_with(" 0/2"), "{table}");
     assert!(line("reached, S_0").ends_with(" 2/2"), "{table}");
-    assert!(line("reached, S_R").ends_with(&format!(" {}/4", reached.robustness.successes)));
+    assert!(
+        line("reached, S_R").ends_with(&format!(" {}/4", reached.robustness.successes)),
+        "{table}"
+    );
 
     let maze = world("point-umaze");
     let mut expert = make_expert(&maze, "expert").expect("expert");

@@ -194,6 +194,19 @@ pub fn method_names() -> Vec<&'static str> {
     METHODS.iter().map(|(m, _)| *m).collect()
 }
 
+/// An error naming the first of `names` that is not a method, with the known ones.
+pub fn check_methods<S: AsRef<str>>(names: &[S]) -> Result<(), String> {
+    let known = method_names();
+    match names.iter().find(|m| !known.contains(&m.as_ref())) {
+        Some(m) => Err(format!(
+            "unknown method '{}'; known: {}",
+            m.as_ref(),
+            known.join(", ")
+        )),
+        None => Ok(()),
+    }
+}
+
 /// The trainer for a validated config.
 pub fn trainer(cfg: &ExperimentConfig) -> Option<Box<dyn Trainer>> {
     METHODS

@@ -53,6 +53,9 @@ pub struct JobSpec<'a> {
     pub resume: Resume,
 }
 
+/// The files that let a job skip training: the policy checkpoint and its training log.
+pub const CHECKPOINT_FILES: [&str; 2] = ["policy.safetensors", "train_log.json"];
+
 /// Whether a job reuses `out_dir/policy.safetensors` (and its `train_log.json`) instead of
 /// training: then training is skipped and evaluation runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -64,8 +67,9 @@ pub enum Resume {
     Strict,
     /// Reuse a checkpoint that this very code saved for the same method, env, seed and config
     /// (an attempt of a sweep job that was stopped after training); anything else (another
-    /// run's files, another code version, a half-written log) is trained over, with a warning.
-    /// What `worker run` does with a job's directory.
+    /// run's files, another code version, a checkpoint without its log) is trained over, with
+    /// a warning. What `worker run` does with a job's directory. The code version is `git
+    /// describe --dirty`: two uncommitted builds of one commit count as the same code.
     IfIdentical,
 }
 
@@ -165,7 +169,7 @@ fn resumable(path: &Path, meta: &BTreeMap<String, String>) -> Result<String, Job
             return Err(JobError::Resume {
                 path: path.to_path_buf(),
                 message: format!(
-                    "it was saved with {key} {}, this run has {}; use another --out or remove it",
+                    "it was saved with {key} {}, this run has {}",
                     have.map_or("(none)", String::as_str),
                     want.map_or("(none)", String::as_str)
                 ),
@@ -250,12 +254,18 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    let ckpt = spec.out_dir.join("policy.safetensors");
-    let log_path = spec.out_dir.join("train_log.json");
+    let ckpt = spec.out_dir.join(CHECKPOINT_FILES[0]);
+    let log_path = spec.out_dir.join(CHECKPOINT_FILES[1]);
     let restored = match spec.resume {
         Resume::Never => None,
         Resume::Strict if ckpt.is_file() => {
-            let trained_by = resumable(&ckpt, &meta)?;
+            let trained_by = resumable(&ckpt, &meta).map_err(|e| match e {
+                JobError::Resume { path, message } => JobError::Resume {
+                    path,
+                    message: format!("{message}; use another --out or remove it"),
+                },
+                e => e,
+            })?;
             let policy = trainer.restore(&input, &ckpt)?;
             let log: TrainLog = read_json(&log_path)?;
             Some((policy, log, trained_by))
@@ -290,6 +300,16 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         tracing::info!(checkpoint = %ckpt.display(), trained_by = %trained_by, "resuming: training skipped, evaluating the saved policy");
         (policy, log, Some(trained_by))
     } else {
+        // an older log must never end up beside this run's checkpoint
+        match std::fs::remove_file(&log_path) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(JobError::Write {
+                    path: log_path.clone(),
+                    message: e.to_string(),
+                });
+            }
+            _ => {}
+        }
         progress.phase("train", cfg.policy.epochs as u64);
         let trained = trainer.fit(&input, &mut |e| {
             progress.epoch(e);

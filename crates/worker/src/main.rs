@@ -67,9 +67,10 @@ enum Command {
         threads: usize,
         #[arg(long)]
         configs: Option<PathBuf>,
-        /// Reuse a checkpoint in --out that this code saved for this job (see `Resume`).
+        /// Evaluate a checkpoint in --out that this same code saved for this same job (an
+        /// attempt stopped after training) instead of training; anything else is trained over.
         #[arg(long)]
-        resume: bool,
+        reuse_own_checkpoint: bool,
     },
 }
 
@@ -97,7 +98,7 @@ fn run() -> Result<()> {
             out,
             threads,
             configs,
-            resume,
+            reuse_own_checkpoint,
         } => {
             exit_with_parent();
             funnel_worker::limit_threads(threads).map_err(anyhow::Error::msg)?;
@@ -108,7 +109,7 @@ fn run() -> Result<()> {
                 seed,
                 configs_dir: &configs,
                 out_dir: &out,
-                resume: if resume {
+                resume: if reuse_own_checkpoint {
                     Resume::IfIdentical
                 } else {
                     Resume::Never

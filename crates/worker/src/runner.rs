@@ -4,7 +4,10 @@
 //! loop:
 //!   LeaseJob (retry with backoff while the coordinator is unreachable)
 //!   none queued -> exit if drained and --until-drained, else wait and ask again
-//!   job -> write its config, start `worker exec` (a child: a crash or a kill takes only it)
+//!   job -> write its config; no checkpoint in job<id>-attempt<n>/? copy the one of the job's
+//!          newest earlier attempt there; start `worker exec --reuse-own-checkpoint` (a child:
+//!          a crash or a kill takes only it; a checkpoint this code saved for this job is
+//!          evaluated instead of trained again)
 //!          every lease_seconds/3: Heartbeat; keep_going = false -> kill the child, drop the job
 //!          child done -> ReportResult (its result.json) | child failed -> ReportFailure
 //!   SIGTERM -> kill the child, ReportFailure(give_back), exit
@@ -14,6 +17,7 @@
 //! the child exits, so no orphan keeps training. The lease then expires at the coordinator and
 //! the job is queued again.
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::sync::Arc;
@@ -26,7 +30,7 @@ use tokio::process::{Child, Command};
 use tokio::sync::{Mutex, Notify};
 use tonic::{Code, Status};
 
-use crate::job::JobResult;
+use crate::job::{CHECKPOINT_FILES, JobResult};
 
 /// How a worker runs.
 #[derive(Debug, Clone)]
@@ -53,6 +57,16 @@ pub struct RunnerOptions {
 pub enum RunnerError {
     #[error("the coordinator refused our token: {0}")]
     Unauthenticated(String),
+    #[error("the coordinator refused our lease request: {0}")]
+    Refused(String),
+    #[error(
+        "the coordinator handed us job {job} of method '{method}' though we asked for {asked:?} only (a coordinator older than --methods?); the job was given back"
+    )]
+    IgnoredMethods {
+        job: i64,
+        method: String,
+        asked: Vec<String>,
+    },
     #[error("cannot prepare job directory {path}: {message}")]
     WorkDir { path: PathBuf, message: String },
     #[error("cannot start the job process {exe}: {message}")]
@@ -160,6 +174,11 @@ pub async fn run(client: Client, opts: RunnerOptions, stop: Stop) -> Result<(), 
                 if let Some(e) = fatal(s.clone()) {
                     return Err(e);
                 }
+                // e.g. a method name this worker knows and the coordinator does not: asking
+                // again cannot help
+                if s.code() == Code::InvalidArgument {
+                    return Err(RunnerError::Refused(s.message().into()));
+                }
                 if stop.is_set() {
                     break;
                 }
@@ -169,6 +188,15 @@ pub async fn run(client: Client, opts: RunnerOptions, stop: Stop) -> Result<(), 
             }
         };
         match out.job {
+            Some(job) if !opts.methods.is_empty() && !opts.methods.contains(&job.method) => {
+                let e = RunnerError::IgnoredMethods {
+                    job: job.job_id,
+                    method: job.method.clone(),
+                    asked: opts.methods.clone(),
+                };
+                report_failure(&client, &opts, &job, e.to_string(), true).await?;
+                return Err(e);
+            }
             Some(job) => run_job(&client, &opts, &stop, job).await?,
             None if out.drained && opts.until_drained => {
                 tracing::info!("nothing queued or running: worker exits");
@@ -203,13 +231,31 @@ async fn run_job(
         message: e.to_string(),
     };
     std::fs::create_dir_all(&dir).map_err(prep)?;
-    if let Some(from) = adopt_checkpoint(&opts.work_dir, &job, &dir).map_err(prep)? {
-        tracing::info!(job = job.job_id, from = %from.display(), "checkpoint of an earlier attempt copied");
+    // only a speed-up: when it fails, the job trains
+    match adopt_checkpoint(&opts.work_dir, &job, &dir) {
+        Ok(Some(from)) => {
+            tracing::info!(job = job.job_id, from = %from.display(), "checkpoint of an earlier attempt copied");
+        }
+        Ok(None) => {}
+        Err(e) => {
+            tracing::warn!(job = job.job_id, error = %e, "cannot copy an earlier attempt's checkpoint: the job trains");
+        }
     }
     let config = dir.join("config.toml");
     std::fs::write(&config, &job.config_toml).map_err(prep)?;
+    // appended: a job given back keeps its attempt number, and so its directory and log
     let log_path = dir.join("job.log");
-    let log = std::fs::File::create(&log_path).map_err(prep)?;
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(prep)?;
+    writeln!(
+        log,
+        "---- job {} attempt {} lease {} on worker {}",
+        job.job_id, job.attempt, job.lease_id, opts.worker_id
+    )
+    .map_err(prep)?;
     tracing::info!(job = job.job_id, attempt = job.attempt, method = %job.method, env = %job.env, seed = job.seed, dir = %dir.display(), "running job");
 
     let mut child: Child = Command::new(&opts.exe)
@@ -226,7 +272,7 @@ async fn run_job(
         .arg(&opts.configs_dir)
         // a checkpoint this code saved for this job (an attempt stopped after training) is
         // evaluated instead of trained again; anything else is trained over
-        .arg("--resume")
+        .arg("--reuse-own-checkpoint")
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::from(log))
@@ -308,26 +354,28 @@ async fn run_job(
     }
 }
 
-/// The files that let an attempt skip training.
-const CHECKPOINT: [&str; 2] = ["policy.safetensors", "train_log.json"];
-
-/// When `dir` holds no checkpoint, copies the newest one of the job's earlier attempts in
-/// `work_dir` (an attempt whose lease expired after training) into it; returns where from.
-/// Whether it is reused is the job process's decision (`Resume::IfIdentical`).
+/// When `dir` holds no checkpoint, copies the newest complete one (`CHECKPOINT_FILES`) of the
+/// job's earlier attempts in `work_dir` into it (an attempt whose lease expired, or that
+/// failed, after training) and returns where from. Whether it is reused is the job process's
+/// decision (`Resume::IfIdentical`). Errors name the file that could not be copied.
 pub fn adopt_checkpoint(
     work_dir: &Path,
     job: &v1::Job,
     dir: &Path,
-) -> std::io::Result<Option<PathBuf>> {
-    if dir.join(CHECKPOINT[0]).is_file() {
+) -> Result<Option<PathBuf>, String> {
+    if dir.join(CHECKPOINT_FILES[0]).is_file() {
         return Ok(None);
     }
     for attempt in (1..job.attempt).rev() {
         let from = work_dir.join(format!("job{}-attempt{attempt}", job.job_id));
-        if CHECKPOINT.iter().all(|f| from.join(f).is_file()) {
+        if CHECKPOINT_FILES.iter().all(|f| from.join(f).is_file()) {
             // the log first: a checkpoint without its log is not reused
-            for f in CHECKPOINT.iter().rev() {
-                funnel_core::fs::write_atomic(&dir.join(f), &std::fs::read(from.join(f))?)?;
+            for f in CHECKPOINT_FILES.iter().rev() {
+                let (src, dst) = (from.join(f), dir.join(f));
+                let bytes =
+                    std::fs::read(&src).map_err(|e| format!("reading {}: {e}", src.display()))?;
+                funnel_core::fs::write_atomic(&dst, &bytes)
+                    .map_err(|e| format!("writing {}: {e}", dst.display()))?;
             }
             return Ok(Some(from));
         }

@@ -42,7 +42,6 @@ fn demo_set(
     .expect("demos")
 }
 
-/// A tiny BMIL config for fast checks.
 /// A job of `config` and `seed` writing into `out_dir`, with the checkout's env configs.
 fn job_spec<'a>(
     config: &'a ExperimentConfig,
@@ -60,6 +59,7 @@ fn job_spec<'a>(
     }
 }
 
+/// A tiny BMIL config for fast checks.
 fn tiny_bmil() -> ExperimentConfig {
     let mut c = config("bmil", "point-umaze");
     c.policy.epochs = 3;
@@ -557,6 +557,17 @@ fn a_worker_job_reuses_only_a_checkpoint_this_code_saved_for_it() {
         Some(funnel_core::code_version())
     );
     assert_eq!(again.policy.robustness, first.policy.robustness);
+    // the same job's checkpoint from other code: trained again
+    set_code_version(&dir.path().join("policy.safetensors"), "0.0.0+other");
+    let phases = Phases::default();
+    let retrained = job::run(&spec, &phases).expect("retrains");
+    assert!(
+        phases.names().contains(&"train".to_string()),
+        "{:?}",
+        phases.names()
+    );
+    assert_eq!(retrained.train.resumed_from, None);
+    assert_eq!(retrained.policy.robustness, first.policy.robustness);
     // another seed's checkpoint: trained over, where Strict refuses it
     let other = JobSpec { seed: 5, ..spec };
     let phases = Phases::default();
@@ -623,4 +634,21 @@ fn a_new_attempt_adopts_the_newest_complete_checkpoint_of_the_earlier_ones() {
     std::fs::create_dir_all(&first).expect("mkdir");
     assert_eq!(adopt(work.path(), &job(1), &first).expect("adopt"), None);
     assert!(!first.join("policy.safetensors").exists());
+}
+
+/// Rewrites the `code_version` in a safetensors file's metadata (its JSON header), as if other
+/// code had saved it.
+fn set_code_version(path: &Path, version: &str) {
+    let bytes = std::fs::read(path).expect("read checkpoint");
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("header length")) as usize;
+    let mut header: serde_json::Value =
+        serde_json::from_slice(&bytes[8..8 + n]).expect("header json");
+    header["__metadata__"]["code_version"] = version.into();
+    let text = serde_json::to_vec(&header).expect("json");
+    let mut out = (text.len() as u64).to_le_bytes().to_vec();
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + n..]);
+    std::fs::write(path, out).expect("write checkpoint");
+    let meta = funnel_models::checkpoint::metadata(path).expect("metadata");
+    assert_eq!(meta["code_version"], version);
 }
