@@ -20,6 +20,10 @@ pub struct SummaryRow {
     pub expert_robustness: f64,
     pub vs_bc: Option<f64>,
     pub vs_bc_ci95: Option<f64>,
+    /// Mean S_R goal reached at any step and its half-width (envs judging success at the
+    /// last step, when every seed has it).
+    pub reached: Option<f64>,
+    pub reached_ci95: Option<f64>,
     pub code_version: String,
 }
 
@@ -30,7 +34,8 @@ pub async fn summary(
 ) -> Result<Vec<SummaryRow>, sqlx::Error> {
     let rows = sqlx::query(
         "SELECT sweep, env, method, seeds, robustness, robustness_ci95, in_dist, in_dist_ci95,
-                expert_robustness, vs_bc, vs_bc_ci95, code_version, code_version_max
+                expert_robustness, vs_bc, vs_bc_ci95, code_version, code_version_max,
+                reached, reached_ci95
          FROM summary WHERE ? IS NULL OR sweep = ? OR CAST(sweep_id AS TEXT) = ?
          ORDER BY sweep_id, env,
                   CASE method WHEN 'bc' THEN 0 WHEN 'vins' THEN 1 WHEN 'bmil' THEN 2
@@ -57,6 +62,8 @@ pub async fn summary(
                 expert_robustness: r.get(8),
                 vs_bc: r.get(9),
                 vs_bc_ci95: r.get(10),
+                reached: r.get(13),
+                reached_ci95: r.get(14),
                 code_version: if lo == hi { lo } else { format!("{lo}..{hi}") },
             }
         })
@@ -73,8 +80,7 @@ pub fn table_row(r: &SummaryRow, paper: &PaperNumbers) -> table::SummaryRow {
         seeds: usize::try_from(r.seeds).unwrap_or(0),
         in_distribution: Some((r.in_dist, r.in_dist_ci95.unwrap_or(0.0))),
         robustness: Some((r.robustness, r.robustness_ci95.unwrap_or(0.0))),
-        // not in the store's columns: `funnel table` on the runs' result.json shows it
-        reached: None,
+        reached: r.reached.map(|m| (m, r.reached_ci95.unwrap_or(0.0))),
         relative_to_bc: r.vs_bc.map(|m| (m, r.vs_bc_ci95.unwrap_or(0.0))),
         expert: Some(r.expert_robustness),
         paper: paper_row,

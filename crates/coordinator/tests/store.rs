@@ -329,8 +329,16 @@ async fn summary_view_matches_the_rust_statistics() {
         (_, 1) => 40,
         _ => 60,
     };
+    // the goal reached at any step (as Fetch results have it): bmil 50, 60, 90 %; bc none
+    let reached = [0.5, 0.6, 0.9];
     while let Some(j) = store.lease("w", "v", &[], 10).await.expect("lease").job {
-        let r = report(&j.lease_id, "w", want(&j.method, j.seed));
+        let mut r = report(&j.lease_id, "w", want(&j.method, j.seed));
+        if j.method == "bmil" {
+            r.result_json = format!(
+                r#"{{"policy": {{"reached": {{"robustness": {{"rate": {}}}}}}}}}"#,
+                reached[j.seed as usize]
+            );
+        }
         store.report_result(&r, 20).await.expect("report");
     }
     let rows = funnel_coordinator::report::summary(store.pool(), Some("s"))
@@ -348,6 +356,10 @@ async fn summary_view_matches_the_rust_statistics() {
     assert!((bmil.vs_bc_ci95.expect("ratio ci") - rh).abs() < 1e-9);
     assert!((bc.vs_bc.expect("bc ratio") - 1.0).abs() < 1e-12);
     assert!((bc.expert_robustness - 0.99).abs() < 1e-12);
+    let (xm, xh) = funnel_eval::stats::mean_ci95(&reached).expect("ci");
+    assert!((bmil.reached.expect("reached") - xm).abs() < 1e-12);
+    assert!((bmil.reached_ci95.expect("reached ci") - xh).abs() < 1e-9);
+    assert_eq!((bc.reached, bc.reached_ci95), (None, None));
     // the store's report prints the table `funnel table` prints for the same runs
     let runs: Vec<funnel_eval::table::RunRow> = [("bc", [20, 40, 30]), ("bmil", [30, 40, 60])]
         .into_iter()
@@ -361,7 +373,7 @@ async fn summary_view_matches_the_rust_statistics() {
                     in_distribution: bc.in_dist,
                     robustness: f64::from(k) / 100.0,
                     expert_robustness: 0.99,
-                    reached: None,
+                    reached: (method == "bmil").then_some(reached[seed]),
                 })
         })
         .collect();
