@@ -14,7 +14,48 @@ pub mod hash;
 pub mod paths;
 pub mod seed;
 
+/// One line for an error and its causes, outermost first, joined by ": ". A cause whose
+/// message the line already holds (an error whose message prints its source, as most of
+/// ours do) is left out, so nothing is said twice.
+pub fn error_report<I, S>(messages: I) -> String
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<str>,
+{
+    let mut line = String::new();
+    for m in messages {
+        let m = m.as_ref();
+        if line.is_empty() {
+            line.push_str(m);
+        } else if !m.is_empty() && !line.contains(m) {
+            line.push_str(": ");
+            line.push_str(m);
+        }
+    }
+    line
+}
+
 /// Version of the code that built this binary: `<crate version>+<git describe>`.
 pub fn code_version() -> &'static str {
     env!("FUNNEL_CODE_VERSION")
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn error_report_says_each_cause_once() {
+        let io = "No such file or directory (os error 2)";
+        let outer = format!("cannot read config a.toml: {io}");
+        assert_eq!(super::error_report([outer.as_str(), io]), outer);
+        assert_eq!(
+            super::error_report([
+                "training failed",
+                "dynamics model: too few rows",
+                "too few rows"
+            ]),
+            "training failed: dynamics model: too few rows"
+        );
+        assert_eq!(super::error_report(["a", "", "b"]), "a: b");
+        assert_eq!(super::error_report(Vec::<String>::new()), "");
+    }
 }

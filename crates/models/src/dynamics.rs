@@ -30,8 +30,15 @@ pub enum ModelError {
         value: f64,
         step: usize,
     },
-    #[error("cannot train {what} on {n} transitions (need at least {min})")]
-    TooLittleData { what: String, n: usize, min: usize },
+    #[error(
+        "cannot train {what} on {n} transitions ({repeat} copies of each): its train/holdout split needs at least {min} rows"
+    )]
+    TooLittleData {
+        what: String,
+        n: usize,
+        repeat: usize,
+        min: usize,
+    },
     #[error(transparent)]
     Torch(#[from] tch::TchError),
 }
@@ -149,15 +156,18 @@ pub fn fit_to_convergence(
     train_loss: impl Fn(&[usize]) -> Tensor,
     holdout_mse: impl Fn(&[usize]) -> f64,
 ) -> Result<FitLog, ModelError> {
+    // the rows of the split are the copies, as in the reference's replay buffer (a Push demo
+    // that stops at success is 1 to 4 steps: 5 demos can hold fewer than 10 transitions)
     let min = 10;
-    if n < min {
+    let copies = n * cfg.repeat.max(1);
+    if copies < min {
         return Err(ModelError::TooLittleData {
             what: what.into(),
             n,
+            repeat: cfg.repeat.max(1),
             min,
         });
     }
-    let copies = n * cfg.repeat.max(1);
     let mut idx: Vec<usize> = (0..copies).map(|i| i % n).collect();
     idx.shuffle(rng);
     let n_hold = ((copies as f64 * cfg.holdout_ratio).round() as usize).clamp(1, copies - 1);

@@ -165,3 +165,35 @@ fn repeat_makes_a_pass_go_over_copies_of_every_row() {
     }
     assert!(counts.iter().all(|&c| c == 10), "{counts:?}");
 }
+
+/// The train/holdout split is over the copies (the reference's replay buffer): 9 transitions
+/// held 10 times can be trained on, 9 held once cannot, and the error says why.
+#[test]
+fn too_few_rows_is_an_error_counted_over_the_copies() {
+    let vs = tch::nn::VarStore::new(tch::Device::Cpu);
+    let w = vs.root().zeros("w", &[1]);
+    let fit = |repeat: usize| {
+        let mut opt = funnel_models::adam::Adam::new(&vs, 1e-2, 0.0);
+        let cfg = ModelTrainConfig {
+            max_passes: 2,
+            repeat,
+            ..Default::default()
+        };
+        funnel_models::dynamics::fit_to_convergence(
+            9,
+            &cfg,
+            &mut seed::rng(1),
+            &mut opt,
+            "backward model",
+            |_| (&w - 1.0).square().sum(Kind::Float),
+            |_| 1.0,
+        )
+    };
+    let err = fit(1).expect_err("9 rows");
+    assert!(
+        err.to_string()
+            .contains("backward model on 9 transitions (1 copies of each): its train/holdout split needs at least 10 rows"),
+        "{err}"
+    );
+    assert_eq!(fit(10).expect("90 rows").passes, 2);
+}

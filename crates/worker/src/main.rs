@@ -84,7 +84,10 @@ fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!(
+                "error: {}",
+                funnel_core::error_report(e.chain().map(|c| c.to_string()))
+            );
             std::process::ExitCode::FAILURE
         }
     }
