@@ -150,16 +150,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!(
-                "error: {}",
-                funnel_core::error_report(e.chain().map(|c| c.to_string()))
-            );
-            std::process::ExitCode::FAILURE
-        }
-    }
+    funnel_core::exit(run().map_err(|e| e.chain().map(|c| c.to_string()).collect::<Vec<_>>()))
 }
 
 fn run() -> Result<()> {

@@ -76,16 +76,11 @@ async fn main() -> std::process::ExitCode {
         )
         .with_writer(std::io::stderr)
         .init();
-    match run().await {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!(
-                "error: {}",
-                funnel_core::error_report(e.chain().map(|c| c.to_string()))
-            );
-            std::process::ExitCode::FAILURE
-        }
-    }
+    funnel_core::exit(
+        run()
+            .await
+            .map_err(|e| e.chain().map(|c| c.to_string()).collect::<Vec<_>>()),
+    )
 }
 
 async fn run() -> Result<()> {

@@ -35,6 +35,23 @@ where
     line
 }
 
+/// How a binary ends: success, or `error: <report>` ([`error_report`]) on stderr and a
+/// failure code. On error, `result` holds the error's messages, outermost first (anyhow's
+/// `e.chain()`).
+pub fn exit<I, S>(result: Result<(), I>) -> std::process::ExitCode
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<str>,
+{
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(messages) => {
+            eprintln!("error: {}", error_report(messages));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// Version of the code that built this binary: `<crate version>+<git describe>`.
 pub fn code_version() -> &'static str {
     env!("FUNNEL_CODE_VERSION")
