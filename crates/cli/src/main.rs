@@ -61,6 +61,9 @@ enum Command {
         /// Env id it must belong to (default: the one it names).
         #[arg(long)]
         env: Option<String>,
+        /// Also print episode lengths and per-dimension action statistics.
+        #[arg(long)]
+        stats: bool,
     },
     /// One line per evaluation report (report.json files written by `funnel eval`).
     Summarize {
@@ -78,6 +81,10 @@ enum Command {
         /// Print a GitHub markdown table (as in the README) instead of aligned text.
         #[arg(long)]
         markdown: bool,
+        /// One column per seed (each run's robustness, and reached where runs have it)
+        /// instead of the mean over seeds.
+        #[arg(long)]
+        per_seed: bool,
     },
     /// Talk to a sweep coordinator: submit, status, watch, cancel.
     Sweep {
@@ -198,9 +205,15 @@ fn run() -> Result<()> {
             },
             &out,
         ),
-        Command::InspectDemos { file, env } => inspect_demos(&configs, &file, env.as_deref()),
+        Command::InspectDemos { file, env, stats } => {
+            inspect_demos(&configs, &file, env.as_deref(), stats)
+        }
         Command::Summarize { reports } => summarize(&reports),
-        Command::Table { results, markdown } => table(&configs, &results, markdown),
+        Command::Table {
+            results,
+            markdown,
+            per_seed,
+        } => table(&configs, &results, markdown, per_seed),
         Command::Train {
             config,
             seed,
@@ -318,7 +331,7 @@ fn run_demos(
     Ok(())
 }
 
-fn inspect_demos(configs: &Path, file: &Path, env: Option<&str>) -> Result<()> {
+fn inspect_demos(configs: &Path, file: &Path, env: Option<&str>, stats: bool) -> Result<()> {
     let set = DemoSet::load(file)?;
     let id = env.unwrap_or(&set.meta.env).to_string();
     let world = load(configs, &id)?;
@@ -340,6 +353,29 @@ fn inspect_demos(configs: &Path, file: &Path, env: Option<&str>) -> Result<()> {
         m.obs_dim,
         m.act_dim
     );
+    if stats {
+        let s = set.stats();
+        let (min, max) = (s.lengths.iter().min(), s.lengths.iter().max());
+        if let (Some(min), Some(max)) = (min, max) {
+            let mean = s.lengths.iter().sum::<usize>() as f64 / s.lengths.len() as f64;
+            println!("  episode length: min {min}, mean {mean:.1}, max {max}");
+        }
+        println!(
+            "  {:<6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10}",
+            "action", "mean", "std", "min", "max", "mean |a|", "at bound %"
+        );
+        for (j, a) in s.actions.iter().enumerate() {
+            println!(
+                "  a{j:<5} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>10.1}",
+                a.mean,
+                a.std,
+                a.min,
+                a.max,
+                a.mean_abs,
+                100.0 * a.at_bound
+            );
+        }
+    }
     Ok(())
 }
 
@@ -479,7 +515,7 @@ fn run_train(configs: &Path, config: &Path, opts: TrainOpts) -> Result<()> {
     Ok(())
 }
 
-fn table(configs: &Path, paths: &[PathBuf], markdown: bool) -> Result<()> {
+fn table(configs: &Path, paths: &[PathBuf], markdown: bool, per_seed: bool) -> Result<()> {
     let mut rows = Vec::new();
     for path in paths {
         let text =
@@ -495,6 +531,10 @@ fn table(configs: &Path, paths: &[PathBuf], markdown: bool) -> Result<()> {
             expert_robustness: r.expert.robustness.rate,
             reached: r.policy.reached.map(|x| x.robustness.rate),
         });
+    }
+    if per_seed {
+        print!("{}", funnel_eval::table::render_per_seed(&rows, markdown));
+        return Ok(());
     }
     let paper = funnel_eval::table::load_paper_numbers(&configs.join("paper/bmil-table1.toml"))
         .map_err(anyhow::Error::msg)?;

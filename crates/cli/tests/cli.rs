@@ -48,6 +48,15 @@ fn demos_then_inspect() {
         "{}",
         text(&out)
     );
+    assert!(!text(&out).contains("episode length"), "{}", text(&out));
+    let out = funnel(
+        &["inspect-demos", "--stats", file.to_str().expect("utf8")],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    assert!(t.contains("episode length: min "), "{t}");
+    assert!(t.lines().any(|l| l.trim_start().starts_with("a1 ")), "{t}");
     let out = funnel(
         &[
             "inspect-demos",
@@ -194,6 +203,24 @@ fn train_then_table() {
         t.lines()
             .any(|l| l.starts_with("| point-umaze | bc | 1 |")
                 && l.ends_with("| 49.0 +- 1.9 | 1.00 |")),
+        "{t}"
+    );
+
+    let out = funnel(
+        &["table", "--per-seed", "--markdown", "run/result.json"],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    assert!(t.starts_with("| env | method | seed 3 |"), "{t}");
+    let robust = serde_json::from_str::<serde_json::Value>(
+        &std::fs::read_to_string(dir.path().join("run/result.json")).expect("read"),
+    )
+    .expect("json")["policy"]["robustness"]["rate"]
+        .as_f64()
+        .expect("rate");
+    assert!(
+        t.contains(&format!("| point-umaze | bc | {:.1} |", 100.0 * robust)),
         "{t}"
     );
 

@@ -244,6 +244,67 @@ pub fn render_rows_markdown(rows: &[SummaryRow]) -> String {
     s
 }
 
+/// One line per env and method, one column per seed: each run's robustness (and, when the
+/// runs have it, "/ reached"), in percent. The seeds behind a summary row's mean, side by side.
+pub fn render_per_seed(rows: &[RunRow], markdown: bool) -> String {
+    let seeds: BTreeSet<u64> = rows.iter().map(|r| r.seed).collect();
+    let reached = rows.iter().any(|r| r.reached.is_some());
+    let mut cells: BTreeMap<(&str, &str), BTreeMap<u64, String>> = BTreeMap::new();
+    for r in rows {
+        let mut cell = format!("{:.1}", 100.0 * r.robustness);
+        if reached {
+            match r.reached {
+                Some(x) => {
+                    let _ = write!(cell, " / {:.1}", 100.0 * x);
+                }
+                None => cell.push_str(" / -"),
+            }
+        }
+        cells
+            .entry((&r.env, &r.method))
+            .or_default()
+            .insert(r.seed, cell);
+    }
+    let what = if reached {
+        "robustness % / reached %"
+    } else {
+        "robustness %"
+    };
+    let mut s = String::new();
+    let head: Vec<String> = seeds.iter().map(|k| format!("seed {k}")).collect();
+    if markdown {
+        let _ = writeln!(s, "| env | method | {} |", head.join(" | "));
+        let _ = writeln!(s, "|---|---|{}", "---|".repeat(seeds.len()));
+    } else {
+        let _ = write!(s, "{:<20} {:<9}", "env", "method");
+        for h in &head {
+            let _ = write!(s, " {h:>13}");
+        }
+        s.push('\n');
+    }
+    for ((env, method), by_seed) in &cells {
+        let row: Vec<&str> = seeds
+            .iter()
+            .map(|k| by_seed.get(k).map_or("-", String::as_str))
+            .collect();
+        if markdown {
+            let _ = writeln!(s, "| {env} | {method} | {} |", row.join(" | "));
+        } else {
+            let _ = write!(s, "{env:<20} {method:<9}");
+            for c in row {
+                let _ = write!(s, " {c:>13}");
+            }
+            s.push('\n');
+        }
+    }
+    let _ = writeln!(
+        s,
+        "{}({what} of each run)",
+        if markdown { "\n" } else { "" }
+    );
+    s
+}
+
 fn ratio(v: Option<(f64, f64)>) -> String {
     v.map_or("-".into(), |(m, h)| format!("{m:5.2} +- {h:4.2}"))
 }
@@ -341,6 +402,38 @@ mod tests {
         let mut mixed = rows.clone();
         mixed[1].reached = None;
         assert_eq!(summarize(&mixed, &paper)[0].reached, None);
+    }
+
+    #[test]
+    fn per_seed_rows_put_each_run_under_its_seed() {
+        let mut rows = vec![row("bc", 0, 0.2), row("bc", 2, 0.4), row("bmil", 1, 0.123)];
+        let text = render_per_seed(&rows, false);
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(
+            lines[0].contains("seed 0") && lines[0].contains("seed 2"),
+            "{text}"
+        );
+        let bc: Vec<&str> = lines[1].split_whitespace().collect();
+        assert_eq!(bc, ["point-umaze", "bc", "20.0", "-", "40.0"], "{text}");
+        let bmil: Vec<&str> = lines[2].split_whitespace().collect();
+        assert_eq!(bmil, ["point-umaze", "bmil", "-", "12.3", "-"], "{text}");
+        assert!(!text.contains("reached"), "{text}");
+        rows[0].reached = Some(0.5);
+        let md = render_per_seed(&rows, true);
+        let lines: Vec<&str> = md.lines().collect();
+        assert_eq!(
+            lines[0], "| env | method | seed 0 | seed 1 | seed 2 |",
+            "{md}"
+        );
+        assert_eq!(lines[1].matches('|').count(), lines[0].matches('|').count());
+        assert_eq!(
+            lines[2], "| point-umaze | bc | 20.0 / 50.0 | - | 40.0 / - |",
+            "{md}"
+        );
+        assert!(
+            md.ends_with("(robustness % / reached % of each run)\n"),
+            "{md}"
+        );
     }
 
     #[test]

@@ -131,6 +131,27 @@ pub enum DemoError {
     Rollout(#[from] RolloutError),
 }
 
+/// Summary of one action dimension over every transition of a demo set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActionDimStats {
+    pub mean: f64,
+    /// Population standard deviation.
+    pub std: f64,
+    pub min: f64,
+    pub max: f64,
+    pub mean_abs: f64,
+    /// Fraction of transitions at a bound of the action box (|a| >= 1 - 1e-6).
+    pub at_bound: f64,
+}
+
+/// What a demo set holds: episode lengths and per-dimension action statistics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemoStats {
+    /// Transitions per episode, in episode order.
+    pub lengths: Vec<usize>,
+    pub actions: Vec<ActionDimStats>,
+}
+
 impl DemoSet {
     /// Number of transitions.
     pub fn len(&self) -> usize {
@@ -139,6 +160,40 @@ impl DemoSet {
 
     pub fn is_empty(&self) -> bool {
         self.done.is_empty()
+    }
+
+    /// Episode lengths and per-dimension action statistics (`funnel inspect-demos --stats`).
+    pub fn stats(&self) -> DemoStats {
+        let mut lengths: Vec<usize> = Vec::new();
+        let mut last = None;
+        for &e in &self.episode {
+            if last != Some(e) {
+                lengths.push(0);
+                last = Some(e);
+            }
+            if let Some(n) = lengths.last_mut() {
+                *n += 1;
+            }
+        }
+        let d = self.meta.act_dim;
+        let n = self.len();
+        let actions = (0..d)
+            .map(|j| {
+                let col = || self.act.iter().skip(j).step_by(d.max(1)).map(|&a| a as f64);
+                let count = n.max(1) as f64;
+                let mean = col().sum::<f64>() / count;
+                let var = col().map(|a| (a - mean) * (a - mean)).sum::<f64>() / count;
+                ActionDimStats {
+                    mean,
+                    std: var.sqrt(),
+                    min: col().fold(f64::INFINITY, f64::min),
+                    max: col().fold(f64::NEG_INFINITY, f64::max),
+                    mean_abs: col().map(f64::abs).sum::<f64>() / count,
+                    at_bound: col().filter(|a| a.abs() >= 1.0 - 1e-6).count() as f64 / count,
+                }
+            })
+            .collect();
+        DemoStats { lengths, actions }
     }
 
     /// Checks that these demos belong to the env described by `spec`.

@@ -379,3 +379,33 @@ fn malformed_contents_are_reported() {
         Err(DemoError::Inconsistent { .. })
     ));
 }
+
+#[test]
+fn stats_count_episodes_and_summarise_each_action_dimension() {
+    let mut set = demos("point-umaze", 3, 0);
+    let stats = set.stats();
+    assert_eq!(stats.lengths.len(), 3);
+    assert_eq!(stats.lengths.iter().sum::<usize>(), set.len());
+    assert_eq!(stats.actions.len(), set.meta.act_dim);
+    // a hand-made action column: 1, -1, 0.5, 0.5 (then the rest)
+    let d = set.meta.act_dim;
+    set.act.truncate(4 * d);
+    set.done.truncate(4);
+    set.episode = vec![0, 0, 1, 1];
+    for (i, a) in [1.0f32, -1.0, 0.5, 0.5].into_iter().enumerate() {
+        set.act[i * d] = a;
+    }
+    let s = set.stats();
+    assert_eq!(s.lengths, [2, 2]);
+    let a0 = &s.actions[0];
+    assert!((a0.mean - 0.25).abs() < 1e-9, "{a0:?}");
+    assert!((a0.mean_abs - 0.75).abs() < 1e-9, "{a0:?}");
+    assert!((a0.at_bound - 0.5).abs() < 1e-9, "{a0:?}");
+    assert_eq!((a0.min, a0.max), (-1.0, 1.0));
+    let var: f64 = [0.75f64, -1.25, 0.25, 0.25]
+        .iter()
+        .map(|x| x * x)
+        .sum::<f64>()
+        / 4.0;
+    assert!((a0.std - var.sqrt()).abs() < 1e-9, "{a0:?}");
+}

@@ -256,45 +256,38 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     .collect();
     let ckpt = spec.out_dir.join(CHECKPOINT_FILES[0]);
     let log_path = spec.out_dir.join(CHECKPOINT_FILES[1]);
+    // the saved policy, its log and the code that trained it; `same_code` also asks that this
+    // code trained it
+    let restore_saved = |same_code: bool| -> Result<_, JobError> {
+        let trained_by = resumable(&ckpt, &meta)?;
+        if same_code && trained_by != funnel_core::code_version() {
+            return Err(JobError::Resume {
+                path: ckpt.clone(),
+                message: format!(
+                    "it was trained by code {trained_by}, this is {}",
+                    funnel_core::code_version()
+                ),
+            });
+        }
+        let log: TrainLog = read_json(&log_path)?;
+        Ok((trainer.restore(&input, &ckpt)?, log, trained_by))
+    };
     let restored = match spec.resume {
-        Resume::Never => None,
-        Resume::Strict if ckpt.is_file() => {
-            let trained_by = resumable(&ckpt, &meta).map_err(|e| match e {
-                JobError::Resume { path, message } => JobError::Resume {
-                    path,
-                    message: format!("{message}; use another --out or remove it"),
-                },
-                e => e,
-            })?;
-            let policy = trainer.restore(&input, &ckpt)?;
-            let log: TrainLog = read_json(&log_path)?;
-            Some((policy, log, trained_by))
-        }
-        Resume::Strict => None,
-        Resume::IfIdentical if ckpt.is_file() => {
-            let same = || -> Result<_, JobError> {
-                let trained_by = resumable(&ckpt, &meta)?;
-                if trained_by != funnel_core::code_version() {
-                    return Err(JobError::Resume {
-                        path: ckpt.clone(),
-                        message: format!(
-                            "it was trained by code {trained_by}, this is {}",
-                            funnel_core::code_version()
-                        ),
-                    });
-                }
-                let log: TrainLog = read_json(&log_path)?;
-                Ok((trainer.restore(&input, &ckpt)?, log, trained_by))
-            };
-            match same() {
-                Ok(r) => Some(r),
-                Err(e) => {
-                    tracing::warn!(error = %e, "not reusing the checkpoint there: training");
-                    None
-                }
+        Resume::Strict if ckpt.is_file() => Some(restore_saved(false).map_err(|e| match e {
+            JobError::Resume { path, message } => JobError::Resume {
+                path,
+                message: format!("{message}; use another --out or remove it"),
+            },
+            e => e,
+        })?),
+        Resume::IfIdentical if ckpt.is_file() => match restore_saved(true) {
+            Ok(r) => Some(r),
+            Err(e) => {
+                tracing::warn!(error = %e, "not reusing the checkpoint there: training");
+                None
             }
-        }
-        Resume::IfIdentical => None,
+        },
+        Resume::Never | Resume::Strict | Resume::IfIdentical => None,
     };
     let (mut policy, log, resumed_from) = if let Some((policy, log, trained_by)) = restored {
         tracing::info!(checkpoint = %ckpt.display(), trained_by = %trained_by, "resuming: training skipped, evaluating the saved policy");
