@@ -73,6 +73,16 @@ async fn count(store: &Store, sql: &str) -> i64 {
         .expect("count")
 }
 
+/// The next job for `worker` (any method) at `now`; panics when there is none.
+async fn lease_one(store: &Store, worker: &str, now: i64) -> v1::Job {
+    store
+        .lease(worker, "v", &[], now)
+        .await
+        .expect("lease")
+        .job
+        .expect("a job")
+}
+
 #[tokio::test]
 async fn lease_report_duplicate_stale_and_foreign() {
     let dir = tempfile::tempdir().expect("tmp");
@@ -89,19 +99,9 @@ async fn lease_report_duplicate_stale_and_foreign() {
     ));
     assert_eq!(count(&store, "SELECT COUNT(*) FROM jobs").await, 6);
 
-    let a = store
-        .lease("wa", "v", &[], 1000)
-        .await
-        .expect("lease")
-        .job
-        .expect("job");
+    let a = lease_one(&store, "wa", 1000).await;
     assert_eq!((a.attempt, a.lease_deadline_ms), (1, 11_000));
-    let b = store
-        .lease("wb", "v", &[], 1000)
-        .await
-        .expect("lease")
-        .job
-        .expect("job");
+    let b = lease_one(&store, "wb", 1000).await;
     assert_ne!(a.job_id, b.job_id);
 
     // a foreign worker's report is refused and stores nothing
@@ -150,12 +150,7 @@ async fn lease_report_duplicate_stale_and_foreign() {
     assert!(matches!(e, Err(StoreError::Lease { .. })));
     // the job is queued again and leased with attempt 2
     let again = loop {
-        let j = store
-            .lease("wc", "v", &[], 16_000)
-            .await
-            .expect("lease")
-            .job
-            .expect("job");
+        let j = lease_one(&store, "wc", 16_000).await;
         if j.job_id == b.job_id {
             break j;
         }
@@ -226,12 +221,7 @@ async fn failures_give_backs_cancel_and_restart() {
             .await
             .expect("submit")
             .sweep_id;
-        let j = store
-            .lease("w", "v", &[], 0)
-            .await
-            .expect("l")
-            .job
-            .expect("job");
+        let j = lease_one(&store, "w", 0).await;
         // given back: queued again, attempt not used up
         let st = store
             .report_failure(
@@ -246,12 +236,7 @@ async fn failures_give_backs_cancel_and_restart() {
             .await
             .expect("give back");
         assert_eq!(st, "queued");
-        let j2 = store
-            .lease("w", "v", &[], 200)
-            .await
-            .expect("l")
-            .job
-            .expect("job");
+        let j2 = lease_one(&store, "w", 200).await;
         assert_eq!((j2.job_id, j2.attempt), (j.job_id, 1));
         // failed twice = max_attempts -> failed with the error text
         let fail = |lease: String| v1::ReportFailureRequest {
@@ -267,12 +252,7 @@ async fn failures_give_backs_cancel_and_restart() {
                 .expect("f"),
             "queued"
         );
-        let j3 = store
-            .lease("w", "v", &[], 400)
-            .await
-            .expect("l")
-            .job
-            .expect("job");
+        let j3 = lease_one(&store, "w", 400).await;
         assert_eq!((j3.job_id, j3.attempt), (j.job_id, 2));
         assert_eq!(
             store
@@ -283,12 +263,7 @@ async fn failures_give_backs_cancel_and_restart() {
         );
         // a second failure report on the same lease is refused
         assert!(store.report_failure(&fail(j3.lease_id), 600).await.is_err());
-        kept = store
-            .lease("w", "v", &[], 700)
-            .await
-            .expect("l")
-            .job
-            .expect("job");
+        kept = lease_one(&store, "w", 700).await;
         store.close().await;
     }
     // restart: the leased job is still leased to its worker, and its heartbeat works
