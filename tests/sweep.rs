@@ -253,7 +253,8 @@ async fn a_worker_stopped_with_sigterm_gives_its_job_back() {
 
 /// The directory of a job that already holds the checkpoint this code trained for it (the
 /// same job run again into another store here; in practice an attempt stopped after
-/// training) is evaluated without training again, with the same counts.
+/// training) is evaluated without training again, with the same counts. Job 1 of a third
+/// store is another seed: it gets its own directory, trains, and leaves the first one alone.
 #[tokio::test]
 async fn a_job_dir_with_its_own_checkpoint_is_evaluated_without_training_again() {
     let _heavy = HEAVY.lock().await;
@@ -261,7 +262,11 @@ async fn a_job_dir_with_its_own_checkpoint_is_evaluated_without_training_again()
     let work = dir.path().join("work");
     let sweep = tiny_sweep("again", &["bmil"], &[0], 60);
     let mut robust = Vec::new();
-    for store in ["first.db", "second.db"] {
+    for (store, sweep) in [
+        ("first.db", sweep.clone()),
+        ("second.db", sweep),
+        ("third.db", tiny_sweep("seed1", &["bmil"], &[1], 60)),
+    ] {
         let coord = Coordinator::start(&dir.path().join(store), 0, &[]);
         let c = client(&coord.url());
         let s = submit(&c, &sweep).await;
@@ -288,4 +293,18 @@ async fn a_job_dir_with_its_own_checkpoint_is_evaluated_without_training_again()
         robust.push(scalar(&coord.db, "SELECT robust_successes FROM runs").await);
     }
     assert_eq!(robust[0], robust[1]);
+    let work = work.join("w");
+    let dirs: Vec<String> = std::fs::read_dir(&work)
+        .expect("work dir")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .filter(|d| d.starts_with("job"))
+        .collect();
+    assert_eq!(dirs.len(), 2, "{dirs:?}");
+    for seed in ["seed0", "seed1"] {
+        let d = dirs
+            .iter()
+            .find(|d| d.starts_with("job1-bmil-point-umaze-") && d.contains(seed))
+            .unwrap_or_else(|| panic!("no {seed} dir in {dirs:?}"));
+        assert!(work.join(d).join("result.json").is_file(), "{d}");
+    }
 }

@@ -4,7 +4,7 @@
 //! loop:
 //!   LeaseJob (retry with backoff while the coordinator is unreachable)
 //!   none queued -> exit if drained and --until-drained, else wait and ask again
-//!   job -> write its config; no checkpoint in job<id>-attempt<n>/? copy the one of the job's
+//!   job -> write its config; no checkpoint in its dir (`job_dir`)? copy the one of the job's
 //!          newest earlier attempt there; start `worker exec --reuse-own-checkpoint` (a child:
 //!          a crash or a kill takes only it; a checkpoint this code saved for this job is
 //!          evaluated instead of trained again)
@@ -223,9 +223,7 @@ async fn run_job(
     stop: &Stop,
     job: v1::Job,
 ) -> Result<(), RunnerError> {
-    let dir = opts
-        .work_dir
-        .join(format!("job{}-attempt{}", job.job_id, job.attempt));
+    let dir = job_dir(&opts.work_dir, &job, job.attempt);
     let prep = |e: std::io::Error| RunnerError::WorkDir {
         path: dir.clone(),
         message: e.to_string(),
@@ -354,6 +352,35 @@ async fn run_job(
     }
 }
 
+/// The directory of `attempt` of `job` in `work_dir`:
+/// `job<id>-<method>-<env>-seed<seed>-<config hash, 8 digits>-attempt<n>`. Job ids count from
+/// 1 in every results store, so the id alone would let a sweep of another store overwrite this
+/// job's files in a shared work dir; with the rest of the name only the same job (same method,
+/// env, seed and resolved config) shares a directory. Characters other than ASCII letters,
+/// digits, `-`, `_` and `.` in the coordinator's strings become `_`.
+pub fn job_dir(work_dir: &Path, job: &v1::Job, attempt: u32) -> PathBuf {
+    let safe = |s: &str| -> String {
+        s.chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect()
+    };
+    let hash: String = job.config_hash.chars().take(8).collect();
+    work_dir.join(format!(
+        "job{}-{}-{}-seed{}-{}-attempt{attempt}",
+        job.job_id,
+        safe(&job.method),
+        safe(&job.env),
+        job.seed,
+        safe(&hash)
+    ))
+}
+
 /// When `dir` holds no checkpoint, copies the newest complete one (`CHECKPOINT_FILES`) of the
 /// job's earlier attempts in `work_dir` into it (an attempt whose lease expired, or that
 /// failed, after training) and returns where from. Whether it is reused is the job process's
@@ -367,7 +394,7 @@ pub fn adopt_checkpoint(
         return Ok(None);
     }
     for attempt in (1..job.attempt).rev() {
-        let from = work_dir.join(format!("job{}-attempt{attempt}", job.job_id));
+        let from = job_dir(work_dir, job, attempt);
         if CHECKPOINT_FILES.iter().all(|f| from.join(f).is_file()) {
             // the log first: a checkpoint without its log is not reused
             for f in CHECKPOINT_FILES.iter().rev() {

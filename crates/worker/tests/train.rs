@@ -599,7 +599,17 @@ fn a_worker_job_reuses_only_a_checkpoint_this_code_saved_for_it() {
 #[test]
 fn a_new_attempt_adopts_the_newest_complete_checkpoint_of_the_earlier_ones() {
     let work = tempfile::tempdir().expect("tempdir");
-    let attempt = |n: u32| work.path().join(format!("job7-attempt{n}"));
+    let job = |id: i64, attempt: u32| funnel_proto::v1::Job {
+        job_id: id,
+        attempt,
+        method: "bmil".into(),
+        env: "point-umaze".into(),
+        seed: 2,
+        config_hash: "0123456789abcdef".into(),
+        ..Default::default()
+    };
+    let job_dir = funnel_worker::runner::job_dir;
+    let attempt = |n: u32| job_dir(work.path(), &job(7, n), n);
     let put = |n: u32, files: &[&str]| {
         std::fs::create_dir_all(attempt(n)).expect("mkdir");
         for f in files {
@@ -609,16 +619,11 @@ fn a_new_attempt_adopts_the_newest_complete_checkpoint_of_the_earlier_ones() {
     put(1, &["policy.safetensors", "train_log.json"]);
     put(2, &["policy.safetensors"]); // stopped before its log was written
     put(4, &["policy.safetensors", "train_log.json"]); // a later attempt: not looked at
-    let job = |attempt: u32| funnel_proto::v1::Job {
-        job_id: 7,
-        attempt,
-        ..Default::default()
-    };
     let dir = attempt(3);
     std::fs::create_dir_all(&dir).expect("mkdir");
     let adopt = funnel_worker::runner::adopt_checkpoint;
     assert_eq!(
-        adopt(work.path(), &job(3), &dir).expect("adopt"),
+        adopt(work.path(), &job(7, 3), &dir).expect("adopt"),
         Some(attempt(1))
     );
     for f in ["policy.safetensors", "train_log.json"] {
@@ -628,12 +633,62 @@ fn a_new_attempt_adopts_the_newest_complete_checkpoint_of_the_earlier_ones() {
         );
     }
     // a directory with its own checkpoint keeps it
-    assert_eq!(adopt(work.path(), &job(3), &dir).expect("adopt"), None);
+    assert_eq!(adopt(work.path(), &job(7, 3), &dir).expect("adopt"), None);
     // the first attempt has nothing earlier
-    let first = work.path().join("job8-attempt1");
+    let first = job_dir(work.path(), &job(8, 1), 1);
     std::fs::create_dir_all(&first).expect("mkdir");
-    assert_eq!(adopt(work.path(), &job(1), &first).expect("adopt"), None);
+    assert_eq!(adopt(work.path(), &job(8, 1), &first).expect("adopt"), None);
     assert!(!first.join("policy.safetensors").exists());
+    // job 7 of another store, another seed: another directory, nothing adopted from this one
+    let other = funnel_proto::v1::Job {
+        seed: 3,
+        ..job(7, 2)
+    };
+    let other_dir = job_dir(work.path(), &other, 2);
+    assert_ne!(other_dir, attempt(2));
+    std::fs::create_dir_all(&other_dir).expect("mkdir");
+    assert_eq!(adopt(work.path(), &other, &other_dir).expect("adopt"), None);
+}
+
+#[test]
+fn job_dirs_name_the_job_and_differ_for_different_work() {
+    let job = funnel_proto::v1::Job {
+        job_id: 33,
+        method: "bmil-fwd".into(),
+        env: "point-corridor7x7".into(),
+        seed: 2,
+        config_hash: "2b5a0915252de139".into(),
+        ..Default::default()
+    };
+    let job_dir =
+        |j: &funnel_proto::v1::Job, n| funnel_worker::runner::job_dir(Path::new("w"), j, n);
+    assert_eq!(
+        job_dir(&job, 1),
+        Path::new("w/job33-bmil-fwd-point-corridor7x7-seed2-2b5a0915-attempt1")
+    );
+    let with = |f: &dyn Fn(&mut funnel_proto::v1::Job)| {
+        let mut j = job.clone();
+        f(&mut j);
+        job_dir(&j, 1)
+    };
+    let variants = [
+        with(&|j| j.seed = 0),
+        with(&|j| j.method = "bc".into()),
+        with(&|j| j.env = "point-umaze".into()),
+        with(&|j| j.config_hash = "ffff0915252de139".into()),
+        job_dir(&job, 2),
+    ];
+    for v in &variants {
+        assert_ne!(v, &job_dir(&job, 1));
+    }
+    // a coordinator's string cannot leave the work dir
+    let odd = with(&|j| j.env = "../../etc".into());
+    assert_eq!(odd.parent(), Some(Path::new("w")));
+    assert!(
+        odd.to_string_lossy().contains("-.._.._etc-"),
+        "{}",
+        odd.display()
+    );
 }
 
 /// Rewrites the `code_version` in a safetensors file's metadata (its JSON header), as if other
