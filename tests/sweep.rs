@@ -262,6 +262,8 @@ async fn a_job_dir_with_its_own_checkpoint_is_evaluated_without_training_again()
     let work = dir.path().join("work");
     let sweep = tiny_sweep("again", &["bmil"], &[0], 60);
     let mut robust = Vec::new();
+    // the job dirs' files after the second store: (path, bytes)
+    let mut kept: Vec<(std::path::PathBuf, Vec<u8>)> = Vec::new();
     for (store, sweep) in [
         ("first.db", sweep.clone()),
         ("second.db", sweep),
@@ -291,8 +293,33 @@ async fn a_job_dir_with_its_own_checkpoint_is_evaluated_without_training_again()
         .await;
         assert_eq!(resumed, i64::from(store == "second.db"), "{store}");
         robust.push(scalar(&coord.db, "SELECT robust_successes FROM runs").await);
+        if store == "second.db" {
+            for e in std::fs::read_dir(work.join("w")).expect("work dir") {
+                let d = e.expect("entry").path();
+                for f in ["policy.safetensors", "result.json"] {
+                    if d.join(f).is_file() {
+                        let bytes = std::fs::read(d.join(f)).expect("read");
+                        kept.push((d.join(f), bytes));
+                    }
+                }
+            }
+        }
     }
     assert_eq!(robust[0], robust[1]);
+    // the third store's job 1 wrote nothing over the first job's files
+    assert_eq!(
+        kept.len(),
+        2,
+        "{:?}",
+        kept.iter().map(|k| &k.0).collect::<Vec<_>>()
+    );
+    for (path, bytes) in &kept {
+        assert!(
+            std::fs::read(path).expect("still there") == *bytes,
+            "{} was rewritten",
+            path.display()
+        );
+    }
     let work = work.join("w");
     let dirs: Vec<String> = std::fs::read_dir(&work)
         .expect("work dir")

@@ -61,7 +61,7 @@ enum Command {
         /// Env id it must belong to (default: the one it names).
         #[arg(long)]
         env: Option<String>,
-        /// Also print episode lengths and per-dimension action statistics.
+        /// Also print the episode length range and mean, and per-dimension action statistics.
         #[arg(long)]
         stats: bool,
     },
@@ -353,8 +353,7 @@ fn inspect_demos(configs: &Path, file: &Path, env: Option<&str>, stats: bool) ->
         m.obs_dim,
         m.act_dim
     );
-    if stats {
-        let s = set.stats();
+    if let Some(s) = stats.then(|| set.stats()).flatten() {
         let (min, max) = (s.lengths.iter().min(), s.lengths.iter().max());
         if let (Some(min), Some(max)) = (min, max) {
             let mean = s.lengths.iter().sum::<usize>() as f64 / s.lengths.len() as f64;
@@ -517,11 +516,23 @@ fn run_train(configs: &Path, config: &Path, opts: TrainOpts) -> Result<()> {
 
 fn table(configs: &Path, paths: &[PathBuf], markdown: bool, per_seed: bool) -> Result<()> {
     let mut rows = Vec::new();
+    let mut seen: std::collections::BTreeMap<(String, String, u64), &Path> = Default::default();
     for path in paths {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         let r: funnel_worker::job::JobResult = serde_json::from_str(&text)
             .with_context(|| format!("{} is not a training result", path.display()))?;
+        let key = (r.env.clone(), r.method.clone(), r.seed);
+        if let Some(first) = seen.insert(key, path) {
+            anyhow::bail!(
+                "{} and {} are both {} on {} with seed {}: a seed is counted once, pass one of them",
+                first.display(),
+                path.display(),
+                r.method,
+                r.env,
+                r.seed
+            );
+        }
         rows.push(funnel_eval::table::RunRow {
             env: r.env,
             method: r.method,

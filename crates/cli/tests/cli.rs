@@ -224,6 +224,26 @@ fn train_then_table() {
         "{t}"
     );
 
+    // the same run twice: refused, naming both files
+    std::fs::create_dir_all(dir.path().join("copy")).expect("mkdir");
+    std::fs::copy(
+        dir.path().join("run/result.json"),
+        dir.path().join("copy/result.json"),
+    )
+    .expect("copy");
+    let out = funnel(
+        &["table", "run/result.json", "copy/result.json"],
+        dir.path(),
+    );
+    assert!(!out.status.success());
+    assert!(
+        text(&out).contains(
+            "run/result.json and copy/result.json are both bc on point-umaze with seed 3"
+        ),
+        "{}",
+        text(&out)
+    );
+
     // a run stopped after training resumes with --resume: evaluation only, same counts
     let result = |d: &std::path::Path| -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(d.join("run/result.json")).expect("read"))

@@ -273,8 +273,11 @@ pub fn render_per_seed(rows: &[RunRow], markdown: bool) -> String {
     let mut s = String::new();
     let head: Vec<String> = seeds.iter().map(|k| format!("seed {k}")).collect();
     if markdown {
-        let _ = writeln!(s, "| env | method | {} |", head.join(" | "));
-        let _ = writeln!(s, "|---|---|{}", "---|".repeat(seeds.len()));
+        let mut line = "| env | method |".to_string();
+        for h in &head {
+            let _ = write!(line, " {h} |");
+        }
+        let _ = writeln!(s, "{line}\n|---|---|{}", "---|".repeat(seeds.len()));
     } else {
         let _ = write!(s, "{:<20} {:<9}", "env", "method");
         for h in &head {
@@ -434,6 +437,10 @@ mod tests {
             md.ends_with("(robustness % / reached % of each run)\n"),
             "{md}"
         );
+        // no runs: header and rule still agree
+        let empty = render_per_seed(&[], true);
+        let lines: Vec<&str> = empty.lines().collect();
+        assert_eq!(lines[..2], ["| env | method |", "|---|---|"], "{empty}");
     }
 
     #[test]

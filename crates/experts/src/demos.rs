@@ -162,8 +162,12 @@ impl DemoSet {
         self.done.is_empty()
     }
 
-    /// Episode lengths and per-dimension action statistics (`funnel inspect-demos --stats`).
-    pub fn stats(&self) -> DemoStats {
+    /// Episode lengths and per-dimension action statistics (`funnel inspect-demos --stats`);
+    /// `None` for a set without transitions ([`DemoSet::load`] refuses such files).
+    pub fn stats(&self) -> Option<DemoStats> {
+        if self.is_empty() {
+            return None;
+        }
         let mut lengths: Vec<usize> = Vec::new();
         let mut last = None;
         for &e in &self.episode {
@@ -180,7 +184,7 @@ impl DemoSet {
         let actions = (0..d)
             .map(|j| {
                 let col = || self.act.iter().skip(j).step_by(d.max(1)).map(|&a| a as f64);
-                let count = n.max(1) as f64;
+                let count = n as f64;
                 let mean = col().sum::<f64>() / count;
                 let var = col().map(|a| (a - mean) * (a - mean)).sum::<f64>() / count;
                 ActionDimStats {
@@ -193,7 +197,7 @@ impl DemoSet {
                 }
             })
             .collect();
-        DemoStats { lengths, actions }
+        Some(DemoStats { lengths, actions })
     }
 
     /// Checks that these demos belong to the env described by `spec`.

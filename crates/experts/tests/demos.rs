@@ -383,7 +383,7 @@ fn malformed_contents_are_reported() {
 #[test]
 fn stats_count_episodes_and_summarise_each_action_dimension() {
     let mut set = demos("point-umaze", 3, 0);
-    let stats = set.stats();
+    let stats = set.stats().expect("stats");
     assert_eq!(stats.lengths.len(), 3);
     assert_eq!(stats.lengths.iter().sum::<usize>(), set.len());
     assert_eq!(stats.actions.len(), set.meta.act_dim);
@@ -395,7 +395,7 @@ fn stats_count_episodes_and_summarise_each_action_dimension() {
     for (i, a) in [1.0f32, -1.0, 0.5, 0.5].into_iter().enumerate() {
         set.act[i * d] = a;
     }
-    let s = set.stats();
+    let s = set.stats().expect("stats");
     assert_eq!(s.lengths, [2, 2]);
     let a0 = &s.actions[0];
     assert!((a0.mean - 0.25).abs() < 1e-9, "{a0:?}");
@@ -408,4 +408,8 @@ fn stats_count_episodes_and_summarise_each_action_dimension() {
         .sum::<f64>()
         / 4.0;
     assert!((a0.std - var.sqrt()).abs() < 1e-9, "{a0:?}");
+    set.act.clear();
+    set.done.clear();
+    set.episode.clear();
+    assert_eq!(set.stats(), None);
 }

@@ -256,10 +256,16 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     .collect();
     let ckpt = spec.out_dir.join(CHECKPOINT_FILES[0]);
     let log_path = spec.out_dir.join(CHECKPOINT_FILES[1]);
-    // the saved policy, its log and the code that trained it; `same_code` also asks that this
-    // code trained it
-    let restore_saved = |same_code: bool| -> Result<_, JobError> {
-        let trained_by = resumable(&ckpt, &meta)?;
+    // the saved policy, its log and the code that trained it. `same_code` also asks that this
+    // code trained it; `hint` ends the message of a checkpoint that is not this job's.
+    let restore_saved = |same_code: bool, hint: &str| -> Result<_, JobError> {
+        let trained_by = resumable(&ckpt, &meta).map_err(|e| match e {
+            JobError::Resume { path, message } => JobError::Resume {
+                path,
+                message: format!("{message}{hint}"),
+            },
+            e => e,
+        })?;
         if same_code && trained_by != funnel_core::code_version() {
             return Err(JobError::Resume {
                 path: ckpt.clone(),
@@ -269,18 +275,15 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
                 ),
             });
         }
+        let policy = trainer.restore(&input, &ckpt)?;
         let log: TrainLog = read_json(&log_path)?;
-        Ok((trainer.restore(&input, &ckpt)?, log, trained_by))
+        Ok((policy, log, trained_by))
     };
     let restored = match spec.resume {
-        Resume::Strict if ckpt.is_file() => Some(restore_saved(false).map_err(|e| match e {
-            JobError::Resume { path, message } => JobError::Resume {
-                path,
-                message: format!("{message}; use another --out or remove it"),
-            },
-            e => e,
-        })?),
-        Resume::IfIdentical if ckpt.is_file() => match restore_saved(true) {
+        Resume::Strict if ckpt.is_file() => {
+            Some(restore_saved(false, "; use another --out or remove it")?)
+        }
+        Resume::IfIdentical if ckpt.is_file() => match restore_saved(true, "") {
             Ok(r) => Some(r),
             Err(e) => {
                 tracing::warn!(error = %e, "not reusing the checkpoint there: training");

@@ -524,6 +524,7 @@ fn resume_refuses_a_checkpoint_of_another_run() {
         text.contains("policy.safetensors") && text.contains("seed 4") && text.contains("has 5"),
         "{text}"
     );
+    assert!(text.ends_with("; use another --out or remove it"), "{text}");
     let mut other = tiny_bmil();
     other.policy.lr *= 2.0;
     let err = job::run(
@@ -576,16 +577,19 @@ fn a_worker_job_reuses_only_a_checkpoint_this_code_saved_for_it() {
     assert_eq!(fifth.train.resumed_from, None);
     // a checkpoint without its log (stopped between the two writes): trained over too
     std::fs::remove_file(dir.path().join("train_log.json")).expect("rm");
+    let e = job::run(
+        &JobSpec {
+            resume: Resume::Strict,
+            ..other
+        },
+        &Quiet,
+    )
+    .expect_err("Strict needs the log")
+    .to_string();
+    // it names the missing log; removing the output would not be the remedy
     assert!(
-        job::run(
-            &JobSpec {
-                resume: Resume::Strict,
-                ..other
-            },
-            &Quiet
-        )
-        .is_err(),
-        "Strict needs the log"
+        e.contains("train_log.json") && !e.contains("remove it"),
+        "{e}"
     );
     let phases = Phases::default();
     let redone = job::run(&other, &phases).expect("trains again");
