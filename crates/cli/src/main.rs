@@ -132,6 +132,28 @@ enum Command {
         #[arg(long)]
         resume: bool,
     },
+    /// What BMIL's backwards model makes of a run's demos: per state dimension, the demos'
+    /// spread of s - s' beside the model's predicted std, and the spread of its traces.
+    Traces {
+        /// A BMIL experiment config (configs/experiments/bmil/<env>.toml).
+        #[arg(long)]
+        config: PathBuf,
+        /// Run seed: the same demos, model initialisation and trace noise as `funnel train`.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Fit the model this many times first, as BMIL does once per epoch (warm start).
+        #[arg(long, default_value_t = 1)]
+        fits: usize,
+        /// Trace length (default: the end of the config's rollout-length schedule).
+        #[arg(long)]
+        length: Option<usize>,
+        /// Override the config's `[demos] action_noise` (as a sweep's `overrides` would).
+        #[arg(long)]
+        action_noise: Option<f64>,
+        /// Threads for torch (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// Evaluate an actor: in-distribution success over S_0 and robustness over S_R.
     Eval {
         /// Env id (a file stem of configs/envs/).
@@ -237,6 +259,19 @@ fn run() -> Result<()> {
             };
             run_train(&configs, &config, opts)
         }
+        Command::Traces {
+            config,
+            seed,
+            fits,
+            length,
+            action_noise,
+            threads,
+        } => {
+            if let Some(n) = threads {
+                funnel_worker::limit_threads(n).map_err(anyhow::Error::msg)?;
+            }
+            run_traces(&configs, &config, seed, fits, length, action_noise)
+        }
         Command::Eval {
             env,
             actor,
@@ -250,6 +285,86 @@ fn run() -> Result<()> {
             run_eval(&configs, &env, &actor, seed, trials, in_dist_trials, &out)
         }
     }
+}
+
+fn run_traces(
+    configs: &Path,
+    config: &Path,
+    seed: u64,
+    fits: usize,
+    length: Option<usize>,
+    action_noise: Option<f64>,
+) -> Result<()> {
+    let mut cfg = funnel_policy::ExperimentConfig::load(config)?;
+    if let Some(noise) = action_noise {
+        cfg.demos.action_noise = noise;
+    }
+    let Some(bmil) = cfg.bmil.as_ref().filter(|_| cfg.method == "bmil") else {
+        anyhow::bail!(
+            "{}: `funnel traces` needs a bmil config (method = \"bmil\"), this one is {}",
+            config.display(),
+            cfg.method
+        );
+    };
+    anyhow::ensure!(fits > 0, "--fits must be at least 1");
+    let length = length.unwrap_or(bmil.rollout_length.end);
+    anyhow::ensure!(length > 0, "--length must be at least 1");
+    let world = load(configs, &cfg.env)?;
+    let bars = Bars {
+        bar: std::sync::Mutex::new(None),
+    };
+    let demos = funnel_worker::job::demos_for(&cfg, &world, seed, &bars)?;
+    let (obs_low, obs_high) = world.obs_bounds();
+    let input = funnel_policy::TrainInput {
+        demos: &demos,
+        obs_low,
+        obs_high,
+        seed,
+    };
+    let pb = bar(fits as u64, "model fits");
+    let report = funnel_policy::inspect::backward_model_report(
+        &input,
+        bmil,
+        fits,
+        length,
+        &mut |_, log| {
+            pb.set_message(format!("holdout mse {:.5}", log.holdout_mse));
+            pb.inc(1);
+        },
+    )?;
+    pb.finish_and_clear();
+    let last = report.fits.last();
+    println!(
+        "backwards model of {} on {} (seed {seed}): {} demo transitions, {fits} fits (last: {} passes, holdout mse {:.5}), {} trace steps of length {length}",
+        cfg.method,
+        cfg.env,
+        demos.len(),
+        last.map_or(0, |l| l.passes),
+        last.map_or(f64::NAN, |l| l.holdout_mse),
+        report.traces,
+    );
+    println!(
+        "{:<12} {:>12} {:>12} {:>8} {:>12} {:>12} {:>12}",
+        "dim", "demo s-s'", "model std", "ratio", "trace s-s'", "demo state", "trace state"
+    );
+    let labels = &world.spec().obs_labels;
+    for (j, d) in report.dims.iter().enumerate() {
+        let label = labels.get(j).cloned().unwrap_or_else(|| format!("s{j}"));
+        // a dimension the demos move by a constant (time) has no ratio
+        let ratio = if d.demo_delta_std > 1e-6 {
+            format!("{:.1}", d.model_delta_std / d.demo_delta_std)
+        } else {
+            "-".into()
+        };
+        println!(
+            "{label:<12} {:>12.4} {:>12.4} {ratio:>8} {:>12.4} {:>12.4} {:>12.4}",
+            d.demo_delta_std, d.model_delta_std, d.trace_delta_std, d.demo_obs_std, d.trace_obs_std
+        );
+    }
+    println!(
+        "(std over the demos / over every trace step; model std: B_S's predicted std of s - s', mean over the demo transitions; ratio = model std / demo s-s')"
+    );
+    Ok(())
 }
 
 fn load(configs: &Path, env: &str) -> Result<Arc<dyn World>> {

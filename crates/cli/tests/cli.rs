@@ -292,3 +292,38 @@ fn train_refuses_a_bad_config_naming_the_field() {
         text(&out)
     );
 }
+
+#[test]
+fn traces_reports_each_state_dimension() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let bmil = format!("{root}/configs/experiments/bmil/point-umaze.toml");
+    let out = funnel(
+        &[
+            "traces",
+            "--config",
+            &bmil,
+            "--fits",
+            "1",
+            "--length",
+            "2",
+            "--threads",
+            "1",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    assert!(t.contains("1 fits") && t.contains("of length 2"), "{t}");
+    for dim in ["x", "y", "heading", "vx", "vy", "vheading", "time"] {
+        let row = t
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(dim))
+            .unwrap_or_else(|| panic!("no row {dim}: {t}"));
+        assert_eq!(row.split_whitespace().count(), 7, "{row}");
+    }
+    let bc = format!("{root}/configs/experiments/bc/point-umaze.toml");
+    let out = funnel(&["traces", "--config", &bc], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("needs a bmil config"), "{}", text(&out));
+}

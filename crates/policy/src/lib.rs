@@ -20,6 +20,7 @@ pub mod bmil;
 pub mod bmil_fwd;
 pub mod config;
 pub mod data;
+pub mod inspect;
 pub mod vins;
 
 use std::time::Instant;

@@ -2,10 +2,11 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use funnel_core::{hash, seed};
-use funnel_envs::{EnvError, load_world};
+use funnel_envs::{EnvError, World, load_world};
 use funnel_eval::cache::{evaluate_cached, starts_cached};
 use funnel_eval::robustness::evaluate_on;
 use funnel_eval::{EvalConfig, EvalError, EvalReport, plot};
@@ -182,22 +183,17 @@ fn resumable(path: &Path, meta: &BTreeMap<String, String>) -> Result<String, Job
         .unwrap_or_else(|| "unknown".to_string()))
 }
 
-/// Runs one job and writes `policy.safetensors`, `train_log.json`, `result.json` and the heat
-/// maps (mazes) into `spec.out_dir`.
-pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobError> {
-    let started = Instant::now();
-    let cfg = spec.config;
-    let world = load_world(&cfg.env, spec.configs_dir)?;
-    std::fs::create_dir_all(spec.out_dir).map_err(|e| JobError::Write {
-        path: spec.out_dir.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    let config_toml = cfg.to_toml();
-    let config_hash = hash::short_hash(config_toml.as_bytes());
-
-    // 1. demos: the same run seed gives every method the same demos
-    let demo_seed = seed::derive(spec.seed, "demos");
-    let demos = match &cfg.demos.file {
+/// The demos of a run: the config's demo file, or the env's expert run from S_0 with the
+/// config's demo options and the run seed's `derive(seed, "demos")` (so every method of a seed
+/// gets the same demos).
+pub fn demos_for(
+    cfg: &ExperimentConfig,
+    world: &Arc<dyn World>,
+    seed_value: u64,
+    progress: &dyn Progress,
+) -> Result<DemoSet, JobError> {
+    let demo_seed = seed::derive(seed_value, "demos");
+    Ok(match &cfg.demos.file {
         Some(path) => {
             let set = DemoSet::load(path)?;
             set.check_env(world.spec(), path)?;
@@ -211,7 +207,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
             set
         }
         None => {
-            let mut expert = make_expert(&world, "expert")?;
+            let mut expert = make_expert(world, "expert")?;
             progress.phase("demos", cfg.demos.episodes as u64);
             let set = demos::collect(
                 world.as_ref(),
@@ -227,7 +223,24 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
             progress.done();
             set
         }
-    };
+    })
+}
+
+/// Runs one job and writes `policy.safetensors`, `train_log.json`, `result.json` and the heat
+/// maps (mazes) into `spec.out_dir`.
+pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobError> {
+    let started = Instant::now();
+    let cfg = spec.config;
+    let world = load_world(&cfg.env, spec.configs_dir)?;
+    std::fs::create_dir_all(spec.out_dir).map_err(|e| JobError::Write {
+        path: spec.out_dir.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let config_toml = cfg.to_toml();
+    let config_hash = hash::short_hash(config_toml.as_bytes());
+
+    // 1. demos: the same run seed gives every method the same demos
+    let demos = demos_for(cfg, &world, spec.seed, progress)?;
     tracing::info!(env = %cfg.env, method = %cfg.method, seed = spec.seed, transitions = demos.len(), "demos ready");
 
     // 2. train (or restore) and 3. checkpoint

@@ -1,0 +1,129 @@
+//! What BMIL's backwards model makes of the demos: its predicted spread of each state
+//! dimension beside the demos' own, and how far the traces it generates wander
+//! (`funnel traces`).
+//!
+//! BMIL labels a trace state with the action B_A says led to the next one. Spread that comes
+//! from B_S's noise instead of from the actions is not corrected by those labels, so a model
+//! whose predicted std of a dimension is many times the demos' own teaches the policy to
+//! ignore that dimension.
+
+use funnel_core::seed;
+use funnel_models::dynamics::{BackwardModel, FitLog, StateBounds};
+use funnel_rollout_gen::backward_traces;
+use tch::{Kind, Tensor};
+
+use crate::config::BmilConfig;
+use crate::data::DemoTensors;
+use crate::{TrainError, TrainInput};
+
+/// One state dimension.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DimSpread {
+    /// Std over the demos of the delta `s - s'`.
+    pub demo_delta_std: f64,
+    /// B_S's predicted std of that delta, mean over the demo transitions.
+    pub model_delta_std: f64,
+    /// Std of the delta `s - s'` over every step of the traces.
+    pub trace_delta_std: f64,
+    /// Std of the state over the demos and over the traces' states.
+    pub demo_obs_std: f64,
+    pub trace_obs_std: f64,
+}
+
+/// The backwards model after `fits` fits (one per BMIL epoch) and traces of one length.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TraceReport {
+    pub fits: Vec<FitLog>,
+    pub length: usize,
+    pub traces: usize,
+    pub dims: Vec<DimSpread>,
+}
+
+fn std_cols(t: &Tensor) -> Vec<f64> {
+    let s = t
+        .to_kind(Kind::Double)
+        .std_dim([0i64].as_slice(), false, false);
+    Vec::<f64>::try_from(s).unwrap_or_default()
+}
+
+fn mean_cols(t: &Tensor) -> Vec<f64> {
+    let m = t
+        .to_kind(Kind::Double)
+        .mean_dim([0i64].as_slice(), false, None);
+    Vec::<f64>::try_from(m).unwrap_or_default()
+}
+
+/// Fits the backwards model of `bmil` `fits` times as BMIL does (warm start, a fresh holdout
+/// split each time, the run seed's streams), then draws `traces_per_state` traces of `length`
+/// steps from every demo state with the config's first-action strategy. `on_fit` gets each
+/// fit's log.
+pub fn backward_model_report(
+    input: &TrainInput,
+    bmil: &BmilConfig,
+    fits: usize,
+    length: usize,
+    on_fit: &mut dyn FnMut(usize, &FitLog),
+) -> Result<TraceReport, TrainError> {
+    if fits == 0 || length == 0 {
+        return Err(TrainError::Data(format!(
+            "the report needs at least one fit and traces of at least one step (got {fits} fits, length {length})"
+        )));
+    }
+    let demos = DemoTensors::new(input.demos);
+    let m = &input.demos.meta;
+    let bounds = StateBounds::new(&input.obs_low, &input.obs_high);
+    let mut init = seed::rng(seed::derive(input.seed, "model-init"));
+    let mut model = BackwardModel::new(
+        m.obs_dim as i64,
+        m.act_dim as i64,
+        bounds,
+        &bmil.model,
+        &mut init,
+    )?;
+    let mut splits = seed::rng(seed::derive(input.seed, "model-splits"));
+    let mut noise = seed::rng(seed::derive(input.seed, "traces"));
+    let mut logs = Vec::with_capacity(fits);
+    for i in 0..fits {
+        let log = model.fit(&demos.transitions(), &mut splits)?;
+        on_fit(i + 1, &log);
+        logs.push(log);
+    }
+    let (model_std, traces) = tch::no_grad(|| {
+        let (_, lv) = model.state_dist(&demos.next_obs, &demos.act);
+        let traces = backward_traces(
+            &model,
+            &demos.obs,
+            bmil.traces_per_state,
+            length,
+            &bmil.first_action,
+            &demos.act_std(),
+            &mut noise,
+        );
+        (mean_cols(&(lv * 0.5).exp()), traces)
+    });
+    let columns = [
+        std_cols(&(&demos.obs - &demos.next_obs)),
+        model_std,
+        std_cols(&(&traces.obs - &traces.next_obs)),
+        std_cols(&demos.obs),
+        std_cols(&traces.obs),
+    ];
+    let dims = (0..m.obs_dim)
+        .map(|j| {
+            let at = |c: usize| columns[c].get(j).copied().unwrap_or(f64::NAN);
+            DimSpread {
+                demo_delta_std: at(0),
+                model_delta_std: at(1),
+                trace_delta_std: at(2),
+                demo_obs_std: at(3),
+                trace_obs_std: at(4),
+            }
+        })
+        .collect();
+    Ok(TraceReport {
+        fits: logs,
+        length,
+        traces: traces.len(),
+        dims,
+    })
+}

@@ -1,0 +1,92 @@
+//! The backwards-model report of `funnel traces`: its spreads are the demos' and the traces'
+//! own, and it refuses an empty request.
+
+use std::path::PathBuf;
+
+use funnel_envs::load_world;
+use funnel_experts::demos::{CollectOptions, collect};
+use funnel_experts::make_expert;
+use funnel_policy::inspect::backward_model_report;
+use funnel_policy::{ExperimentConfig, TrainInput};
+
+fn configs() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
+}
+
+/// Population std of column `j` of a row-major `[n, d]` matrix.
+fn col_std(data: &[f32], d: usize, j: usize) -> f64 {
+    let col: Vec<f64> = data
+        .iter()
+        .skip(j)
+        .step_by(d)
+        .map(|&v| f64::from(v))
+        .collect();
+    let n = col.len() as f64;
+    let mean = col.iter().sum::<f64>() / n;
+    (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
+}
+
+#[test]
+fn report_spreads_are_those_of_the_demos_and_the_traces() {
+    let w = load_world("point-umaze", &configs()).expect("world");
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    let demos = collect(
+        w.as_ref(),
+        expert.as_mut(),
+        2,
+        3,
+        CollectOptions::default(),
+        &|_| {},
+    )
+    .expect("demos");
+    let cfg = ExperimentConfig::load(&configs().join("experiments/bmil/point-umaze.toml"))
+        .expect("config");
+    let mut bmil = cfg.bmil.expect("bmil section");
+    bmil.model.hidden = vec![32, 32];
+    bmil.model.max_passes = 3;
+    let (obs_low, obs_high) = w.obs_bounds();
+    let input = TrainInput {
+        demos: &demos,
+        obs_low,
+        obs_high,
+        seed: 0,
+    };
+    let mut seen = Vec::new();
+    let r = backward_model_report(&input, &bmil, 2, 3, &mut |i, _| seen.push(i)).expect("report");
+    assert_eq!(seen, [1, 2]);
+    assert_eq!(r.fits.len(), 2);
+    assert!(r.fits.iter().all(|f| f.passes <= 3));
+    assert_eq!(r.traces, demos.len() * bmil.traces_per_state * 3);
+    let d = demos.meta.obs_dim;
+    assert_eq!(r.dims.len(), d);
+    let delta: Vec<f32> = demos
+        .obs
+        .iter()
+        .zip(&demos.next_obs)
+        .map(|(s, n)| s - n)
+        .collect();
+    for (j, dim) in r.dims.iter().enumerate() {
+        let want = col_std(&delta, d, j);
+        assert!(
+            (dim.demo_delta_std - want).abs() < 1e-4 * (1.0 + want),
+            "dim {j}: {dim:?} vs {want}"
+        );
+        let want = col_std(&demos.obs, d, j);
+        assert!(
+            (dim.demo_obs_std - want).abs() < 1e-4 * (1.0 + want),
+            "dim {j}: {dim:?} vs {want}"
+        );
+        assert!(
+            dim.model_delta_std > 0.0 && dim.trace_obs_std > 0.0,
+            "dim {j}: {dim:?}"
+        );
+    }
+    // the same seed, the same report
+    let again = backward_model_report(&input, &bmil, 2, 3, &mut |_, _| {}).expect("report");
+    assert_eq!(again, r);
+    for (fits, length) in [(0, 3), (2, 0)] {
+        let e = backward_model_report(&input, &bmil, fits, length, &mut |_, _| {})
+            .expect_err("nothing to report");
+        assert!(e.to_string().contains("at least one"), "{e}");
+    }
+}
