@@ -20,6 +20,9 @@ struct Cli {
     /// Directory holding envs/*.toml (default: $FUNNEL_CONFIGS, else the checkout's configs/).
     #[arg(long, global = true)]
     configs: Option<PathBuf>,
+    /// Threads for torch, env stepping and evaluation (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
     #[command(subcommand)]
     command: Command,
 }
@@ -124,9 +127,6 @@ enum Command {
         /// Override trials from S_0.
         #[arg(long)]
         in_dist_trials: Option<usize>,
-        /// Threads for torch and env stepping (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
         /// Reuse the policy.safetensors a previous run of the same config and seed left in
         /// --out (e.g. one stopped during evaluation): training is skipped, evaluation runs.
         #[arg(long)]
@@ -150,9 +150,10 @@ enum Command {
         /// Override the config's `[demos] action_noise` (as a sweep's `overrides` would).
         #[arg(long)]
         action_noise: Option<f64>,
-        /// Threads for torch (default: all cores).
+        /// Override the config's `[bmil] trace_noise`: `std` (exp(logvar / 2)) or `reference`
+        /// (exp(logvar), the variance as the std, as the reference implementation draws).
         #[arg(long)]
-        threads: Option<usize>,
+        trace_noise: Option<String>,
     },
     /// Evaluate an actor: in-distribution success over S_0 and robustness over S_R.
     Eval {
@@ -194,6 +195,9 @@ fn run() -> Result<()> {
         .configs
         .clone()
         .unwrap_or_else(funnel_core::paths::configs_dir);
+    if let Some(n) = cli.threads {
+        funnel_worker::limit_threads(n).map_err(anyhow::Error::msg)?;
+    }
     match cli.command {
         Command::Envs => list_envs(&configs),
         Command::Sweep { command } => sweep::run(command),
@@ -243,12 +247,8 @@ fn run() -> Result<()> {
             budget,
             trials,
             in_dist_trials,
-            threads,
             resume,
         } => {
-            if let Some(n) = threads {
-                funnel_worker::limit_threads(n).map_err(anyhow::Error::msg)?;
-            }
             let opts = TrainOpts {
                 seed,
                 out,
@@ -265,13 +265,16 @@ fn run() -> Result<()> {
             fits,
             length,
             action_noise,
-            threads,
-        } => {
-            if let Some(n) = threads {
-                funnel_worker::limit_threads(n).map_err(anyhow::Error::msg)?;
-            }
-            run_traces(&configs, &config, seed, fits, length, action_noise)
-        }
+            trace_noise,
+        } => run_traces(
+            &configs,
+            &config,
+            seed,
+            fits,
+            length,
+            action_noise,
+            trace_noise.as_deref(),
+        ),
         Command::Eval {
             env,
             actor,
@@ -294,10 +297,18 @@ fn run_traces(
     fits: usize,
     length: Option<usize>,
     action_noise: Option<f64>,
+    trace_noise: Option<&str>,
 ) -> Result<()> {
     let mut cfg = funnel_policy::ExperimentConfig::load(config)?;
     if let Some(noise) = action_noise {
         cfg.demos.action_noise = noise;
+    }
+    if let (Some(name), Some(b)) = (trace_noise, cfg.bmil.as_mut()) {
+        b.trace_noise = match name {
+            "std" => funnel_rollout_gen::TraceNoise::Std,
+            "reference" => funnel_rollout_gen::TraceNoise::Reference,
+            other => anyhow::bail!("--trace-noise must be `std` or `reference`, got `{other}`"),
+        };
     }
     let Some(bmil) = cfg.bmil.as_ref().filter(|_| cfg.method == "bmil") else {
         anyhow::bail!(
@@ -310,9 +321,7 @@ fn run_traces(
     let length = length.unwrap_or(bmil.rollout_length.end);
     anyhow::ensure!(length > 0, "--length must be at least 1");
     let world = load(configs, &cfg.env)?;
-    let bars = Bars {
-        bar: std::sync::Mutex::new(None),
-    };
+    let bars = Bars::new();
     let demos = funnel_worker::job::demos_for(&cfg, &world, seed, &bars)?;
     let (obs_low, obs_high) = world.obs_bounds();
     let input = funnel_policy::TrainInput {
@@ -493,12 +502,84 @@ fn inspect_demos(configs: &Path, file: &Path, env: Option<&str>, stats: bool) ->
     Ok(())
 }
 
-/// Progress bars for the phases of a job.
+/// Progress bars for the phases of a job. Without a terminal (a run under `nohup`, a log
+/// file) the bar is hidden, so a line with the rate and ETA is logged instead at each tenth of
+/// a phase that comes at least `LOG_EVERY` after the last line.
 struct Bars {
     bar: std::sync::Mutex<Option<ProgressBar>>,
+    log: std::sync::Mutex<Option<PhaseLog>>,
+    terminal: bool,
+}
+
+/// The least time between two progress lines logged without a terminal.
+const LOG_EVERY: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Where a phase is, for the lines logged without a terminal.
+struct PhaseLog {
+    name: String,
+    total: u64,
+    done: u64,
+    next: u64,
+    started: std::time::Instant,
+    last_line: std::time::Instant,
+    every: std::time::Duration,
+}
+
+impl PhaseLog {
+    fn new(name: &str, total: u64, every: std::time::Duration) -> Self {
+        let now = std::time::Instant::now();
+        Self {
+            name: name.to_string(),
+            total,
+            done: 0,
+            next: total.div_ceil(10).max(1),
+            started: now,
+            last_line: now,
+            every,
+        }
+    }
+
+    /// Counts `n` more done; a line to log when another tenth of the phase is done and the
+    /// last line is at least `every` old (short phases stay quiet).
+    fn advance(&mut self, n: u64) -> Option<String> {
+        self.done += n;
+        if self.done < self.next || self.total == 0 {
+            return None;
+        }
+        while self.next <= self.done {
+            self.next += self.total.div_ceil(10).max(1);
+        }
+        if self.done < self.total {
+            // the end of the phase is always a line
+            self.next = self.next.min(self.total);
+        }
+        if self.last_line.elapsed() < self.every {
+            return None;
+        }
+        self.last_line = std::time::Instant::now();
+        let secs = self.started.elapsed().as_secs_f64();
+        let rate = self.done as f64 / secs.max(1e-9);
+        let left = self.total.saturating_sub(self.done) as f64 / rate.max(1e-9);
+        Some(format!(
+            "{}: {}/{} ({:.0}%) in {secs:.0} s, {rate:.1}/s, ETA {left:.0} s",
+            self.name,
+            self.done,
+            self.total,
+            100.0 * self.done as f64 / self.total as f64
+        ))
+    }
 }
 
 impl Bars {
+    fn new() -> Self {
+        use std::io::IsTerminal;
+        Self {
+            bar: std::sync::Mutex::new(None),
+            log: std::sync::Mutex::new(None),
+            terminal: std::io::stderr().is_terminal(),
+        }
+    }
+
     fn with<F: FnOnce(&ProgressBar)>(&self, f: F) {
         if let Ok(guard) = self.bar.lock()
             && let Some(pb) = guard.as_ref()
@@ -513,9 +594,20 @@ impl funnel_worker::job::Progress for Bars {
         if let Ok(mut guard) = self.bar.lock() {
             *guard = Some(bar(total, name));
         }
+        if !self.terminal
+            && let Ok(mut guard) = self.log.lock()
+        {
+            *guard = Some(PhaseLog::new(name, total, LOG_EVERY));
+        }
     }
     fn advance(&self, n: u64) {
         self.with(|pb| pb.inc(n));
+        if !self.terminal
+            && let Ok(mut guard) = self.log.lock()
+            && let Some(line) = guard.as_mut().and_then(|p| p.advance(n))
+        {
+            info!("{line}");
+        }
     }
     fn epoch(&self, e: &funnel_policy::EpochLog) {
         let model = e.model.as_ref().map_or(String::new(), |m| {
@@ -540,6 +632,9 @@ impl funnel_worker::job::Progress for Bars {
             && let Some(pb) = guard.take()
         {
             pb.finish_and_clear();
+        }
+        if let Ok(mut guard) = self.log.lock() {
+            *guard = None;
         }
     }
 }
@@ -579,9 +674,7 @@ fn run_train(configs: &Path, config: &Path, opts: TrainOpts) -> Result<()> {
     let out =
         out.unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-seed{seed}", cfg.method, cfg.env)));
     info!(config = %config.display(), method = %cfg.method, env = %cfg.env, seed, budget, epochs = cfg.policy.epochs, policy_steps = cfg.policy_steps(), "training");
-    let bars = Bars {
-        bar: std::sync::Mutex::new(None),
-    };
+    let bars = Bars::new();
     let spec = funnel_worker::job::JobSpec {
         config: &cfg,
         seed,
@@ -756,4 +849,45 @@ fn run_eval(
         println!("  wrote {}", png.display());
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::PhaseLog;
+    use std::time::Duration;
+
+    #[test]
+    fn phase_log_reports_every_tenth_once() {
+        let mut p = PhaseLog::new("evaluation", 95, Duration::ZERO);
+        let lines: Vec<String> = (0..95).filter_map(|_| p.advance(1)).collect();
+        assert_eq!(lines.len(), 10, "{lines:?}");
+        assert!(
+            lines[0].starts_with("evaluation: 10/95 (11%)"),
+            "{}",
+            lines[0]
+        );
+        assert!(
+            lines[9].starts_with("evaluation: 95/95 (100%)"),
+            "{}",
+            lines[9]
+        );
+        // a jump over several tenths gives one line, and the next comes a tenth later
+        let mut p = PhaseLog::new("trials", 100, Duration::ZERO);
+        assert!(
+            p.advance(35)
+                .is_some_and(|l| l.starts_with("trials: 35/100"))
+        );
+        assert!(p.advance(4).is_none());
+        assert!(p.advance(1).is_some());
+        assert!(
+            PhaseLog::new("empty", 0, Duration::ZERO)
+                .advance(1)
+                .is_none()
+        );
+        // counting past the end neither hangs nor repeats the last line
+        assert!(p.advance(60).is_some() && p.advance(5).is_none());
+        // a phase shorter than the interval logs nothing
+        let mut p = PhaseLog::new("demos", 10, Duration::from_secs(3600));
+        assert!((0..10).all(|_| p.advance(1).is_none()));
+    }
 }

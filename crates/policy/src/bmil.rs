@@ -10,9 +10,10 @@
 //! Lines 2-3 are below; the epoch loop and lines 4-7 are `model_based_loop` (shared with the
 //! forwards ablation).
 
-use funnel_core::seed;
-use funnel_models::dynamics::{BackwardModel, StateBounds};
-use funnel_rollout_gen::backward_traces;
+use funnel_core::seed::{self, Rng};
+use funnel_models::dynamics::{BackwardModel, FitLog, StateBounds};
+use funnel_rollout_gen::{TraceSpec, Traces, backward_traces};
+use tch::Tensor;
 
 use crate::config::{BmilConfig, ExperimentConfig, PolicyConfig};
 use crate::data::DemoTensors;
@@ -46,19 +47,7 @@ impl Trainer for Bmil {
     ) -> Result<Trained, TrainError> {
         let b = &self.bmil;
         let demos = DemoTensors::new(input.demos);
-        let m = &input.demos.meta;
-        let bounds = StateBounds::new(&input.obs_low, &input.obs_high);
-        let mut init = seed::rng(seed::derive(input.seed, "model-init"));
-        let mut model = BackwardModel::new(
-            m.obs_dim as i64,
-            m.act_dim as i64,
-            bounds,
-            &b.model,
-            &mut init,
-        )?;
-        let mut splits = seed::rng(seed::derive(input.seed, "model-splits"));
-        let mut noise = seed::rng(seed::derive(input.seed, "traces"));
-        let act_std = demos.act_std();
+        let mut backwards = Backwards::new(input, &demos, b)?;
         model_based_loop(
             self.name(),
             &self.policy,
@@ -68,18 +57,9 @@ impl Trainer for Bmil {
             progress,
             |length, _policy| {
                 // line 2: the backwards model, to convergence (warm start, fresh holdout split)
-                let fit = model.fit(&demos.transitions(), &mut splits)?;
+                let fit = backwards.fit(&demos)?;
                 // line 3: K traces of length L back in time from every demo state
-                let traces = backward_traces(
-                    &model,
-                    &demos.obs,
-                    b.traces_per_state,
-                    length,
-                    &b.first_action,
-                    &act_std,
-                    &mut noise,
-                );
-                Ok((fit, traces))
+                Ok((fit, backwards.traces(&demos, length)))
             },
         )
     }
@@ -90,5 +70,63 @@ impl Trainer for Bmil {
         path: &std::path::Path,
     ) -> Result<Box<dyn crate::Policy>, TrainError> {
         crate::restore_policy(self.name(), &self.policy, input, path)
+    }
+}
+
+/// BMIL's backwards model with the run seed's streams for it ("model-init", "model-splits",
+/// "traces"): what training and `funnel traces` (`inspect`) share, so both see the same model.
+pub(crate) struct Backwards<'a> {
+    pub(crate) model: BackwardModel,
+    cfg: &'a BmilConfig,
+    splits: Rng,
+    noise: Rng,
+    act_std: Tensor,
+}
+
+impl<'a> Backwards<'a> {
+    pub(crate) fn new(
+        input: &TrainInput,
+        demos: &DemoTensors,
+        cfg: &'a BmilConfig,
+    ) -> Result<Self, TrainError> {
+        let m = &input.demos.meta;
+        let bounds = StateBounds::new(&input.obs_low, &input.obs_high);
+        let mut init = seed::rng(seed::derive(input.seed, "model-init"));
+        let model = BackwardModel::new(
+            m.obs_dim as i64,
+            m.act_dim as i64,
+            bounds,
+            &cfg.model,
+            &mut init,
+        )?;
+        Ok(Self {
+            model,
+            cfg,
+            splits: seed::rng(seed::derive(input.seed, "model-splits")),
+            noise: seed::rng(seed::derive(input.seed, "traces")),
+            act_std: demos.act_std(),
+        })
+    }
+
+    /// Algorithm 1, line 2: B to convergence on the demos (warm start, a fresh holdout split).
+    pub(crate) fn fit(&mut self, demos: &DemoTensors) -> Result<FitLog, TrainError> {
+        Ok(self.model.fit(&demos.transitions(), &mut self.splits)?)
+    }
+
+    /// Algorithm 1, line 3: K traces of `length` steps back in time from every demo state.
+    pub(crate) fn traces(&mut self, demos: &DemoTensors, length: usize) -> Traces {
+        let spec = TraceSpec {
+            k: self.cfg.traces_per_state,
+            length,
+            first: &self.cfg.first_action,
+            noise: self.cfg.trace_noise,
+        };
+        backward_traces(
+            &self.model,
+            &demos.obs,
+            &spec,
+            &self.act_std,
+            &mut self.noise,
+        )
     }
 }

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use funnel_models::dynamics::ModelTrainConfig;
 use funnel_models::policy::PolicyHead;
-use funnel_rollout_gen::{FirstAction, LengthSchedule};
+use funnel_rollout_gen::{FirstAction, LengthSchedule, TraceNoise};
 use serde::{Deserialize, Serialize};
 
 /// Why a config was refused.
@@ -116,6 +116,10 @@ pub struct BmilConfig {
     pub first_action: FirstAction,
     /// L per epoch.
     pub rollout_length: LengthSchedule,
+    /// The std of the traces' Gaussian draws: `std` (default), exp(logvar / 2); `reference`,
+    /// exp(logvar), the variance passed as the std as the reference implementation does.
+    #[serde(default, skip_serializing_if = "TraceNoise::is_std")]
+    pub trace_noise: TraceNoise,
     #[serde(default)]
     pub model: ModelTrainConfig,
 }

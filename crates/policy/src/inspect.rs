@@ -7,11 +7,10 @@
 //! whose predicted std of a dimension is many times the demos' own teaches the policy to
 //! ignore that dimension.
 
-use funnel_core::seed;
-use funnel_models::dynamics::{BackwardModel, FitLog, StateBounds};
-use funnel_rollout_gen::backward_traces;
+use funnel_models::dynamics::FitLog;
 use tch::{Kind, Tensor};
 
+use crate::bmil::Backwards;
 use crate::config::BmilConfig;
 use crate::data::DemoTensors;
 use crate::{TrainError, TrainInput};
@@ -55,8 +54,8 @@ fn mean_cols(t: &Tensor) -> Vec<f64> {
 
 /// Fits the backwards model of `bmil` `fits` times as BMIL does (warm start, a fresh holdout
 /// split each time, the run seed's streams), then draws `traces_per_state` traces of `length`
-/// steps from every demo state with the config's first-action strategy. `on_fit` gets each
-/// fit's log.
+/// steps from every demo state with the config's first-action strategy and trace noise.
+/// `on_fit` gets each fit's log.
 pub fn backward_model_report(
     input: &TrainInput,
     bmil: &BmilConfig,
@@ -71,34 +70,16 @@ pub fn backward_model_report(
     }
     let demos = DemoTensors::new(input.demos);
     let m = &input.demos.meta;
-    let bounds = StateBounds::new(&input.obs_low, &input.obs_high);
-    let mut init = seed::rng(seed::derive(input.seed, "model-init"));
-    let mut model = BackwardModel::new(
-        m.obs_dim as i64,
-        m.act_dim as i64,
-        bounds,
-        &bmil.model,
-        &mut init,
-    )?;
-    let mut splits = seed::rng(seed::derive(input.seed, "model-splits"));
-    let mut noise = seed::rng(seed::derive(input.seed, "traces"));
+    let mut backwards = Backwards::new(input, &demos, bmil)?;
     let mut logs = Vec::with_capacity(fits);
     for i in 0..fits {
-        let log = model.fit(&demos.transitions(), &mut splits)?;
+        let log = backwards.fit(&demos)?;
         on_fit(i + 1, &log);
         logs.push(log);
     }
     let (model_std, traces) = tch::no_grad(|| {
-        let (_, lv) = model.state_dist(&demos.next_obs, &demos.act);
-        let traces = backward_traces(
-            &model,
-            &demos.obs,
-            bmil.traces_per_state,
-            length,
-            &bmil.first_action,
-            &demos.act_std(),
-            &mut noise,
-        );
+        let (_, lv) = backwards.model.state_dist(&demos.next_obs, &demos.act);
+        let traces = backwards.traces(&demos, length);
         (mean_cols(&(lv * 0.5).exp()), traces)
     });
     let columns = [

@@ -219,3 +219,30 @@ fn bad_configs_name_file_and_field() {
     let msg = refused(BASE.split("[bmil]").next().expect("head"));
     assert!(msg.contains("needs a [bmil] section"), "{msg}");
 }
+
+#[test]
+fn trace_noise_defaults_to_the_std_and_takes_the_reference_rule() {
+    let path = experiments().join("bmil/point-room5x11.toml");
+    let text = std::fs::read_to_string(&path).expect("config text");
+    let c = ExperimentConfig::parse(&text, &path).expect("config");
+    let b = c.bmil.as_ref().expect("bmil");
+    assert_eq!(b.trace_noise, funnel_rollout_gen::TraceNoise::Std);
+    // the default is not written out, so the resolved text (and its hash) of every config
+    // that does not set it is what it was before the option existed
+    assert!(!c.to_toml().contains("trace_noise"), "{}", c.to_toml());
+    let with = text.replace("[bmil]\n", "[bmil]\ntrace_noise = \"reference\"\n");
+    let r = ExperimentConfig::parse(&with, &path).expect("reference noise");
+    assert_eq!(
+        r.bmil.as_ref().expect("bmil").trace_noise,
+        funnel_rollout_gen::TraceNoise::Reference
+    );
+    assert!(r.to_toml().contains("trace_noise = \"reference\""));
+    let bad = text.replace("[bmil]\n", "[bmil]\ntrace_noise = \"variance\"\n");
+    let err = ExperimentConfig::parse(&bad, &path)
+        .expect_err("an unknown rule is refused")
+        .to_string();
+    assert!(
+        err.contains("point-room5x11.toml") && err.contains("variance"),
+        "{err}"
+    );
+}

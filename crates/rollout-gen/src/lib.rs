@@ -20,7 +20,7 @@ use funnel_models::dynamics::{BackwardModel, ForwardModel};
 use funnel_models::random::normal;
 use tch::{Kind, Tensor};
 
-pub use perturb::FirstAction;
+pub use perturb::{FirstAction, TraceNoise};
 pub use schedule::LengthSchedule;
 
 /// Generated transitions `(s, a, s')`, flattened to `[n, d]`.
@@ -45,34 +45,43 @@ fn gaussian(mu: &Tensor, std: &Tensor, rng: &mut Rng) -> Tensor {
     mu + std * normal(rng, &mu.size())
 }
 
-/// Backwards traces: `k` per start state, `length` steps each (methods.md, Algorithm 1 line 3).
+/// What backwards traces to draw: `k` per start state, `length` steps each, the first action
+/// with `first`, every other draw with `noise`'s std.
+#[derive(Debug, Clone)]
+pub struct TraceSpec<'a> {
+    pub k: usize,
+    pub length: usize,
+    pub first: &'a FirstAction,
+    pub noise: TraceNoise,
+}
+
+/// Backwards traces (methods.md, Algorithm 1 line 3).
 ///
-/// Step t of a trace draws `a ~ B_A(. | s')` (the first with `first`, later ones from
-/// N(mu, exp(logvar)) with the std `exp(logvar / 2)`), clips it to [-1, 1] as the env would,
-/// then `s = s' + delta`, `delta ~ N(mu_S, exp(logvar_S))`, records `(s, a, s')` and continues
-/// from `s`. `act_std` is the per-dimension std of the demo actions (for `resample`).
+/// Step t of a trace draws `a ~ B_A(. | s')` (the first with `spec.first`, later ones from
+/// N(mu, exp(logvar)) with `spec.noise`'s std, by default `exp(logvar / 2)`), clips it to
+/// [-1, 1] as the env would, then `s = s' + delta`, `delta ~ N(mu_S, exp(logvar_S))` with the
+/// same std rule, records `(s, a, s')` and continues from `s`. `act_std` is the per-dimension
+/// std of the demo actions (for `resample`).
 pub fn backward_traces(
     model: &BackwardModel,
     starts: &Tensor,
-    k: usize,
-    length: usize,
-    first: &FirstAction,
+    spec: &TraceSpec,
     act_std: &Tensor,
     rng: &mut Rng,
 ) -> Traces {
     tch::no_grad(|| {
-        let mut s_next = starts.repeat([k as i64, 1]);
+        let mut s_next = starts.repeat([spec.k as i64, 1]);
         let (mut obs, mut act, mut next) = (Vec::new(), Vec::new(), Vec::new());
-        for t in 0..length {
+        for t in 0..spec.length {
             let (amu, alv) = model.action_dist(&s_next);
             let a = if t == 0 {
-                first.sample(&amu, &alv, act_std, rng)
+                spec.first.sample(&amu, &alv, act_std, spec.noise, rng)
             } else {
-                gaussian(&amu, &(&alv * 0.5).exp(), rng)
+                gaussian(&amu, &spec.noise.std(&alv), rng)
             };
             let a = a.clamp(-1.0, 1.0);
             let (smu, slv) = model.state_dist(&s_next, &a);
-            let s = &s_next + gaussian(&smu, &(&slv * 0.5).exp(), rng);
+            let s = &s_next + gaussian(&smu, &spec.noise.std(&slv), rng);
             obs.push(s.shallow_clone());
             act.push(a);
             next.push(s_next);

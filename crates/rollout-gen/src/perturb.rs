@@ -19,27 +19,56 @@ pub enum FirstAction {
     Resample { b: f64 },
 }
 
+/// How a trace turns a Gaussian head's `logvar` into the std of its draws, for every draw but
+/// the `scale(c)` first action (whose std is its own formula).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TraceNoise {
+    /// std = exp(logvar / 2), the head's own std.
+    #[default]
+    Std,
+    /// std = exp(logvar): the reference passed the variance as the std of its Normals, for
+    /// trace actions and trace states alike. Below a variance of 1 that is the smaller of the
+    /// two (a std of 0.05 becomes 0.0025), so its traces stay closer to the demos.
+    Reference,
+}
+
+impl TraceNoise {
+    pub fn std(self, logvar: &Tensor) -> Tensor {
+        match self {
+            TraceNoise::Std => (logvar * 0.5).exp(),
+            TraceNoise::Reference => logvar.exp(),
+        }
+    }
+
+    pub fn is_std(&self) -> bool {
+        *self == TraceNoise::Std
+    }
+}
+
 /// Floor of the scaled std.
 pub const MIN_STD: f64 = 1e-6;
 
 impl FirstAction {
-    /// One action per row.
+    /// One action per row; `noise` gives the std of the N(mu, exp(logvar)) draws.
     pub fn sample(
         &self,
         mu: &Tensor,
         logvar: &Tensor,
         demo_act_std: &Tensor,
+        noise: TraceNoise,
         rng: &mut Rng,
     ) -> Tensor {
+        let std = noise.std(logvar);
         let noise = normal(rng, &mu.size());
         match self {
-            FirstAction::None => mu + (logvar * 0.5).exp() * noise,
+            FirstAction::None => mu + std * noise,
             FirstAction::Scale { c } => {
                 let std = (-logvar * logvar.exp() * *c).clamp_min(MIN_STD);
                 mu + std * noise
             }
             FirstAction::Resample { b } => {
-                let a = mu + (logvar * 0.5).exp() * noise;
+                let a = mu + std * noise;
                 let u = uniform(rng, &mu.size(), -1.0, 1.0) * *b;
                 a + u * demo_act_std
             }

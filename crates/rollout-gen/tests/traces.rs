@@ -4,7 +4,7 @@ use funnel_core::seed;
 use funnel_models::dynamics::{BackwardModel, ForwardModel, ModelTrainConfig, StateBounds};
 use funnel_models::random::uniform;
 use funnel_models::tensor::to_vec;
-use funnel_rollout_gen::{FirstAction, backward_traces, forward_traces};
+use funnel_rollout_gen::{FirstAction, TraceNoise, TraceSpec, backward_traces, forward_traces};
 use tch::{Kind, Tensor};
 
 fn cfg() -> ModelTrainConfig {
@@ -28,15 +28,14 @@ fn backward_traces_chain_back_to_the_demo_states() {
     let (n, k, l) = (7usize, 3usize, 4usize);
     let s = starts(n as i64);
     let act_std = Tensor::from_slice(&[0.3f32, 0.3]);
-    let t = backward_traces(
-        &model,
-        &s,
+    let first = FirstAction::Scale { c: 3.0 };
+    let spec = TraceSpec {
         k,
-        l,
-        &FirstAction::Scale { c: 3.0 },
-        &act_std,
-        &mut seed::rng(2),
-    );
+        length: l,
+        first: &first,
+        noise: TraceNoise::Std,
+    };
+    let t = backward_traces(&model, &s, &spec, &act_std, &mut seed::rng(2));
     assert_eq!(t.len(), n * k * l);
     assert_eq!(t.obs.size(), [(n * k * l) as i64, 3]);
     assert_eq!(t.act.size(), [(n * k * l) as i64, 2]);
@@ -55,15 +54,7 @@ fn backward_traces_chain_back_to_the_demo_states() {
     assert!(t.act.abs().max().double_value(&[]) <= 1.0);
     assert!(to_vec(&t.obs).iter().all(|v| v.is_finite()));
     // same generator seed, same traces
-    let again = backward_traces(
-        &model,
-        &s,
-        k,
-        l,
-        &FirstAction::Scale { c: 3.0 },
-        &act_std,
-        &mut seed::rng(2),
-    );
+    let again = backward_traces(&model, &s, &spec, &act_std, &mut seed::rng(2));
     assert_eq!(to_vec(&t.obs), to_vec(&again.obs));
 }
 
@@ -73,7 +64,13 @@ fn first_action_strategies_change_the_spread() {
     let s = starts(2000);
     let act_std = Tensor::from_slice(&[0.5f32, 0.5]);
     let spread = |first: FirstAction| {
-        let t = backward_traces(&model, &s, 1, 1, &first, &act_std, &mut seed::rng(3));
+        let spec = TraceSpec {
+            k: 1,
+            length: 1,
+            first: &first,
+            noise: TraceNoise::Std,
+        };
+        let t = backward_traces(&model, &s, &spec, &act_std, &mut seed::rng(3));
         let (mu, _) = tch::no_grad(|| model.action_dist(&s));
         (t.act - mu).abs().mean(Kind::Float).double_value(&[])
     };
@@ -106,4 +103,38 @@ fn forward_traces_follow_the_policy() {
         to_vec(&t.next_obs.narrow(0, 0, 10)),
         to_vec(&t.obs.narrow(0, 10, 10))
     );
+}
+
+#[test]
+fn reference_noise_draws_states_with_the_variance_as_the_std() {
+    let model = BackwardModel::new(3, 2, bounds(), &cfg(), &mut seed::rng(0)).expect("model");
+    let s = starts(500);
+    let act_std = Tensor::from_slice(&[0.5f32, 0.5]);
+    // the standardised state noise of each draw, given the std rule it was drawn with
+    let z = |noise: TraceNoise| {
+        let spec = TraceSpec {
+            k: 1,
+            length: 1,
+            first: &FirstAction::None,
+            noise,
+        };
+        let t = backward_traces(&model, &s, &spec, &act_std, &mut seed::rng(4));
+        let (mu, lv) = tch::no_grad(|| model.state_dist(&t.next_obs, &t.act));
+        let std = match noise {
+            TraceNoise::Std => (lv * 0.5).exp(),
+            TraceNoise::Reference => lv.exp(),
+        };
+        (to_vec(&((&t.obs - &t.next_obs - mu) / std)), t)
+    };
+    let (z_std, t_std) = z(TraceNoise::Std);
+    let (z_ref, t_ref) = z(TraceNoise::Reference);
+    // the same generator gives the same standard normals under both rules ...
+    let worst = z_std
+        .iter()
+        .zip(&z_ref)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst < 1e-3, "standardised draws differ by {worst}");
+    // ... and the traces differ, because the std rule does
+    assert_ne!(to_vec(&t_std.obs), to_vec(&t_ref.obs));
 }

@@ -157,14 +157,23 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, JobError>
 }
 
 /// Checks that the checkpoint at `path` was saved by a run with this job's identity (`meta`:
-/// method, env, seed, config and env config hashes) and returns the code version that
-/// trained it.
+/// method, env, seed, env config hash and the hash of everything in the config that training
+/// reads) and returns the code version that trained it.
+///
+/// The `[eval]` section is not part of that identity: a policy can be evaluated again with
+/// other trial counts. Checkpoints saved before `train_config_hash` was recorded are matched
+/// on the whole config's `config_hash` instead.
 fn resumable(path: &Path, meta: &BTreeMap<String, String>) -> Result<String, JobError> {
     let saved = funnel_models::checkpoint::metadata(path).map_err(|e| JobError::Resume {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
-    for key in ["method", "env", "seed", "config_hash", "env_config_hash"] {
+    let config_key = if saved.contains_key("train_config_hash") {
+        "train_config_hash"
+    } else {
+        "config_hash"
+    };
+    for key in ["method", "env", "seed", config_key, "env_config_hash"] {
         let (have, want) = (saved.get(key), meta.get(key));
         if have != want {
             return Err(JobError::Resume {
@@ -238,6 +247,12 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     })?;
     let config_toml = cfg.to_toml();
     let config_hash = hash::short_hash(config_toml.as_bytes());
+    // what training reads: the config without its evaluation budget
+    let train_config_hash = {
+        let mut train_cfg = cfg.clone();
+        train_cfg.eval = Default::default();
+        hash::short_hash(train_cfg.to_toml().as_bytes())
+    };
 
     // 1. demos: the same run seed gives every method the same demos
     let demos = demos_for(cfg, &world, spec.seed, progress)?;
@@ -257,6 +272,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         ("method", cfg.method.clone()),
         ("seed", spec.seed.to_string()),
         ("config_hash", config_hash.clone()),
+        ("train_config_hash", train_config_hash),
         ("env_config_hash", world.spec().config_hash.clone()),
         ("code_version", funnel_core::code_version().to_string()),
         ("obs_dim", demos.meta.obs_dim.to_string()),

@@ -540,6 +540,38 @@ fn resume_refuses_a_checkpoint_of_another_run() {
 }
 
 #[test]
+fn resume_evaluates_a_checkpoint_again_with_other_trial_counts() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let c = tiny_bmil();
+    let spec = job_spec(&c, 4, dir.path(), Resume::Never);
+    let first = job::run(&spec, &Quiet).expect("job");
+    let mut more = tiny_bmil();
+    more.eval.trials_per_group += 1;
+    more.eval.in_distribution_trials += 2;
+    let phases = Phases::default();
+    let again = job::run(
+        &JobSpec {
+            config: &more,
+            resume: Resume::Strict,
+            ..spec
+        },
+        &phases,
+    )
+    .expect("the eval budget is not part of the checkpoint's identity");
+    assert!(
+        !phases.names().contains(&"train".to_string()),
+        "{:?}",
+        phases.names()
+    );
+    assert_ne!(again.config_hash, first.config_hash);
+    assert_eq!(
+        again.policy.in_distribution.trials,
+        first.policy.in_distribution.trials + 2
+    );
+    assert!(again.policy.robustness.trials > first.policy.robustness.trials);
+}
+
+#[test]
 fn a_worker_job_reuses_only_a_checkpoint_this_code_saved_for_it() {
     let dir = tempfile::tempdir().expect("tempdir");
     let c = tiny_bmil();
