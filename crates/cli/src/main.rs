@@ -184,12 +184,15 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run() -> Result<()> {
+    // before any thread starts, so every thread inherits it
+    let denormals = funnel_core::numerics::init();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
         .init();
+    tracing::debug!(?denormals, "floating-point mode");
     let cli = Cli::parse();
     let configs = cli
         .configs

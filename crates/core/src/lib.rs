@@ -5,12 +5,14 @@
 //! * [`code_version`]: the code that produced an artefact.
 //! * [`paths`]: where configs and the unpacked native assets live.
 //! * [`fs`]: atomic file writes (temporary file, fsync, rename).
+//! * [`numerics`]: the process's floating-point mode (subnormals flushed to zero).
 //!
 //! Invariant: this crate does no I/O beyond reading environment variables and the writes its
 //! callers ask [`fs::write_atomic`] for.
 
 pub mod fs;
 pub mod hash;
+pub mod numerics;
 pub mod paths;
 pub mod seed;
 

@@ -75,12 +75,15 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    // before any thread starts, so every thread inherits it
+    let denormals = funnel_core::numerics::init();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
         .init();
+    tracing::debug!(?denormals, "floating-point mode");
     funnel_core::exit(run().map_err(|e| e.chain().map(|c| c.to_string()).collect::<Vec<_>>()))
 }
 
