@@ -23,9 +23,10 @@ test: setup
     cargo clippy --workspace --all-targets -- -D warnings
     cargo test --workspace
 
-# The slow checks: full-budget training (BMIL on point-umaze reaches >= 90% from S_0).
-test-slow: setup
-    cargo test --release -p funnel-worker -- --ignored --nocapture
+# The slow checks: full-budget training (BMIL on point-umaze reaches >= 90% from S_0), on
+# `threads` cores (torch and rayon): `just test-slow 1` leaves the other cores free.
+test-slow threads=num_cpus(): setup
+    RAYON_NUM_THREADS={{threads}} OMP_NUM_THREADS={{threads}} cargo test --release -p funnel-worker -- --ignored --nocapture
 
 # Train one method on one env: `just train bmil point-umaze 0 0.05`.
 train method="bmil" env="point-umaze" seed="0" budget="1.0": build

@@ -305,6 +305,8 @@ fn a_job_writes_a_loadable_checkpoint_and_paired_results() {
 #[test]
 #[ignore = "full budget; run with `just test-slow`"]
 fn bmil_full_budget_solves_umaze_from_s0() {
+    // The floating-point mode `funnel train` and `worker run` use (subnormals flushed).
+    funnel_core::numerics::init();
     let dir = tempfile::tempdir().expect("tempdir");
     let c = config("bmil", "point-umaze");
     let r = job::run(&job_spec(&c, 0, dir.path(), Resume::Never), &Quiet).expect("job");
