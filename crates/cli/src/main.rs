@@ -153,7 +153,7 @@ enum Command {
         /// Override the config's `[bmil] trace_noise`: `std` (exp(logvar / 2)) or `reference`
         /// (exp(logvar), the variance as the std, as the reference implementation draws).
         #[arg(long)]
-        trace_noise: Option<String>,
+        trace_noise: Option<funnel_rollout_gen::TraceNoise>,
     },
     /// Evaluate an actor: in-distribution success over S_0 and robustness over S_R.
     Eval {
@@ -276,7 +276,7 @@ fn run() -> Result<()> {
             fits,
             length,
             action_noise,
-            trace_noise.as_deref(),
+            trace_noise,
         ),
         Command::Eval {
             env,
@@ -300,18 +300,14 @@ fn run_traces(
     fits: usize,
     length: Option<usize>,
     action_noise: Option<f64>,
-    trace_noise: Option<&str>,
+    trace_noise: Option<funnel_rollout_gen::TraceNoise>,
 ) -> Result<()> {
     let mut cfg = funnel_policy::ExperimentConfig::load(config)?;
     if let Some(noise) = action_noise {
         cfg.demos.action_noise = noise;
     }
-    if let (Some(name), Some(b)) = (trace_noise, cfg.bmil.as_mut()) {
-        b.trace_noise = match name {
-            "std" => funnel_rollout_gen::TraceNoise::Std,
-            "reference" => funnel_rollout_gen::TraceNoise::Reference,
-            other => anyhow::bail!("--trace-noise must be `std` or `reference`, got `{other}`"),
-        };
+    if let (Some(noise), Some(b)) = (trace_noise, cfg.bmil.as_mut()) {
+        b.trace_noise = noise;
     }
     let Some(bmil) = cfg.bmil.as_ref().filter(|_| cfg.method == "bmil") else {
         anyhow::bail!(

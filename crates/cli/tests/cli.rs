@@ -326,4 +326,14 @@ fn traces_reports_each_state_dimension() {
     let out = funnel(&["traces", "--config", &bc], dir.path());
     assert!(!out.status.success());
     assert!(text(&out).contains("needs a bmil config"), "{}", text(&out));
+    let out = funnel(
+        &["traces", "--config", &bmil, "--trace-noise", "variance"],
+        dir.path(),
+    );
+    assert!(!out.status.success());
+    let t = text(&out);
+    assert!(
+        t.contains("--trace-noise") && t.contains("variance") && t.contains("reference"),
+        "{t}"
+    );
 }

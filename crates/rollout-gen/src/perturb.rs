@@ -46,6 +46,17 @@ impl TraceNoise {
     }
 }
 
+/// Parses the config's spelling (`std`, `reference`), so a command-line override and
+/// `[bmil] trace_noise` accept the same names.
+impl std::str::FromStr for TraceNoise {
+    type Err = serde::de::value::Error;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        use serde::de::{IntoDeserializer, value::Error};
+        TraceNoise::deserialize(IntoDeserializer::<Error>::into_deserializer(s))
+    }
+}
+
 /// Floor of the scaled std.
 pub const MIN_STD: f64 = 1e-6;
 

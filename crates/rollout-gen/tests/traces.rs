@@ -138,3 +138,20 @@ fn reference_noise_draws_states_with_the_variance_as_the_std() {
     // ... and the traces differ, because the std rule does
     assert_ne!(to_vec(&t_std.obs), to_vec(&t_ref.obs));
 }
+
+#[test]
+fn trace_noise_parses_the_config_names_and_names_them_on_error() {
+    assert_eq!("std".parse::<TraceNoise>().expect("std"), TraceNoise::Std);
+    assert_eq!(
+        "reference".parse::<TraceNoise>().expect("reference"),
+        TraceNoise::Reference
+    );
+    let err = "variance"
+        .parse::<TraceNoise>()
+        .expect_err("unknown name")
+        .to_string();
+    assert!(
+        err.contains("variance") && err.contains("std") && err.contains("reference"),
+        "{err}"
+    );
+}
