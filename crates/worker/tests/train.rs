@@ -310,6 +310,22 @@ fn bmil_full_budget_solves_umaze_from_s0() {
     let dir = tempfile::tempdir().expect("tempdir");
     let c = config("bmil", "point-umaze");
     let r = job::run(&job_spec(&c, 0, dir.path(), Resume::Never), &Quiet).expect("job");
+    let ci = |c: &funnel_eval::Counts| {
+        format!(
+            "{:.1}% [{:.1}, {:.1}]",
+            100.0 * c.rate,
+            100.0 * c.ci_low,
+            100.0 * c.ci_high
+        )
+    };
+    eprintln!(
+        "BMIL point-umaze seed 0, full budget: in-distribution {}, robustness {} (expert {}), \
+         {:.0} s of training",
+        ci(&r.policy.in_distribution),
+        ci(&r.policy.robustness),
+        ci(&r.expert.robustness),
+        r.train.seconds
+    );
     assert!(
         r.policy.in_distribution.rate >= 0.90,
         "BMIL in-distribution success {}",
