@@ -29,7 +29,7 @@ pub enum StoreError {
     #[error("results store: {0}")]
     Db(#[from] sqlx::Error),
     #[error(
-        "a sweep named '{0}' already exists in this store with other contents (a changed sweep file or experiment config); give the new one another `name`, or use another store (`just sweep <file> <db>`)"
+        "a sweep named '{0}' already exists in this store with other jobs (a changed sweep file or experiment config); give the new one another `name`, or use another store (`just sweep <file> <db>`)"
     )]
     NameTaken(String),
     /// The lease is unknown, expired, taken over or its job is over.
@@ -117,7 +117,9 @@ impl Store {
         self.pool.close().await;
     }
 
-    /// Queues a planned sweep. The same name with the same hash returns the existing sweep.
+    /// Queues a planned sweep. The same name with the same jobs returns the existing sweep: the
+    /// same hash, or a sweep file edited only where no job changes (comments, the description),
+    /// whose first text stays the stored one. The same name with other jobs is refused.
     pub async fn submit(&self, plan: &SweepPlan, now: i64) -> Result<Submitted, StoreError> {
         let _w = self.write.lock().await;
         let mut tx = self.pool.begin().await?;
@@ -129,7 +131,13 @@ impl Store {
             let id: i64 = row.get(0);
             let hash: String = row.get(1);
             if hash != plan.hash {
-                return Err(StoreError::NameTaken(plan.name.clone()));
+                if !Self::same_jobs(&mut tx, id, plan).await? {
+                    return Err(StoreError::NameTaken(plan.name.clone()));
+                }
+                tracing::info!(
+                    sweep = %plan.name,
+                    "sweep file edited where no job changed: resumed, its first text kept"
+                );
             }
             let n: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM jobs WHERE sweep_id = ?")
                 .bind(id)
@@ -178,6 +186,32 @@ impl Store {
             jobs: plan.jobs.len() as u32,
             created: true,
         })
+    }
+
+    /// Whether sweep `id`'s jobs are `plan`'s, in order: method, env, seed, budget, resolved
+    /// config and attempt policy.
+    async fn same_jobs(
+        conn: &mut sqlx::SqliteConnection,
+        id: i64,
+        plan: &SweepPlan,
+    ) -> Result<bool, StoreError> {
+        let rows = sqlx::query(
+            "SELECT method, env, seed, budget, config_hash, max_attempts, lease_seconds
+             FROM jobs WHERE sweep_id = ? ORDER BY id",
+        )
+        .bind(id)
+        .fetch_all(&mut *conn)
+        .await?;
+        Ok(rows.len() == plan.jobs.len()
+            && rows.iter().zip(&plan.jobs).all(|(row, j)| {
+                row.get::<String, _>(0) == j.method
+                    && row.get::<String, _>(1) == j.env
+                    && row.get::<i64, _>(2) == j.seed as i64
+                    && row.get::<f64, _>(3) == plan.budget
+                    && row.get::<String, _>(4) == j.config_hash
+                    && row.get::<i64, _>(5) == i64::from(plan.max_attempts)
+                    && row.get::<i64, _>(6) == i64::from(plan.lease_seconds)
+            }))
     }
 
     /// Leases that ran out: back to the queue, or failed when their attempts are used up.

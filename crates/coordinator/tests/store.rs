@@ -92,11 +92,31 @@ async fn lease_report_duplicate_stale_and_foreign() {
     // resubmitting the same sweep is the same sweep; other contents under the name: refused
     let again = store.submit(&plan(SWEEP), 1).await.expect("again");
     assert_eq!((again.sweep_id, again.created), (s.sweep_id, false));
-    let other = plan(&SWEEP.replace("[0, 1, 2]", "[0, 1]"));
-    assert!(matches!(
-        store.submit(&other, 1).await,
-        Err(StoreError::NameTaken(_))
-    ));
+    // an edited comment or description changes no job: still the same sweep, first text kept
+    let edited = plan(&format!("# a comment\n{SWEEP}description = \"edited\"\n"));
+    assert_ne!(edited.hash, plan(SWEEP).hash);
+    let resumed = store.submit(&edited, 1).await.expect("edited");
+    assert_eq!((resumed.sweep_id, resumed.created), (s.sweep_id, false));
+    let stored: String = sqlx::query_scalar("SELECT sweep_toml FROM sweeps")
+        .fetch_one(store.pool())
+        .await
+        .expect("sweep_toml");
+    assert_eq!(stored, SWEEP);
+    for changed in [
+        SWEEP.replace("[0, 1, 2]", "[0, 1]"),
+        SWEEP.replace("[0, 1, 2]", "[0, 2, 1]"),
+        SWEEP.replace("budget = 0.01", "budget = 0.02"),
+        SWEEP.replace("max_attempts = 2", "max_attempts = 3"),
+        format!("{SWEEP}[overrides]\neval.trials_per_group = 3\n"),
+    ] {
+        assert!(
+            matches!(
+                store.submit(&plan(&changed), 1).await,
+                Err(StoreError::NameTaken(_))
+            ),
+            "{changed}"
+        );
+    }
     assert_eq!(count(&store, "SELECT COUNT(*) FROM jobs").await, 6);
 
     let a = lease_one(&store, "wa", 1000).await;
