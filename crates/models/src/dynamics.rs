@@ -83,6 +83,15 @@ pub struct ModelTrainConfig {
     /// the holdout split is drawn over the copies, as the reference drew it from its buffer.
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub repeat: usize,
+    /// Standardise each net's inputs per column, `(x - mean) / std`, with the mean and std of
+    /// the data of the first fit (the demos, which do not change between fits). Off by
+    /// default, as in the reference (`use_scaler: false`).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub standardize_inputs: bool,
+}
+
+fn is_false(x: &bool) -> bool {
+    !*x
 }
 
 fn one() -> usize {
@@ -105,6 +114,7 @@ impl Default for ModelTrainConfig {
             patience: 3,
             max_passes: 500,
             repeat: 1,
+            standardize_inputs: false,
         }
     }
 }
@@ -138,6 +148,38 @@ impl StateBounds {
     /// Clamps a predicted delta so that `base + delta` stays inside the bounds.
     pub fn clamp_delta(&self, delta: &Tensor, base: &Tensor) -> Tensor {
         delta.clamp_tensor(Some(&(&self.low - base)), Some(&(&self.high - base)))
+    }
+}
+
+/// Per-column standardisation of a net's inputs, `(x - mean) / std`; a column whose std is
+/// below 1e-6 (a constant one) is only centred.
+#[derive(Debug)]
+pub struct InputScale {
+    pub mean: Tensor,
+    pub std: Tensor,
+}
+
+impl InputScale {
+    /// The mean and std of each column of `x` (`[n, d]`).
+    pub fn fit(x: &Tensor) -> Self {
+        let x = x.to_kind(Kind::Float);
+        let dims = [0i64];
+        let mean = x.mean_dim(dims.as_slice(), true, Kind::Float);
+        let std = x.std_dim(dims.as_slice(), false, true);
+        let std = std.where_self(&std.ge(1e-6), &std.ones_like());
+        Self { mean, std }
+    }
+
+    pub fn apply(&self, x: &Tensor) -> Tensor {
+        (x - &self.mean) / &self.std
+    }
+}
+
+/// `x`, standardised when a scale has been fitted.
+fn scaled(scale: &Option<InputScale>, x: &Tensor) -> Tensor {
+    match scale {
+        Some(s) => s.apply(x),
+        None => x.shallow_clone(),
     }
 }
 
@@ -231,6 +273,10 @@ pub struct BackwardModel {
     pub vs: nn::VarStore,
     pub act_net: ProbabilisticNet,
     pub obs_net: ProbabilisticNet,
+    /// Input standardisation of B_A (`s'`) and B_S (`[s', a]`), fitted at the first fit when
+    /// `standardize_inputs` is on.
+    act_in: Option<InputScale>,
+    obs_in: Option<InputScale>,
     opt: Adam,
     bounds: StateBounds,
     cfg: ModelTrainConfig,
@@ -259,6 +305,8 @@ impl BackwardModel {
             vs,
             act_net,
             obs_net,
+            act_in: None,
+            obs_in: None,
             opt,
             bounds,
             cfg: cfg.clone(),
@@ -267,26 +315,35 @@ impl BackwardModel {
 
     /// B_A: `(mu, logvar)` of the previous action, mean clamped to [-1, 1].
     pub fn action_dist(&self, next_obs: &Tensor) -> (Tensor, Tensor) {
-        let (mu, lv) = self.act_net.forward(next_obs);
+        let (mu, lv) = self.act_net.forward(&scaled(&self.act_in, next_obs));
         (mu.clamp(-1.0, 1.0), lv)
     }
 
     /// B_S: `(mu, logvar)` of the delta `s - s'`, mean clamped to the state bounds.
     pub fn state_dist(&self, next_obs: &Tensor, act: &Tensor) -> (Tensor, Tensor) {
-        let (mu, lv) = self.obs_net.forward(&Tensor::cat(&[next_obs, act], 1));
+        let input = Tensor::cat(&[next_obs, act], 1);
+        let (mu, lv) = self.obs_net.forward(&scaled(&self.obs_in, &input));
         (self.bounds.clamp_delta(&mu, next_obs), lv)
     }
 
     /// Algorithm 1, line 2: trains both nets (one optimizer) to convergence on `data`.
     pub fn fit(&mut self, data: &Transitions, rng: &mut Rng) -> Result<FitLog, ModelError> {
+        if self.cfg.standardize_inputs && self.act_in.is_none() {
+            self.act_in = Some(InputScale::fit(&data.next_obs));
+            self.obs_in = Some(InputScale::fit(&Tensor::cat(
+                &[&data.next_obs, &data.act],
+                1,
+            )));
+        }
         let label = &data.obs - &data.next_obs;
         let (act_net, obs_net, bounds) = (&self.act_net, &self.obs_net, &self.bounds);
+        let (act_in, obs_in) = (&self.act_in, &self.obs_in);
         let pieces = |idx: &[usize]| {
             let s_next = rows(&data.next_obs, idx);
             let a = rows(&data.act, idx);
             let d = rows(&label, idx);
-            let (amu, alv) = act_net.forward(&s_next);
-            let (smu, slv) = obs_net.forward(&Tensor::cat(&[&s_next, &a], 1));
+            let (amu, alv) = act_net.forward(&scaled(act_in, &s_next));
+            let (smu, slv) = obs_net.forward(&scaled(obs_in, &Tensor::cat(&[&s_next, &a], 1)));
             (
                 amu.clamp(-1.0, 1.0),
                 alv,
@@ -320,6 +377,9 @@ impl BackwardModel {
 pub struct ForwardModel {
     pub vs: nn::VarStore,
     pub obs_net: ProbabilisticNet,
+    /// Input standardisation of `[s, a]`, fitted at the first fit when `standardize_inputs`
+    /// is on.
+    obs_in: Option<InputScale>,
     opt: Adam,
     bounds: StateBounds,
     cfg: ModelTrainConfig,
@@ -346,6 +406,7 @@ impl ForwardModel {
         Ok(Self {
             vs,
             obs_net,
+            obs_in: None,
             opt,
             bounds,
             cfg: cfg.clone(),
@@ -354,16 +415,21 @@ impl ForwardModel {
 
     /// `(mu, logvar)` of the delta `s' - s`, mean clamped to the state bounds.
     pub fn state_dist(&self, obs: &Tensor, act: &Tensor) -> (Tensor, Tensor) {
-        let (mu, lv) = self.obs_net.forward(&Tensor::cat(&[obs, act], 1));
+        let input = Tensor::cat(&[obs, act], 1);
+        let (mu, lv) = self.obs_net.forward(&scaled(&self.obs_in, &input));
         (self.bounds.clamp_delta(&mu, obs), lv)
     }
 
     pub fn fit(&mut self, data: &Transitions, rng: &mut Rng) -> Result<FitLog, ModelError> {
+        if self.cfg.standardize_inputs && self.obs_in.is_none() {
+            self.obs_in = Some(InputScale::fit(&Tensor::cat(&[&data.obs, &data.act], 1)));
+        }
         let label = &data.next_obs - &data.obs;
-        let (net, bounds) = (&self.obs_net, &self.bounds);
+        let (net, bounds, obs_in) = (&self.obs_net, &self.bounds, &self.obs_in);
         let pieces = |idx: &[usize]| {
             let s = rows(&data.obs, idx);
-            let (mu, lv) = net.forward(&Tensor::cat(&[&s, &rows(&data.act, idx)], 1));
+            let input = Tensor::cat(&[&s, &rows(&data.act, idx)], 1);
+            let (mu, lv) = net.forward(&scaled(obs_in, &input));
             (bounds.clamp_delta(&mu, &s), lv, rows(&label, idx))
         };
         fit_to_convergence(
