@@ -352,8 +352,15 @@ fn run_traces(
         report.traces,
     );
     println!(
-        "{:<12} {:>12} {:>12} {:>8} {:>12} {:>12} {:>12}",
-        "dim", "demo s-s'", "model std", "ratio", "trace s-s'", "demo state", "trace state"
+        "{:<12} {:>12} {:>12} {:>8} {:>12} {:>12} {:>12} {:>12}",
+        "dim",
+        "demo s-s'",
+        "model std",
+        "ratio",
+        "model err",
+        "trace s-s'",
+        "demo state",
+        "trace state"
     );
     let labels = &world.spec().obs_labels;
     for (j, d) in report.dims.iter().enumerate() {
@@ -365,12 +372,17 @@ fn run_traces(
             "-".into()
         };
         println!(
-            "{label:<12} {:>12.4} {:>12.4} {ratio:>8} {:>12.4} {:>12.4} {:>12.4}",
-            d.demo_delta_std, d.model_delta_std, d.trace_delta_std, d.demo_obs_std, d.trace_obs_std
+            "{label:<12} {:>12.4} {:>12.4} {ratio:>8} {:>12.4} {:>12.4} {:>12.4} {:>12.4}",
+            d.demo_delta_std,
+            d.model_delta_std,
+            d.model_delta_err,
+            d.trace_delta_std,
+            d.demo_obs_std,
+            d.trace_obs_std
         );
     }
     println!(
-        "(std over the demos / over every trace step; model std: B_S's predicted std of s - s', mean over the demo transitions; ratio = model std / demo s-s')"
+        "(std over the demos / over every trace step; model std: B_S's predicted std of s - s', mean over the demo transitions; ratio = model std / demo s-s'; model err: mean |B_S's mean - (s - s')| over the demo transitions)"
     );
     Ok(())
 }

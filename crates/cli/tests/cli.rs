@@ -320,7 +320,7 @@ fn traces_reports_each_state_dimension() {
             .lines()
             .find(|l| l.split_whitespace().next() == Some(dim))
             .unwrap_or_else(|| panic!("no row {dim}: {t}"));
-        assert_eq!(row.split_whitespace().count(), 7, "{row}");
+        assert_eq!(row.split_whitespace().count(), 8, "{row}");
     }
     let bc = format!("{root}/configs/experiments/bc/point-umaze.toml");
     let out = funnel(&["traces", "--config", &bc], dir.path());

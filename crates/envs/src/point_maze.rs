@@ -302,8 +302,13 @@ impl World for PointMazeWorld {
         s
     }
 
-    /// x and y within the free cells' bounding box, heading in [-pi, pi], velocities within
-    /// the velocity limit, time in [0, 0.001 * horizon].
+    /// x and y within the free cells' bounding box and heading in [-pi, pi]; velocities and
+    /// time unbounded, as in the reference's observation space.
+    ///
+    /// The dynamics models clamp their predicted means to these bounds in training too, and a
+    /// clamped mean passes no gradient. A tight bound on time ([0, 0.001 * horizon], a window
+    /// of 0.4) caught B_S's initial time predictions and held them there: the time delta, a
+    /// constant -0.001, was then never learnt (a mean error of 0.14 on the umaze demos).
     fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
         let maze = &self.shared.task.maze;
         let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
@@ -312,12 +317,11 @@ impl World for PointMazeWorld {
             lo = [lo[0].min(b.x0), lo[1].min(b.y0)];
             hi = [hi[0].max(b.x1), hi[1].max(b.y1)];
         }
-        let v = self.shared.agent.velocity_limit as f32;
-        let t = TIME_FEATURE_SCALE * self.shared.spec.horizon as f32;
         let pi = std::f32::consts::PI;
+        let (min, max) = (f32::MIN, f32::MAX);
         (
-            vec![lo[0] as f32, lo[1] as f32, -pi, -v, -v, -v, 0.0],
-            vec![hi[0] as f32, hi[1] as f32, pi, v, v, v, t],
+            vec![lo[0] as f32, lo[1] as f32, -pi, min, min, min, min],
+            vec![hi[0] as f32, hi[1] as f32, pi, max, max, max, max],
         )
     }
 

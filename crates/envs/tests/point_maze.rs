@@ -293,6 +293,10 @@ fn observations_stay_within_the_bounds() {
     let (lo, hi) = w.obs_bounds();
     assert_eq!((lo.len(), hi.len()), (7, 7));
     assert_eq!((lo[0], hi[0], lo[1], hi[1]), (-4.0, 20.0, -4.0, 36.0));
+    // velocities and time are unbounded, as in the reference (a tight bound on a dimension
+    // stops the dynamics models learning it: see `obs_bounds`)
+    assert!(lo[3..].iter().all(|&l| l == f32::MIN), "{lo:?}");
+    assert!(hi[3..].iter().all(|&h| h == f32::MAX), "{hi:?}");
     let mut rng = seed::rng(2);
     let mut env = w.make_env();
     for g in 0..w.robust_groups().len() {

@@ -22,6 +22,8 @@ pub struct DimSpread {
     pub demo_delta_std: f64,
     /// B_S's predicted std of that delta, mean over the demo transitions.
     pub model_delta_std: f64,
+    /// Mean absolute error of B_S's predicted mean of that delta over the demo transitions.
+    pub model_delta_err: f64,
     /// Std of the delta `s - s'` over every step of the traces.
     pub trace_delta_std: f64,
     /// Std of the state over the demos and over the traces' states.
@@ -77,14 +79,20 @@ pub fn backward_model_report(
         on_fit(i + 1, &log);
         logs.push(log);
     }
-    let (model_std, traces) = tch::no_grad(|| {
-        let (_, lv) = backwards.model.state_dist(&demos.next_obs, &demos.act);
+    let delta = &demos.obs - &demos.next_obs;
+    let (model_std, model_err, traces) = tch::no_grad(|| {
+        let (mu, lv) = backwards.model.state_dist(&demos.next_obs, &demos.act);
         let traces = backwards.traces(&demos, length);
-        (mean_cols(&(lv * 0.5).exp()), traces)
+        (
+            mean_cols(&(lv * 0.5).exp()),
+            mean_cols(&(mu - &delta).abs()),
+            traces,
+        )
     });
     let columns = [
-        std_cols(&(&demos.obs - &demos.next_obs)),
+        std_cols(&delta),
         model_std,
+        model_err,
         std_cols(&(&traces.obs - &traces.next_obs)),
         std_cols(&demos.obs),
         std_cols(&traces.obs),
@@ -95,9 +103,10 @@ pub fn backward_model_report(
             DimSpread {
                 demo_delta_std: at(0),
                 model_delta_std: at(1),
-                trace_delta_std: at(2),
-                demo_obs_std: at(3),
-                trace_obs_std: at(4),
+                model_delta_err: at(2),
+                trace_delta_std: at(3),
+                demo_obs_std: at(4),
+                trace_obs_std: at(5),
             }
         })
         .collect();

@@ -90,3 +90,43 @@ fn report_spreads_are_those_of_the_demos_and_the_traces() {
         assert!(e.to_string().contains("at least one"), "{e}");
     }
 }
+
+/// The time feature moves by exactly -0.001 per step back. B_S must learn that. With the
+/// means clamped to a tight time bound in training (a window of 0.4), its first predictions
+/// stuck at the bound, a previous time of 0 for every state: here an error of exactly the
+/// demos' mean time after five fits (and still 0.14 after 80 fits on 20 demos). Unbounded,
+/// five fits bring it to about half the mean time.
+#[test]
+fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
+    let w = load_world("point-umaze", &configs()).expect("world");
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    let demos = collect(
+        w.as_ref(),
+        expert.as_mut(),
+        5,
+        0,
+        CollectOptions::default(),
+        &|_| {},
+    )
+    .expect("demos");
+    let cfg = ExperimentConfig::load(&configs().join("experiments/bmil/point-umaze.toml"))
+        .expect("config");
+    let bmil = cfg.bmil.expect("bmil section");
+    let (obs_low, obs_high) = w.obs_bounds();
+    let input = TrainInput {
+        demos: &demos,
+        obs_low,
+        obs_high,
+        seed: 0,
+    };
+    let r = backward_model_report(&input, &bmil, 5, 1, &mut |_, _| {}).expect("report");
+    let time = r.dims.last().expect("time dimension");
+    let d = demos.meta.obs_dim;
+    let mean_time =
+        demos.obs.iter().skip(d - 1).step_by(d).sum::<f32>() as f64 / demos.len() as f64;
+    assert!(
+        time.model_delta_err < 0.75 * mean_time,
+        "B_S's time error {} against a mean time of {mean_time}",
+        time.model_delta_err
+    );
+}
