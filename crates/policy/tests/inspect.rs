@@ -4,8 +4,9 @@
 use std::path::PathBuf;
 
 use funnel_envs::load_world;
-use funnel_experts::demos::{CollectOptions, collect};
+use funnel_experts::demos::{CollectOptions, DemoSet, collect};
 use funnel_experts::make_expert;
+use funnel_policy::config::BmilConfig;
 use funnel_policy::inspect::backward_model_report;
 use funnel_policy::{ExperimentConfig, TrainInput};
 
@@ -26,25 +27,30 @@ fn col_std(data: &[f32], d: usize, j: usize) -> f64 {
     (col.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
 }
 
-#[test]
-fn report_spreads_are_those_of_the_demos_and_the_traces() {
+/// Point-umaze: `episodes` expert demos collected with `seed`, the env's observation bounds,
+/// and the `[bmil]` section of its BMIL config.
+fn umaze(episodes: usize, seed: u64) -> (DemoSet, (Vec<f32>, Vec<f32>), BmilConfig) {
     let w = load_world("point-umaze", &configs()).expect("world");
     let mut expert = make_expert(&w, "expert").expect("expert");
     let demos = collect(
         w.as_ref(),
         expert.as_mut(),
-        2,
-        3,
+        episodes,
+        seed,
         CollectOptions::default(),
         &|_| {},
     )
     .expect("demos");
     let cfg = ExperimentConfig::load(&configs().join("experiments/bmil/point-umaze.toml"))
         .expect("config");
-    let mut bmil = cfg.bmil.expect("bmil section");
+    (demos, w.obs_bounds(), cfg.bmil.expect("bmil section"))
+}
+
+#[test]
+fn report_spreads_are_those_of_the_demos_and_the_traces() {
+    let (demos, (obs_low, obs_high), mut bmil) = umaze(2, 3);
     bmil.model.hidden = vec![32, 32];
     bmil.model.max_passes = 3;
-    let (obs_low, obs_high) = w.obs_bounds();
     let input = TrainInput {
         demos: &demos,
         obs_low,
@@ -98,21 +104,7 @@ fn report_spreads_are_those_of_the_demos_and_the_traces() {
 /// five fits bring it to about half the mean time.
 #[test]
 fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
-    let w = load_world("point-umaze", &configs()).expect("world");
-    let mut expert = make_expert(&w, "expert").expect("expert");
-    let demos = collect(
-        w.as_ref(),
-        expert.as_mut(),
-        5,
-        0,
-        CollectOptions::default(),
-        &|_| {},
-    )
-    .expect("demos");
-    let cfg = ExperimentConfig::load(&configs().join("experiments/bmil/point-umaze.toml"))
-        .expect("config");
-    let bmil = cfg.bmil.expect("bmil section");
-    let (obs_low, obs_high) = w.obs_bounds();
+    let (demos, (obs_low, obs_high), bmil) = umaze(5, 0);
     let input = TrainInput {
         demos: &demos,
         obs_low,
