@@ -17,7 +17,7 @@ use tch::nn;
 use tch::{Device, Kind, Tensor};
 
 use crate::adam::Adam;
-use crate::prob::ProbabilisticNet;
+use crate::prob::{LogvarBound, ProbabilisticNet};
 use crate::random::init_var_store;
 use crate::tensor::{rows, scalar};
 
@@ -88,6 +88,11 @@ pub struct ModelTrainConfig {
     /// default, as in the reference (`use_scaler: false`).
     #[serde(default, skip_serializing_if = "is_false")]
     pub standardize_inputs: bool,
+    /// How the nets bound their log-variance: `"soft"` (between the learnable limits, the
+    /// default) or `"reference"` (the reference's `min - softplus(lv - min)`, which keeps it
+    /// below the lower limit; see [`LogvarBound`]).
+    #[serde(default, skip_serializing_if = "LogvarBound::is_soft")]
+    pub logvar_bound: LogvarBound,
 }
 
 fn is_false(x: &bool) -> bool {
@@ -115,6 +120,7 @@ impl Default for ModelTrainConfig {
             max_passes: 500,
             repeat: 1,
             standardize_inputs: false,
+            logvar_bound: LogvarBound::Soft,
         }
     }
 }
@@ -292,12 +298,19 @@ impl BackwardModel {
         rng: &mut Rng,
     ) -> Result<Self, ModelError> {
         let vs = nn::VarStore::new(Device::Cpu);
-        let act_net = ProbabilisticNet::new(&(vs.root() / "b_a"), obs_dim, act_dim, &cfg.hidden);
-        let obs_net = ProbabilisticNet::new(
+        let act_net = ProbabilisticNet::with_bound(
+            &(vs.root() / "b_a"),
+            obs_dim,
+            act_dim,
+            &cfg.hidden,
+            cfg.logvar_bound,
+        );
+        let obs_net = ProbabilisticNet::with_bound(
             &(vs.root() / "b_s"),
             obs_dim + act_dim,
             obs_dim,
             &cfg.hidden,
+            cfg.logvar_bound,
         );
         init_var_store(&vs, rng);
         let opt = Adam::new(&vs, cfg.lr, cfg.weight_decay);
@@ -395,11 +408,12 @@ impl ForwardModel {
         rng: &mut Rng,
     ) -> Result<Self, ModelError> {
         let vs = nn::VarStore::new(Device::Cpu);
-        let obs_net = ProbabilisticNet::new(
+        let obs_net = ProbabilisticNet::with_bound(
             &(vs.root() / "f_s"),
             obs_dim + act_dim,
             obs_dim,
             &cfg.hidden,
+            cfg.logvar_bound,
         );
         init_var_store(&vs, rng);
         let opt = Adam::new(&vs, cfg.lr, cfg.weight_decay);

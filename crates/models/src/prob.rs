@@ -2,9 +2,18 @@
 //! a log-variance head soft-bounded between two learnable limits.
 //!
 //! `logvar = max - softplus(max - raw)`, then `logvar = min + softplus(logvar - min)`
-//! (limits initialised to `max = 0.5`, `min = -10`). The reference code writes the second
-//! line as `min - softplus(...)`, which does not bound from below; we use the bounding form.
+//! (limits initialised to `max = 0.5`, `min = -10`): [`LogvarBound::Soft`], the default.
+//!
+//! The reference code writes the second line as `min - softplus(logvar - min)`
+//! ([`LogvarBound::Reference`]). That form does not bound from below: it keeps the
+//! log-variance *under* `min` (by at least `softplus(0) = 0.69` at a raw output of `min`), so
+//! `max` never binds and the learnable `min` acts as a per-dimension ceiling. A fresh net, raw
+//! output near 0, predicts a log-variance near `2 min - (max - softplus(max)) = -19.5` on
+//! every dimension, where the soft form starts near -0.5. The squared error is then weighed
+//! up enormously, so the means are fitted first; the log-variance rises to the ceiling and
+//! the ceiling with it, at the optimizer's pace, only on dimensions whose errors demand it.
 
+use serde::{Deserialize, Serialize};
 use tch::Tensor;
 use tch::nn::{self, Module};
 
@@ -17,6 +26,23 @@ pub const INIT_MIN_LOGVAR: f64 = -10.0;
 /// Weight of the limits' penalty in the loss.
 pub const LOGVAR_BOUNDS_WEIGHT: f64 = 0.01;
 
+/// How the raw log-variance head is bounded (see the module docs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LogvarBound {
+    /// `min + softplus(lv - min)`: between the two limits.
+    #[default]
+    Soft,
+    /// `min - softplus(lv - min)`, as the reference computes it: below `min`.
+    Reference,
+}
+
+impl LogvarBound {
+    pub fn is_soft(&self) -> bool {
+        *self == Self::Soft
+    }
+}
+
 /// Mean and bounded log-variance for each input row.
 #[derive(Debug)]
 pub struct ProbabilisticNet {
@@ -27,12 +53,24 @@ pub struct ProbabilisticNet {
     pub min_logvar: Tensor,
     pub in_dim: i64,
     pub out_dim: i64,
+    pub bound: LogvarBound,
 }
 
 impl ProbabilisticNet {
     /// `hidden` lists every hidden width; the trunk is `in -> hidden[..n-1] (ReLU) -> hidden[n-1]`
     /// with no nonlinearity after its last layer, as in the reference.
     pub fn new(path: &nn::Path, in_dim: i64, out_dim: i64, hidden: &[i64]) -> Self {
+        Self::with_bound(path, in_dim, out_dim, hidden, LogvarBound::Soft)
+    }
+
+    /// As [`new`](Self::new), with the log-variance bounded by `bound`.
+    pub fn with_bound(
+        path: &nn::Path,
+        in_dim: i64,
+        out_dim: i64,
+        hidden: &[i64],
+        bound: LogvarBound,
+    ) -> Self {
         let (last, inner) = hidden
             .split_last()
             .map_or((in_dim, &[][..]), |(l, i)| (*l, i));
@@ -58,6 +96,7 @@ impl ProbabilisticNet {
             ),
             in_dim,
             out_dim,
+            bound,
         }
     }
 
@@ -67,7 +106,10 @@ impl ProbabilisticNet {
         let mu = self.mu.forward(&h);
         let raw = self.logvar.forward(&h);
         let lv = &self.max_logvar - (&self.max_logvar - raw).softplus();
-        let lv = &self.min_logvar + (lv - &self.min_logvar).softplus();
+        let lv = match self.bound {
+            LogvarBound::Soft => &self.min_logvar + (lv - &self.min_logvar).softplus(),
+            LogvarBound::Reference => &self.min_logvar - (lv - &self.min_logvar).softplus(),
+        };
         (mu, lv)
     }
 
@@ -97,6 +139,26 @@ mod tests {
             lo >= INIT_MIN_LOGVAR - 1e-4 && hi <= INIT_MAX_LOGVAR + 1e-4,
             "{lo} {hi}"
         );
+    }
+
+    #[test]
+    fn the_reference_bound_keeps_logvar_below_the_lower_limit() {
+        let vs = nn::VarStore::new(Device::Cpu);
+        let net = ProbabilisticNet::with_bound(&vs.root(), 3, 2, &[16, 16], LogvarBound::Reference);
+        let x = crate::random::normal(&mut funnel_core::seed::rng(0), &[100, 3]);
+        // softplus is positive, so `min - softplus(..)` never exceeds `min`, whatever the input
+        let (_, lv) = net.forward(&(&x * 1000.0));
+        let hi = lv.max().double_value(&[]);
+        assert!(hi <= INIT_MIN_LOGVAR, "{hi}");
+        // a fresh net's raw output is small, so it starts well below `min` (near
+        // 2 min - (max - softplus(max)) = -19.5 at a raw output of 0)
+        let (_, lv) = net.forward(&x);
+        let hi = lv.max().double_value(&[]);
+        assert!(hi < INIT_MIN_LOGVAR - 2.0, "{hi}");
+        // the soft form stays above the lower limit
+        let soft = ProbabilisticNet::new(&(vs.root() / "soft"), 3, 2, &[16, 16]);
+        let (_, lv) = soft.forward(&(&x * 1000.0));
+        assert!(lv.min().double_value(&[]) >= INIT_MIN_LOGVAR - 1e-4);
     }
 
     #[test]

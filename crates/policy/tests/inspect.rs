@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use funnel_envs::load_world;
 use funnel_experts::demos::{CollectOptions, DemoSet, collect};
 use funnel_experts::make_expert;
+use funnel_models::prob::LogvarBound;
 use funnel_policy::config::BmilConfig;
 use funnel_policy::inspect::backward_model_report;
 use funnel_policy::{ExperimentConfig, TrainInput};
@@ -120,5 +121,32 @@ fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
         time.model_delta_err < 0.75 * mean_time,
         "B_S's time error {} against a mean time of {mean_time}",
         time.model_delta_err
+    );
+}
+
+/// The soft log-variance bound starts every net near `exp(-0.5)` of variance. On the umaze
+/// demos B_A then sits on a plateau: its holdout error stays near the actions' own spread,
+/// and the holdout early stopping ends every fit after a few passes. The reference's form,
+/// `min - softplus(lv - min)`, starts below `exp(-10)`, weighs the squared error up, and
+/// fits the actions.
+#[test]
+fn the_reference_logvar_bound_lets_the_backwards_model_fit_the_umaze_actions() {
+    let (demos, (obs_low, obs_high), mut bmil) = umaze(5, 0);
+    let input = TrainInput {
+        demos: &demos,
+        obs_low,
+        obs_high,
+        seed: 0,
+    };
+    let mut holdout = |bound| {
+        bmil.model.logvar_bound = bound;
+        let r = backward_model_report(&input, &bmil, 5, 1, &mut |_, _| {}).expect("report");
+        r.fits.last().expect("fits").holdout_mse
+    };
+    let soft = holdout(LogvarBound::Soft);
+    let reference = holdout(LogvarBound::Reference);
+    assert!(
+        reference < 0.1 * soft,
+        "holdout MSE {reference} with the reference's bound, {soft} with the soft one"
     );
 }
