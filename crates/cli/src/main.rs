@@ -335,7 +335,13 @@ fn run_traces(
         bmil,
         fits,
         length,
-        &mut |_, log| {
+        &mut |i, log| {
+            tracing::debug!(
+                fit = i,
+                passes = log.passes,
+                holdout_mse = log.holdout_mse,
+                "model fit"
+            );
             pb.set_message(format!("holdout mse {:.5}", log.holdout_mse));
             pb.inc(1);
         },

@@ -5,7 +5,10 @@
 //! * Forwards: p(s' | s, a) from `[s, a]` to the delta `s' - s`.
 //!
 //! Action means are clamped to [-1, 1] and state means to the env's observation bounds (the
-//! delta is clamped so that `s' + delta` lies inside them), in training and in sampling.
+//! delta is clamped so that `s' + delta` lies inside them), in sampling and in the holdout
+//! error, and in the training loss too unless `clamp_in_training` is off. A clamped mean
+//! passes no gradient: a net whose raw mean overshoots the bound where the target lies inside
+//! it gets no signal to come back.
 //! Training ([`fit_to_convergence`]) draws a fresh 80/20 holdout split each call and stops
 //! when the holdout MSE has improved by at most `improvement_threshold` (relative) for more
 //! than `patience` passes over the training part.
@@ -93,6 +96,19 @@ pub struct ModelTrainConfig {
     /// below the lower limit; see [`LogvarBound`]).
     #[serde(default, skip_serializing_if = "LogvarBound::is_soft")]
     pub logvar_bound: LogvarBound,
+    /// Clamp the predicted means to the bounds in the training loss too, as the reference
+    /// does (default). Off: the loss sees the raw means, so a mean past a bound still gets a
+    /// gradient; sampling and the holdout error clamp either way.
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub clamp_in_training: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(x: &bool) -> bool {
+    *x
 }
 
 fn is_false(x: &bool) -> bool {
@@ -121,6 +137,7 @@ impl Default for ModelTrainConfig {
             repeat: 1,
             standardize_inputs: false,
             logvar_bound: LogvarBound::Soft,
+            clamp_in_training: true,
         }
     }
 }
@@ -351,20 +368,19 @@ impl BackwardModel {
         let label = &data.obs - &data.next_obs;
         let (act_net, obs_net, bounds) = (&self.act_net, &self.obs_net, &self.bounds);
         let (act_in, obs_in) = (&self.act_in, &self.obs_in);
-        let pieces = |idx: &[usize]| {
+        let clamp_in_training = self.cfg.clamp_in_training;
+        let pieces = |idx: &[usize], clamp: bool| {
             let s_next = rows(&data.next_obs, idx);
             let a = rows(&data.act, idx);
             let d = rows(&label, idx);
             let (amu, alv) = act_net.forward(&scaled(act_in, &s_next));
             let (smu, slv) = obs_net.forward(&scaled(obs_in, &Tensor::cat(&[&s_next, &a], 1)));
-            (
-                amu.clamp(-1.0, 1.0),
-                alv,
-                a,
-                bounds.clamp_delta(&smu, &s_next),
-                slv,
-                d,
-            )
+            let (amu, smu) = if clamp {
+                (amu.clamp(-1.0, 1.0), bounds.clamp_delta(&smu, &s_next))
+            } else {
+                (amu, smu)
+            };
+            (amu, alv, a, smu, slv, d)
         };
         fit_to_convergence(
             data.len(),
@@ -373,11 +389,11 @@ impl BackwardModel {
             &mut self.opt,
             "backward model",
             |idx| {
-                let (amu, alv, a, smu, slv, d) = pieces(idx);
+                let (amu, alv, a, smu, slv, d) = pieces(idx, clamp_in_training);
                 act_net.loss(&amu, &alv, &a) + obs_net.loss(&smu, &slv, &d)
             },
             |idx| {
-                let (amu, _, a, smu, _, d) = pieces(idx);
+                let (amu, _, a, smu, _, d) = pieces(idx, true);
                 scalar(
                     &((amu - a).square().mean(Kind::Float) + (smu - d).square().mean(Kind::Float)),
                 )
@@ -440,11 +456,17 @@ impl ForwardModel {
         }
         let label = &data.next_obs - &data.obs;
         let (net, bounds, obs_in) = (&self.obs_net, &self.bounds, &self.obs_in);
-        let pieces = |idx: &[usize]| {
+        let clamp_in_training = self.cfg.clamp_in_training;
+        let pieces = |idx: &[usize], clamp: bool| {
             let s = rows(&data.obs, idx);
             let input = Tensor::cat(&[&s, &rows(&data.act, idx)], 1);
             let (mu, lv) = net.forward(&scaled(obs_in, &input));
-            (bounds.clamp_delta(&mu, &s), lv, rows(&label, idx))
+            let mu = if clamp {
+                bounds.clamp_delta(&mu, &s)
+            } else {
+                mu
+            };
+            (mu, lv, rows(&label, idx))
         };
         fit_to_convergence(
             data.len(),
@@ -453,11 +475,11 @@ impl ForwardModel {
             &mut self.opt,
             "forward model",
             |idx| {
-                let (mu, lv, d) = pieces(idx);
+                let (mu, lv, d) = pieces(idx, clamp_in_training);
                 net.loss(&mu, &lv, &d)
             },
             |idx| {
-                let (mu, _, d) = pieces(idx);
+                let (mu, _, d) = pieces(idx, true);
                 scalar(&(mu - d).square().mean(Kind::Float))
             },
         )

@@ -7,6 +7,7 @@ use funnel_models::checkpoint;
 use funnel_models::dynamics::{
     BackwardModel, ForwardModel, ModelTrainConfig, StateBounds, Transitions,
 };
+use funnel_models::prob::LogvarBound;
 use funnel_models::random::uniform;
 use funnel_models::tensor::to_vec;
 use tch::{Kind, Tensor};
@@ -255,6 +256,20 @@ fn standardize_inputs_is_left_out_of_a_default_configs_serialization() {
     };
     let text = toml::to_string(&on).expect("toml");
     assert!(text.contains("standardize_inputs = true"), "{text}");
+    let back: ModelTrainConfig = toml::from_str(&text).expect("parse");
+    assert_eq!(back, on);
+    // the same for the other departures from the reference's defaults
+    for key in ["logvar_bound", "clamp_in_training"] {
+        assert!(!default.contains(key), "{default}");
+    }
+    let on = ModelTrainConfig {
+        logvar_bound: LogvarBound::Reference,
+        clamp_in_training: false,
+        ..Default::default()
+    };
+    let text = toml::to_string(&on).expect("toml");
+    assert!(text.contains("logvar_bound = \"reference\""), "{text}");
+    assert!(text.contains("clamp_in_training = false"), "{text}");
     let back: ModelTrainConfig = toml::from_str(&text).expect("parse");
     assert_eq!(back, on);
 }

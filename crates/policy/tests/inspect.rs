@@ -98,39 +98,67 @@ fn report_spreads_are_those_of_the_demos_and_the_traces() {
     }
 }
 
-/// The time feature moves by exactly -0.001 per step back. B_S must learn that. With the
-/// means clamped to a tight time bound in training (a window of 0.4), its first predictions
-/// stuck at the bound, a previous time of 0 for every state: here an error of exactly the
-/// demos' mean time after five fits (and still 0.14 after 80 fits on 20 demos). Unbounded,
-/// five fits bring it to about half the mean time.
-#[test]
-fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
-    let (demos, (obs_low, obs_high), bmil) = umaze(5, 0);
+/// B_S's mean error on the time feature after five fits on `demos` within `bounds`, and the
+/// demos' mean time.
+fn time_error(bmil: &BmilConfig, demos: &DemoSet, bounds: (Vec<f32>, Vec<f32>)) -> (f64, f64) {
+    let (obs_low, obs_high) = bounds;
     let input = TrainInput {
-        demos: &demos,
+        demos,
         obs_low,
         obs_high,
         seed: 0,
     };
-    let r = backward_model_report(&input, &bmil, 5, 1, &mut |_, _| {}).expect("report");
+    let r = backward_model_report(&input, bmil, 5, 1, &mut |_, _| {}).expect("report");
     let time = r.dims.last().expect("time dimension");
     let d = demos.meta.obs_dim;
     let mean_time =
         demos.obs.iter().skip(d - 1).step_by(d).sum::<f32>() as f64 / demos.len() as f64;
+    (time.model_delta_err, mean_time)
+}
+
+/// The time feature moves by exactly -0.001 per step back. B_S must learn that. With the
+/// means clamped to a tight time bound in training (a window of 0.4), its first predictions
+/// stuck at the bound, a previous time of 0 for every state: here an error of exactly the
+/// demos' mean time after five fits (and still 0.14 after 80 fits on 20 demos). Trained on
+/// the raw means (`clamp_in_training = false`), the model learns it inside that bound too.
+#[test]
+fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
+    // the config as shipped: the reference's log-variance form, the loss on the raw means
+    let (demos, bounds, mut bmil) = umaze(5, 0);
+    assert!(!bmil.model.clamp_in_training);
+    bmil.model.max_passes = 20;
+    let (err, mean_time) = time_error(&bmil, &demos, bounds.clone());
     assert!(
-        time.model_delta_err < 0.75 * mean_time,
-        "B_S's time error {} against a mean time of {mean_time}",
-        time.model_delta_err
+        err < 0.75 * mean_time,
+        "B_S's time error {err} against a mean time of {mean_time}"
+    );
+    // inside the bound the point mazes once had, [0, 0.4], as well
+    let (mut lo, mut hi) = bounds;
+    (lo[6], hi[6]) = (0.0, 0.4);
+    let (free, _) = time_error(&bmil, &demos, (lo.clone(), hi.clone()));
+    assert!(
+        free < 0.75 * mean_time,
+        "unclamped in training: time error {free}, mean time {mean_time}"
+    );
+    // with the soft log-variance form and the means clamped in training, they stick at it
+    bmil.model.logvar_bound = LogvarBound::Soft;
+    bmil.model.clamp_in_training = true;
+    let (stuck, _) = time_error(&bmil, &demos, (lo, hi));
+    assert!(
+        stuck > 0.99 * mean_time,
+        "clamped in training: time error {stuck}, mean time {mean_time}"
     );
 }
 
-/// The soft log-variance bound starts every net near `exp(-0.5)` of variance. On the umaze
-/// demos B_A then sits on a plateau: its holdout error stays near the actions' own spread,
-/// and the holdout early stopping ends every fit after a few passes. The reference's form,
-/// `min - softplus(lv - min)`, starts below `exp(-10)`, weighs the squared error up, and
-/// fits the actions.
+/// B_A's mean is clamped to [-1, 1]. With the clamp in the training loss (the reference's
+/// way) and the soft log-variance form, B_A sits on a plateau on the umaze demos: its holdout
+/// error stays near the actions' own spread (about 0.48 over the fits of a whole run), and the
+/// holdout early stopping ends every fit after a few passes. Either departure lets it fit
+/// the actions: the loss on the raw means, which keeps a gradient where a raw mean has
+/// passed the bound, or the reference's log-variance form, which starts every net below
+/// `exp(-10)` and so weighs the squared error up.
 #[test]
-fn the_reference_logvar_bound_lets_the_backwards_model_fit_the_umaze_actions() {
+fn the_backwards_model_fits_the_umaze_actions_unclamped_or_with_the_reference_logvar_form() {
     let (demos, (obs_low, obs_high), mut bmil) = umaze(5, 0);
     let input = TrainInput {
         demos: &demos,
@@ -138,15 +166,20 @@ fn the_reference_logvar_bound_lets_the_backwards_model_fit_the_umaze_actions() {
         obs_high,
         seed: 0,
     };
-    let mut holdout = |bound| {
+    let mut holdout = |bound, clamp_in_training| {
         bmil.model.logvar_bound = bound;
+        bmil.model.clamp_in_training = clamp_in_training;
         let r = backward_model_report(&input, &bmil, 5, 1, &mut |_, _| {}).expect("report");
         r.fits.last().expect("fits").holdout_mse
     };
-    let soft = holdout(LogvarBound::Soft);
-    let reference = holdout(LogvarBound::Reference);
-    assert!(
-        reference < 0.1 * soft,
-        "holdout MSE {reference} with the reference's bound, {soft} with the soft one"
-    );
+    let plateau = holdout(LogvarBound::Soft, true);
+    let unclamped = holdout(LogvarBound::Soft, false);
+    let reference = holdout(LogvarBound::Reference, true);
+    assert!(plateau > 0.3, "soft form, clamped in training: {plateau}");
+    for (what, mse) in [("unclamped", unclamped), ("reference form", reference)] {
+        assert!(
+            mse < 0.1 * plateau,
+            "holdout MSE {mse} {what}, {plateau} with the soft form clamped in training"
+        );
+    }
 }
