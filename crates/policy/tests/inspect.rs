@@ -123,9 +123,11 @@ fn time_error(bmil: &BmilConfig, demos: &DemoSet, bounds: (Vec<f32>, Vec<f32>)) 
 /// the raw means (`clamp_in_training = false`), the model learns it inside that bound too.
 #[test]
 fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
-    // the config as shipped: the reference's log-variance form, the loss on the raw means
+    // raw inputs, the reference's log-variance form, the loss on the raw means
     let (demos, bounds, mut bmil) = umaze(5, 0);
-    assert!(!bmil.model.clamp_in_training);
+    bmil.model.standardize_inputs = false;
+    bmil.model.logvar_bound = LogvarBound::Reference;
+    bmil.model.clamp_in_training = false;
     bmil.model.max_passes = 20;
     let (err, mean_time) = time_error(&bmil, &demos, bounds.clone());
     assert!(
@@ -160,6 +162,7 @@ fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
 #[test]
 fn the_backwards_model_fits_the_umaze_actions_unclamped_or_with_the_reference_logvar_form() {
     let (demos, (obs_low, obs_high), mut bmil) = umaze(5, 0);
+    bmil.model.standardize_inputs = false;
     let input = TrainInput {
         demos: &demos,
         obs_low,
