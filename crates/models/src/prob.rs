@@ -6,7 +6,7 @@
 //!
 //! The reference code writes the second line as `min - softplus(logvar - min)`
 //! ([`LogvarBound::Reference`]). That form does not bound from below: it keeps the
-//! log-variance *under* `min` (by at least `softplus(0) = 0.69` at a raw output of `min`), so
+//! log-variance at or *under* `min` (`0.69` under it at a raw output of `min`, more above), so
 //! `max` never binds and the learnable `min` acts as a per-dimension ceiling. A fresh net, raw
 //! output near 0, predicts a log-variance near `2 min - (max - softplus(max)) = -19.5` on
 //! every dimension, where the soft form starts near -0.5. The squared error is then weighed
