@@ -119,8 +119,9 @@ fn time_error(bmil: &BmilConfig, demos: &DemoSet, bounds: (Vec<f32>, Vec<f32>)) 
 /// The time feature moves by exactly -0.001 per step back. B_S must learn that. With the
 /// means clamped to a tight time bound in training (a window of 0.4), its first predictions
 /// stuck at the bound, a previous time of 0 for every state: here an error of exactly the
-/// demos' mean time after five fits (and still 0.14 after 80 fits on 20 demos). Trained on
-/// the raw means (`clamp_in_training = false`), the model learns it inside that bound too.
+/// demos' mean time after five fits (and still 0.14 after 80 fits on 20 demos). With the
+/// reference's log-variance form and the loss on the raw means, the model learns it inside
+/// that bound too (the soft form unclamped does not, in these few passes).
 #[test]
 fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
     // raw inputs, the reference's log-variance form, the loss on the raw means
