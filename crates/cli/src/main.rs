@@ -390,6 +390,80 @@ fn run_traces(
     println!(
         "(std over the demos / over every trace step; model std: B_S's predicted std of s - s', mean over the demo transitions; ratio = model std / demo s-s'; model err: mean |B_S's mean - (s - s')| over the demo transitions)"
     );
+    print_label_agreement(&world, &demos, &report)
+}
+
+/// Mean |a - expert(s)| per action dimension over `rows` rows of `obs` / `act`.
+fn expert_gap(
+    expert: &mut dyn funnel_envs::Actor,
+    obs: &[f32],
+    act: &[f32],
+    obs_dim: usize,
+    act_dim: usize,
+) -> Result<Vec<f64>> {
+    let rows = act.len() / act_dim.max(1);
+    let batch = funnel_envs::Batch {
+        rows,
+        cols: obs_dim,
+        data: obs.to_vec(),
+    };
+    let want = expert
+        .act(&batch)
+        .map_err(|e| anyhow::anyhow!("the expert could not act on the trace states: {e}"))?;
+    let mut gap = vec![0.0; act_dim];
+    for (i, (a, e)) in act.iter().zip(&want.data).enumerate() {
+        gap[i % act_dim] += f64::from((a - e).abs()) / rows.max(1) as f64;
+    }
+    Ok(gap)
+}
+
+/// How far the traces' action labels are from what the env's expert does at the trace
+/// states, per trace step (step 1 holds the first actions), beside the same for the demos.
+fn print_label_agreement(
+    world: &Arc<dyn World>,
+    demos: &DemoSet,
+    report: &funnel_policy::inspect::TraceReport,
+) -> Result<()> {
+    let mut expert = match funnel_experts::make_expert(world, "expert") {
+        Ok(e) => e,
+        Err(e) => {
+            println!("(no expert to compare the trace labels with: {e})");
+            return Ok(());
+        }
+    };
+    let (od, ad) = (demos.meta.obs_dim, demos.meta.act_dim);
+    let head: Vec<String> = (0..ad).map(|j| format!("a{j}")).collect();
+    println!();
+    println!(
+        "{:<12} {}",
+        "|a - expert|",
+        head.iter().map(|h| format!("{h:>12}")).collect::<String>()
+    );
+    let line = |name: &str, gap: &[f64]| {
+        println!(
+            "{name:<12} {}",
+            gap.iter().map(|g| format!("{g:>12.4}")).collect::<String>()
+        );
+    };
+    line(
+        "demos",
+        &expert_gap(expert.as_mut(), &demos.obs, &demos.act, od, ad)?,
+    );
+    let per_step = report.traces / report.length.max(1);
+    for t in 0..report.length {
+        let (o, a) = (t * per_step, (t + 1) * per_step);
+        let gap = expert_gap(
+            expert.as_mut(),
+            &report.trace_obs[o * od..a * od],
+            &report.trace_act[o * ad..a * ad],
+            od,
+            ad,
+        )?;
+        line(&format!("trace step {}", t + 1), &gap);
+    }
+    println!(
+        "(mean |action label - the expert's action at the same state|: over the demo transitions, and over the traces' samples at each step back from the demo states)"
+    );
     Ok(())
 }
 

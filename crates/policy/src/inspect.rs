@@ -38,6 +38,11 @@ pub struct TraceReport {
     pub length: usize,
     pub traces: usize,
     pub dims: Vec<DimSpread>,
+    /// The traces' states and action labels, row-major `[traces, obs_dim]` and
+    /// `[traces, act_dim]`, step by step: rows `t * n .. (t + 1) * n` are step `t` of every
+    /// trace (`n = traces / length`; step 0 holds the first actions).
+    pub trace_obs: Vec<f32>,
+    pub trace_act: Vec<f32>,
 }
 
 fn std_cols(t: &Tensor) -> Vec<f64> {
@@ -110,10 +115,15 @@ pub fn backward_model_report(
             }
         })
         .collect();
+    let flat = |t: &Tensor| {
+        Vec::<f32>::try_from(t.to_kind(Kind::Float).contiguous().view(-1)).unwrap_or_default()
+    };
     Ok(TraceReport {
         fits: logs,
         length,
         traces: traces.len(),
         dims,
+        trace_obs: flat(&traces.obs),
+        trace_act: flat(&traces.act),
     })
 }

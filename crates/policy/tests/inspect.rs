@@ -88,6 +88,10 @@ fn report_spreads_are_those_of_the_demos_and_the_traces() {
             "dim {j}: {dim:?}"
         );
     }
+    // the trace samples, step by step, with actions inside the bounds
+    assert_eq!(r.trace_obs.len(), r.traces * d);
+    assert_eq!(r.trace_act.len(), r.traces * demos.meta.act_dim);
+    assert!(r.trace_act.iter().all(|a| (-1.0..=1.0).contains(a)));
     // the same seed, the same report
     let again = backward_model_report(&input, &bmil, 2, 3, &mut |_, _| {}).expect("report");
     assert_eq!(again, r);
