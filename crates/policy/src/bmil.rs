@@ -119,6 +119,7 @@ impl<'a> Backwards<'a> {
             k: self.cfg.traces_per_state,
             length,
             first: &self.cfg.first_action,
+            steps: self.cfg.perturb,
             noise: self.cfg.trace_noise,
         };
         backward_traces(

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use funnel_models::dynamics::ModelTrainConfig;
 use funnel_models::policy::PolicyHead;
-use funnel_rollout_gen::{FirstAction, LengthSchedule, TraceNoise};
+use funnel_rollout_gen::{FirstAction, LengthSchedule, PerturbSteps, TraceNoise};
 use serde::{Deserialize, Serialize};
 
 /// Why a config was refused.
@@ -114,6 +114,10 @@ pub struct BmilConfig {
     pub traces_per_state: usize,
     /// How the first action of each backwards trace is drawn.
     pub first_action: FirstAction,
+    /// Which actions `first_action` draws: `first` (default, methods.md) or `every` (every
+    /// action of the trace, as the reference's entropy mode does).
+    #[serde(default, skip_serializing_if = "PerturbSteps::is_first")]
+    pub perturb: PerturbSteps,
     /// L per epoch.
     pub rollout_length: LengthSchedule,
     /// The std of the traces' Gaussian draws: `std` (default), exp(logvar / 2); `reference`,

@@ -20,7 +20,7 @@ use funnel_models::dynamics::{BackwardModel, ForwardModel};
 use funnel_models::random::normal;
 use tch::{Kind, Tensor};
 
-pub use perturb::{FirstAction, TraceNoise};
+pub use perturb::{FirstAction, PerturbSteps, TraceNoise};
 pub use schedule::LengthSchedule;
 
 /// Generated transitions `(s, a, s')`, flattened to `[n, d]`.
@@ -45,20 +45,22 @@ fn gaussian(mu: &Tensor, std: &Tensor, rng: &mut Rng) -> Tensor {
     mu + std * normal(rng, &mu.size())
 }
 
-/// What backwards traces to draw: `k` per start state, `length` steps each, the first action
-/// with `first`, every other draw with `noise`'s std.
+/// What backwards traces to draw: `k` per start state, `length` steps each, the actions
+/// `steps` selects (the first by default) with `first`, every other draw with `noise`'s std.
 #[derive(Debug, Clone)]
 pub struct TraceSpec<'a> {
     pub k: usize,
     pub length: usize,
     pub first: &'a FirstAction,
+    pub steps: PerturbSteps,
     pub noise: TraceNoise,
 }
 
 /// Backwards traces (methods.md, Algorithm 1 line 3).
 ///
-/// Step t of a trace draws `a ~ B_A(. | s')` (the first with `spec.first`, later ones from
-/// N(mu, exp(logvar)) with `spec.noise`'s std, by default `exp(logvar / 2)`), clips it to
+/// Step t of a trace draws `a ~ B_A(. | s')` (the first, or every one with
+/// [`PerturbSteps::Every`], with `spec.first`; the others from N(mu, exp(logvar)) with
+/// `spec.noise`'s std, by default `exp(logvar / 2)`), clips it to
 /// [-1, 1] as the env would, then `s = s' + delta`, `delta ~ N(mu_S, exp(logvar_S))` with the
 /// same std rule, records `(s, a, s')` and continues from `s`. `act_std` is the per-dimension
 /// std of the demo actions (for `resample`).
@@ -74,7 +76,7 @@ pub fn backward_traces(
         let (mut obs, mut act, mut next) = (Vec::new(), Vec::new(), Vec::new());
         for t in 0..spec.length {
             let (amu, alv) = model.action_dist(&s_next);
-            let a = if t == 0 {
+            let a = if spec.steps.applies(t) {
                 spec.first.sample(&amu, &alv, act_std, spec.noise, rng)
             } else {
                 gaussian(&amu, &spec.noise.std(&alv), rng)

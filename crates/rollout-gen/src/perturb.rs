@@ -19,6 +19,29 @@ pub enum FirstAction {
     Resample { b: f64 },
 }
 
+/// Which actions of a trace the [`FirstAction`] strategy draws.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PerturbSteps {
+    /// The first action only (methods.md); later actions are N(mu, std) draws.
+    #[default]
+    First,
+    /// Every action of the trace, as the reference's entropy mode does (its `generate_trace`
+    /// widens every step whatever the trace length).
+    Every,
+}
+
+impl PerturbSteps {
+    pub fn is_first(&self) -> bool {
+        *self == PerturbSteps::First
+    }
+
+    /// Whether step `t` (0 = the first action) is drawn with the strategy.
+    pub fn applies(self, t: usize) -> bool {
+        t == 0 || self == PerturbSteps::Every
+    }
+}
+
 /// How a trace turns a Gaussian head's `logvar` into the std of its draws, for every draw but
 /// the `scale(c)` first action (whose std is its own formula).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]

@@ -2,9 +2,12 @@
 
 use funnel_core::seed;
 use funnel_models::dynamics::{BackwardModel, ForwardModel, ModelTrainConfig, StateBounds};
+use funnel_models::prob::LogvarBound;
 use funnel_models::random::uniform;
 use funnel_models::tensor::to_vec;
-use funnel_rollout_gen::{FirstAction, TraceNoise, TraceSpec, backward_traces, forward_traces};
+use funnel_rollout_gen::{
+    FirstAction, PerturbSteps, TraceNoise, TraceSpec, backward_traces, forward_traces,
+};
 use tch::{Kind, Tensor};
 
 fn cfg() -> ModelTrainConfig {
@@ -33,6 +36,7 @@ fn backward_traces_chain_back_to_the_demo_states() {
         k,
         length: l,
         first: &first,
+        steps: PerturbSteps::First,
         noise: TraceNoise::Std,
     };
     let t = backward_traces(&model, &s, &spec, &act_std, &mut seed::rng(2));
@@ -68,6 +72,7 @@ fn first_action_strategies_change_the_spread() {
             k: 1,
             length: 1,
             first: &first,
+            steps: PerturbSteps::First,
             noise: TraceNoise::Std,
         };
         let t = backward_traces(&model, &s, &spec, &act_std, &mut seed::rng(3));
@@ -86,6 +91,47 @@ fn first_action_strategies_change_the_spread() {
         spread(FirstAction::Scale { c: 10.0 }),
     );
     assert!(big > small, "{big} vs {small}");
+}
+
+/// `perturb = every` draws every action of a trace with the strategy, `first` only the
+/// first: with `resample(b)` on a peaked B_A (the reference log-variance form starts near
+/// -19.5) the later steps spread about as the first under `every` and hardly at all under
+/// `first`.
+#[test]
+fn perturbing_every_step_widens_the_later_actions_only() {
+    let peaked = ModelTrainConfig {
+        logvar_bound: LogvarBound::Reference,
+        ..cfg()
+    };
+    let model = BackwardModel::new(3, 2, bounds(), &peaked, &mut seed::rng(0)).expect("model");
+    let s = starts(1000);
+    let act_std = Tensor::from_slice(&[0.5f32, 0.5]);
+    let first = FirstAction::Resample { b: 3.0 };
+    // mean |a - mu| at step 0 and at the later steps
+    let spread = |steps: PerturbSteps| {
+        let spec = TraceSpec {
+            k: 1,
+            length: 3,
+            first: &first,
+            steps,
+            noise: TraceNoise::Std,
+        };
+        let t = backward_traces(&model, &s, &spec, &act_std, &mut seed::rng(5));
+        let (mu, _) = tch::no_grad(|| model.action_dist(&t.next_obs));
+        let gap = (t.act - mu)
+            .abs()
+            .mean_dim([1i64].as_slice(), false, Kind::Float);
+        let at = |i: i64, n: i64| gap.narrow(0, i, n).mean(Kind::Float).double_value(&[]);
+        (at(0, 1000), at(1000, 2000))
+    };
+    let (first_0, first_later) = spread(PerturbSteps::First);
+    let (every_0, every_later) = spread(PerturbSteps::Every);
+    // the same first actions either way (same stream, same draws)
+    assert!((first_0 - every_0).abs() < 1e-9, "{first_0} vs {every_0}");
+    assert!(
+        every_later > 0.8 * every_0 && every_later > 2.0 * first_later,
+        "every: {every_0} then {every_later}; first: {first_0} then {first_later}"
+    );
 }
 
 #[test]
@@ -116,6 +162,7 @@ fn reference_noise_draws_states_with_the_variance_as_the_std() {
             k: 1,
             length: 1,
             first: &FirstAction::None,
+            steps: PerturbSteps::First,
             noise,
         };
         let t = backward_traces(&model, &s, &spec, &act_std, &mut seed::rng(4));
