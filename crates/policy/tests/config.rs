@@ -107,9 +107,14 @@ fn methods_md_defaults() {
         (256, 800, 250)
     );
     assert_eq!(b.demo_ratio, 0.8);
+    // the one departure: methods.md's scale(c = 40) on the first action leaves a fitted B_A's
+    // traces on the demos; umaze resamples every action instead (the config says why)
     assert_eq!(
-        b.first_action,
-        funnel_rollout_gen::FirstAction::Scale { c: 40.0 }
+        (&b.first_action, b.perturb),
+        (
+            &funnel_rollout_gen::FirstAction::Resample { b: 2.0 },
+            funnel_rollout_gen::PerturbSteps::Every
+        )
     );
     assert_eq!(
         (
@@ -181,6 +186,10 @@ fn bad_configs_name_file_and_field() {
         (
             BASE.replace("kind = \"scale\"", "kind = \"stretch\""),
             "stretch",
+        ),
+        (
+            BASE.replace("demo_ratio = 0.8", "demo_ratio = 0.8\nperturb = \"all\""),
+            "perturb",
         ),
         (
             BASE.replace("to_epoch = 800", "to_epoch = 50"),
