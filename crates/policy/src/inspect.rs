@@ -8,6 +8,7 @@
 //! ignore that dimension.
 
 use funnel_models::dynamics::FitLog;
+use funnel_models::tensor::to_vec;
 use tch::{Kind, Tensor};
 
 use crate::bmil::Backwards;
@@ -115,15 +116,12 @@ pub fn backward_model_report(
             }
         })
         .collect();
-    let flat = |t: &Tensor| {
-        Vec::<f32>::try_from(t.to_kind(Kind::Float).contiguous().view(-1)).unwrap_or_default()
-    };
     Ok(TraceReport {
         fits: logs,
         length,
         traces: traces.len(),
         dims,
-        trace_obs: flat(&traces.obs),
-        trace_act: flat(&traces.act),
+        trace_obs: to_vec(&traces.obs),
+        trace_act: to_vec(&traces.act),
     })
 }

@@ -3,7 +3,8 @@
 //! * [`schedule::LengthSchedule`]: the trace length L per epoch, a linear schedule that
 //!   reaches its end value exactly.
 //! * [`perturb::FirstAction`]: how the FIRST action of each trace is drawn (`none`,
-//!   `scale(c)`, `resample(b)`); later actions are plain samples.
+//!   `scale(c)`, `resample(b)`); later actions are plain samples, unless
+//!   [`perturb::PerturbSteps::Every`] draws them all that way.
 //! * [`backward_traces`]: from every demo state s', K traces of L steps backwards in time
 //!   (a ~ B_A(. | s'), s ~ B_S(. | a, s'), then s' := s).
 //! * [`forward_traces`]: from every demo state, L steps forwards with the current policy's

@@ -5,7 +5,8 @@ use funnel_models::random::{normal, uniform};
 use serde::{Deserialize, Serialize};
 use tch::Tensor;
 
-/// Strategy for the FIRST action of each trace, given B_A's `(mu, logvar)`.
+/// Strategy for the FIRST action of each trace (every action with [`PerturbSteps::Every`]),
+/// given B_A's `(mu, logvar)`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum FirstAction {
