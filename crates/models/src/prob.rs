@@ -143,18 +143,33 @@ mod tests {
 
     #[test]
     fn the_reference_bound_keeps_logvar_below_the_lower_limit() {
+        let mut rng = funnel_core::seed::rng(0);
         let vs = nn::VarStore::new(Device::Cpu);
         let net = ProbabilisticNet::with_bound(&vs.root(), 3, 2, &[16, 16], LogvarBound::Reference);
-        let x = crate::random::normal(&mut funnel_core::seed::rng(0), &[100, 3]);
+        // seeded, so the test does not depend on torch's global generator (shared by the
+        // tests running beside it)
+        crate::random::init_var_store(&vs, &mut rng);
+        let x = crate::random::normal(&mut rng, &[100, 3]);
         // softplus is positive, so `min - softplus(..)` never exceeds `min`, whatever the input
         let (_, lv) = net.forward(&(&x * 1000.0));
         let hi = lv.max().double_value(&[]);
         assert!(hi <= INIT_MIN_LOGVAR, "{hi}");
-        // a fresh net's raw output is small, so it starts well below `min` (near
-        // 2 min - (max - softplus(max)) = -19.5 at a raw output of 0)
+        // a fresh net's raw output is small, so it starts well below `min` on average
         let (_, lv) = net.forward(&x);
-        let hi = lv.max().double_value(&[]);
-        assert!(hi < INIT_MIN_LOGVAR - 2.0, "{hi}");
+        let mean = lv.mean(Kind::Float).double_value(&[]);
+        assert!(mean < INIT_MIN_LOGVAR - 5.0, "{mean}");
+        // at a raw output of exactly 0 it is 2 min - (max - softplus(max)) = -19.53
+        tch::no_grad(|| {
+            let _ = net.logvar.ws.zero_();
+            if let Some(b) = &net.logvar.bs {
+                let _ = b.shallow_clone().zero_();
+            }
+        });
+        let (_, lv) = net.forward(&x);
+        let at_zero = 2.0 * INIT_MIN_LOGVAR - (INIT_MAX_LOGVAR - INIT_MAX_LOGVAR.exp().ln_1p());
+        for v in [lv.min().double_value(&[]), lv.max().double_value(&[])] {
+            assert!((v - at_zero).abs() < 1e-3, "{v} vs {at_zero}");
+        }
         // the soft form stays above the lower limit
         let soft = ProbabilisticNet::new(&(vs.root() / "soft"), 3, 2, &[16, 16]);
         let (_, lv) = soft.forward(&(&x * 1000.0));

@@ -107,15 +107,22 @@ fn methods_md_defaults() {
         (256, 800, 250)
     );
     assert_eq!(b.demo_ratio, 0.8);
-    // the one departure: methods.md's scale(c = 40) on the first action leaves a fitted B_A's
-    // traces on the demos; umaze resamples every action instead (the config says why)
-    assert_eq!(
-        (&b.first_action, b.perturb),
-        (
-            &funnel_rollout_gen::FirstAction::Resample { b: 2.0 },
-            funnel_rollout_gen::PerturbSteps::Every
-        )
-    );
+    // the one departure: methods.md's scale(c) on the first action (c = 40 on umaze, 1 on the
+    // other two) leaves a fitted B_A's traces on the demos; every point maze resamples every
+    // action instead (the configs say why)
+    for env in ["point-umaze", "point-room5x11", "point-corridor7x7"] {
+        let c = ExperimentConfig::load(&experiments().join(format!("bmil/{env}.toml")))
+            .expect("config");
+        let b = c.bmil.expect("bmil section");
+        assert_eq!(
+            (b.first_action, b.perturb),
+            (
+                funnel_rollout_gen::FirstAction::Resample { b: 2.0 },
+                funnel_rollout_gen::PerturbSteps::Every
+            ),
+            "{env}"
+        );
+    }
     assert_eq!(
         (
             b.rollout_length.start,
@@ -125,11 +132,16 @@ fn methods_md_defaults() {
         (1, 10, 100)
     );
     assert_eq!(b.model.hidden, vec![256, 256, 256, 256]);
-    let room =
-        ExperimentConfig::load(&experiments().join("bmil/point-room5x11.toml")).expect("config");
+    // Fetch keeps methods.md's scale(c) on the first action
+    let push =
+        ExperimentConfig::load(&experiments().join("bmil/fetch-push.toml")).expect("config");
+    let b = push.bmil.expect("bmil");
     assert_eq!(
-        room.bmil.expect("bmil").first_action,
-        funnel_rollout_gen::FirstAction::Scale { c: 1.0 }
+        (b.first_action, b.perturb),
+        (
+            funnel_rollout_gen::FirstAction::Scale { c: 3.0 },
+            funnel_rollout_gen::PerturbSteps::First
+        )
     );
 }
 
