@@ -160,7 +160,7 @@ mod tests {
         assert!(mean < INIT_MIN_LOGVAR - 5.0, "{mean}");
         // at a raw output of exactly 0 it is 2 min - (max - softplus(max)) = -19.53
         tch::no_grad(|| {
-            let _ = net.logvar.ws.zero_();
+            let _ = net.logvar.ws.shallow_clone().zero_();
             if let Some(b) = &net.logvar.bs {
                 let _ = b.shallow_clone().zero_();
             }

@@ -133,8 +133,7 @@ fn methods_md_defaults() {
     );
     assert_eq!(b.model.hidden, vec![256, 256, 256, 256]);
     // Fetch keeps methods.md's scale(c) on the first action
-    let push =
-        ExperimentConfig::load(&experiments().join("bmil/fetch-push.toml")).expect("config");
+    let push = ExperimentConfig::load(&experiments().join("bmil/fetch-push.toml")).expect("config");
     let b = push.bmil.expect("bmil");
     assert_eq!(
         (b.first_action, b.perturb),
