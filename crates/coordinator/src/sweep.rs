@@ -15,6 +15,7 @@
 //!
 //! [method_overrides.bmil] # merged into the configs of one method only
 //! policy.lr = 1e-3
+//! bmil.first_action = { kind = "none" }  # another `kind` replaces the whole table
 //! ```
 //!
 //! Each job's config is `configs/experiments/<method>/<env>.toml` with the overrides merged
@@ -98,11 +99,18 @@ pub struct SweepPlan {
     pub jobs: Vec<JobPlan>,
 }
 
-/// Deep-merges `over` into `base` (tables merge key by key; anything else replaces).
+/// Deep-merges `over` into `base` (tables merge key by key; anything else replaces). A table
+/// that names a different `kind` than the base's (a tagged choice such as
+/// `first_action = { kind = "resample", b = 2.0 }` over `{ kind = "scale", c = 40.0 }`)
+/// replaces it whole: the other kind's fields do not carry over.
 fn merge(base: &mut toml::Table, over: &toml::Table) {
     for (k, v) in over {
         match (base.get_mut(k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (Some(toml::Value::Table(b)), toml::Value::Table(o))
+                if o.get("kind").is_none_or(|kind| b.get("kind") == Some(kind)) =>
+            {
+                merge(b, o)
+            }
             _ => {
                 base.insert(k.clone(), v.clone());
             }
@@ -366,6 +374,31 @@ eval.trials_per_group = 3
             plan(&other, "t.toml", &configs()).expect("plan").hash,
             p.hash
         );
+    }
+
+    #[test]
+    fn an_override_of_another_kind_replaces_the_table() {
+        let bmil = |over: &str| {
+            let text = format!(
+                "name = \"t\"\nenvs = [\"point-umaze\"]\nmethods = [\"bmil\"]\nseeds = [0]\n\
+                 budget = 0.01\n[method_overrides.bmil]\n{over}\n"
+            );
+            let p = plan(&text, "t.toml", &configs()).expect("plan");
+            let cfg =
+                ExperimentConfig::parse(&p.jobs[0].config_toml, Path::new("job")).expect("config");
+            let b = cfg.bmil.expect("bmil section");
+            (b.first_action, b.rollout_length)
+        };
+        use funnel_rollout_gen::FirstAction;
+        // the shipped umaze config resamples with b = 2: scale's table replaces it whole
+        let (first, _) = bmil("bmil.first_action = { kind = \"scale\", c = 3.0 }");
+        assert_eq!(first, FirstAction::Scale { c: 3.0 });
+        // the same kind, or no kind, merges key by key
+        let (first, _) = bmil("bmil.first_action = { kind = \"resample\", b = 1.0 }");
+        assert_eq!(first, FirstAction::Resample { b: 1.0 });
+        let (first, length) = bmil("bmil.first_action.b = 0.5\nbmil.rollout_length.end = 5");
+        assert_eq!(first, FirstAction::Resample { b: 0.5 });
+        assert_eq!((length.start, length.end), (1, 5));
     }
 
     fn refused(text: &str) -> SweepError {
