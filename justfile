@@ -67,6 +67,11 @@ sweep file="configs/sweeps/default.toml" db="runs/funnel.db": build
 report db="runs/funnel.db": setup
     cargo run --release --quiet -p funnel -- report --db "{{db}}"
 
+# Rewrite every generated table in docs/ and results/*/README.md from its study's store
+# (`just test` fails while one differs).
+docs: setup
+    cargo run --release --quiet -p funnel -- report --update-docs
+
 # Collect demos with an env's expert.
 demos env="point-umaze" episodes="20" seed="0": build
     ./target/release/funnel demos --env {{env}} --episodes {{episodes}} --seed {{seed}} --out runs/demos/{{env}}-seed{{seed}}.safetensors

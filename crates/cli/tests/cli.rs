@@ -107,6 +107,18 @@ fn eval_writes_report_and_heat_map() {
     assert_eq!(json["robustness"]["trials"], 65);
     assert_eq!(json["groups"].as_array().map(Vec::len), Some(13));
     assert!(dir.path().join("ev/heatmap.png").is_file());
+    // `funnel report` on evaluation reports: one line each, with the successes
+    let out = funnel(&["report", "ev/report.json"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let successes = json["robustness"]["successes"].as_u64().expect("successes");
+    let actor = json["actor"].as_str().expect("actor");
+    let t = text(&out);
+    assert!(
+        t.lines().any(|l| l.starts_with("point-umaze")
+            && l.contains(actor)
+            && l.ends_with(&format!("{successes}/65"))),
+        "{t}"
+    );
 }
 
 #[test]
@@ -148,7 +160,7 @@ fn errors_name_what_is_wrong() {
 }
 
 #[test]
-fn train_then_table() {
+fn train_then_report() {
     let dir = tempfile::tempdir().expect("tempdir");
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
     let config = format!("{root}/configs/experiments/bc/point-umaze.toml");
@@ -185,7 +197,7 @@ fn train_then_table() {
     ] {
         assert!(dir.path().join("run").join(f).is_file(), "{f}");
     }
-    let out = funnel(&["table", "run/result.json"], dir.path());
+    let out = funnel(&["report", "run/result.json"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
     let t = text(&out);
     let row = t
@@ -196,23 +208,34 @@ fn train_then_table() {
         row.contains(" bc ") && row.contains("49.0 +- 1.9"),
         "the paper's BC number is printed beside ours: {row}"
     );
-    let out = funnel(&["table", "--markdown", "run/result.json"], dir.path());
+    let out = funnel(&["report", "--markdown", "run/result.json"], dir.path());
     assert!(out.status.success(), "{}", text(&out));
     let t = text(&out);
+    let cells = |l: &str| -> Vec<String> {
+        l.trim()
+            .trim_matches('|')
+            .split('|')
+            .map(|c| c.trim().to_string())
+            .collect()
+    };
     assert!(
-        t.lines()
-            .any(|l| l.starts_with("| point-umaze | bc | 1 |")
-                && l.ends_with("| 49.0 +- 1.9 | 1.00 |")),
+        t.lines().map(cells).any(|c| c.len() > 4
+            && c[..3] == ["point-umaze", "bc", "1"]
+            && c[c.len() - 2..] == ["49.0 +- 1.9", "1.00"]),
         "{t}"
     );
 
     let out = funnel(
-        &["table", "--per-seed", "--markdown", "run/result.json"],
+        &["report", "--per-seed", "--markdown", "run/result.json"],
         dir.path(),
     );
     assert!(out.status.success(), "{}", text(&out));
     let t = text(&out);
-    assert!(t.starts_with("| env | method | seed 3 |"), "{t}");
+    assert_eq!(
+        cells(t.lines().next().unwrap_or_default()),
+        ["env", "method", "seed 3"],
+        "{t}"
+    );
     let robust = serde_json::from_str::<serde_json::Value>(
         &std::fs::read_to_string(dir.path().join("run/result.json")).expect("read"),
     )
@@ -220,7 +243,9 @@ fn train_then_table() {
         .as_f64()
         .expect("rate");
     assert!(
-        t.contains(&format!("| point-umaze | bc | {:.1} |", 100.0 * robust)),
+        t.lines()
+            .map(cells)
+            .any(|c| c == ["point-umaze", "bc", &format!("{:.1}", 100.0 * robust)]),
         "{t}"
     );
 
@@ -232,7 +257,7 @@ fn train_then_table() {
     )
     .expect("copy");
     let out = funnel(
-        &["table", "run/result.json", "copy/result.json"],
+        &["report", "run/result.json", "copy/result.json"],
         dir.path(),
     );
     assert!(!out.status.success());

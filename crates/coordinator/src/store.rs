@@ -16,6 +16,47 @@ use tokio::sync::Mutex;
 
 use crate::sweep::SweepPlan;
 
+/// A job as `Store::submit` compares it with a resubmitted plan.
+#[derive(sqlx::FromRow)]
+struct StoredJob {
+    method: String,
+    env: String,
+    seed: i64,
+    budget: f64,
+    config_hash: String,
+    max_attempts: i64,
+    lease_seconds: i64,
+}
+
+/// The queued job `Store::lease` hands out.
+#[derive(sqlx::FromRow)]
+struct QueuedJob {
+    id: i64,
+    sweep_id: i64,
+    method: String,
+    env: String,
+    seed: i64,
+    config_toml: String,
+    config_hash: String,
+    attempts: i64,
+    max_attempts: i64,
+    lease_seconds: i64,
+}
+
+/// A job line of `Store::status`.
+#[derive(sqlx::FromRow)]
+struct JobStatusRow {
+    id: i64,
+    method: String,
+    env: String,
+    seed: i64,
+    state: String,
+    attempts: i64,
+    worker_id: String,
+    progress: String,
+    last_error: String,
+}
+
 /// What the store refuses or fails at.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -167,7 +208,7 @@ impl Store {
                  VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             )
             .bind(id)
-            .bind(&j.method)
+            .bind(j.method.as_str())
             .bind(&j.env)
             .bind(j.seed as i64)
             .bind(plan.budget)
@@ -195,7 +236,7 @@ impl Store {
         id: i64,
         plan: &SweepPlan,
     ) -> Result<bool, StoreError> {
-        let rows = sqlx::query(
+        let rows: Vec<StoredJob> = sqlx::query_as(
             "SELECT method, env, seed, budget, config_hash, max_attempts, lease_seconds
              FROM jobs WHERE sweep_id = ? ORDER BY id",
         )
@@ -204,31 +245,26 @@ impl Store {
         .await?;
         Ok(rows.len() == plan.jobs.len()
             && rows.iter().zip(&plan.jobs).all(|(row, j)| {
-                row.get::<String, _>(0) == j.method
-                    && row.get::<String, _>(1) == j.env
-                    && row.get::<i64, _>(2) == j.seed as i64
-                    && row.get::<f64, _>(3) == plan.budget
-                    && row.get::<String, _>(4) == j.config_hash
-                    && row.get::<i64, _>(5) == i64::from(plan.max_attempts)
-                    && row.get::<i64, _>(6) == i64::from(plan.lease_seconds)
+                row.method == j.method.as_str()
+                    && row.env == j.env
+                    && row.seed == j.seed as i64
+                    && row.budget == plan.budget
+                    && row.config_hash == j.config_hash
+                    && row.max_attempts == i64::from(plan.max_attempts)
+                    && row.lease_seconds == i64::from(plan.lease_seconds)
             }))
     }
 
     /// Leases that ran out: back to the queue, or failed when their attempts are used up.
     async fn expire(conn: &mut sqlx::SqliteConnection, now: i64) -> Result<(), StoreError> {
-        let rows = sqlx::query(
+        let rows: Vec<(i64, String, String, i64, i64)> = sqlx::query_as(
             "SELECT id, lease_id, worker_id, attempts, max_attempts FROM jobs
              WHERE state = 'leased' AND lease_deadline_ms < ?",
         )
         .bind(now)
         .fetch_all(&mut *conn)
         .await?;
-        for row in rows {
-            let job: i64 = row.get(0);
-            let lease: String = row.get(1);
-            let worker: String = row.get(2);
-            let attempts: i64 = row.get(3);
-            let max: i64 = row.get(4);
+        for (job, lease, worker, attempts, max) in rows {
             let error = format!("lease expired: worker '{worker}' stopped heartbeating");
             sqlx::query(
                 "UPDATE leases SET ended_ms = ?, outcome = 'expired', error = ? WHERE lease_id = ?",
@@ -278,9 +314,9 @@ impl Store {
              FROM jobs j JOIN sweeps s ON s.id = j.sweep_id
              WHERE j.state = 'queued' AND s.cancelled = 0{only} ORDER BY j.id LIMIT 1"
         );
-        let row = methods
+        let row: Option<QueuedJob> = methods
             .iter()
-            .fold(sqlx::query(&sql), |q, m| q.bind(m))
+            .fold(sqlx::query_as(&sql), |q, m| q.bind(m))
             .fetch_optional(&mut *tx)
             .await?;
         let Some(row) = row else {
@@ -299,9 +335,9 @@ impl Store {
                 drained: busy == 0,
             });
         };
-        let job_id: i64 = row.get(0);
-        let attempt = row.get::<i64, _>(7) + 1;
-        let lease_seconds: i64 = row.get(9);
+        let job_id = row.id;
+        let attempt = row.attempts + 1;
+        let lease_seconds = row.lease_seconds;
         let deadline = now + lease_seconds * 1000;
         let lease_id = new_lease_id();
         sqlx::query(
@@ -332,14 +368,14 @@ impl Store {
         tx.commit().await?;
         let job = v1::Job {
             job_id,
-            sweep_id: row.get(1),
-            method: row.get(2),
-            env: row.get(3),
-            seed: row.get::<i64, _>(4) as u64,
-            config_toml: row.get(5),
-            config_hash: row.get(6),
+            sweep_id: row.sweep_id,
+            method: row.method,
+            env: row.env,
+            seed: row.seed as u64,
+            config_toml: row.config_toml,
+            config_hash: row.config_hash,
             attempt: attempt as u32,
-            max_attempts: row.get::<i64, _>(8) as u32,
+            max_attempts: row.max_attempts as u32,
             lease_id,
             lease_deadline_ms: deadline,
             lease_seconds: lease_seconds as u32,
@@ -647,9 +683,10 @@ impl Store {
         for r in rows {
             let id: i64 = r.get(0);
             let jobs = if include_jobs {
-                sqlx::query(
-                    "SELECT id, method, env, seed, state, attempts, COALESCE(worker_id, ''),
-                            progress, COALESCE(last_error, '')
+                sqlx::query_as::<_, JobStatusRow>(
+                    "SELECT id, method, env, seed, state, attempts,
+                            COALESCE(worker_id, '') AS worker_id, progress,
+                            COALESCE(last_error, '') AS last_error
                      FROM jobs WHERE sweep_id = ? ORDER BY id",
                 )
                 .bind(id)
@@ -657,15 +694,15 @@ impl Store {
                 .await?
                 .into_iter()
                 .map(|j| v1::JobStatus {
-                    job_id: j.get(0),
-                    method: j.get(1),
-                    env: j.get(2),
-                    seed: j.get::<i64, _>(3) as u64,
-                    state: j.get(4),
-                    attempts: j.get::<i64, _>(5) as u32,
-                    worker_id: j.get(6),
-                    progress: j.get(7),
-                    last_error: j.get(8),
+                    job_id: j.id,
+                    method: j.method,
+                    env: j.env,
+                    seed: j.seed as u64,
+                    state: j.state,
+                    attempts: j.attempts as u32,
+                    worker_id: j.worker_id,
+                    progress: j.progress,
+                    last_error: j.last_error,
                 })
                 .collect()
             } else {

@@ -37,6 +37,17 @@ where
     line
 }
 
+/// [`error_report`] of an error and its `source()` chain.
+pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut messages = Vec::new();
+    let mut next = Some(e);
+    while let Some(err) = next {
+        messages.push(err.to_string());
+        next = err.source();
+    }
+    error_report(messages)
+}
+
 /// How a binary ends: success, or `error: <report>` ([`error_report`]) on stderr and a
 /// failure code. On error, `result` holds the error's messages, outermost first (anyhow's
 /// `e.chain()`).

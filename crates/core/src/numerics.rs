@@ -9,29 +9,20 @@
 //! number larger than 1.2e-38.
 //!
 //! The mode is per thread and a thread starts with its creator's, so the binaries set it
-//! first thing in `main`, before torch, rayon or tokio start threads. `FUNNEL_KEEP_DENORMALS=1`
-//! leaves the default mode (for reproducing, bit for bit, a run made before this existed).
-
-/// The environment variable that keeps subnormal arithmetic.
-pub const KEEP_DENORMALS_ENV: &str = "FUNNEL_KEEP_DENORMALS";
+//! first thing in `main`, before torch, rayon or tokio start threads.
 
 /// What [`init`] did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DenormalMode {
     /// Subnormals are flushed to zero on this thread and the threads it starts from now on.
     Flushed,
-    /// `FUNNEL_KEEP_DENORMALS=1`: the default IEEE mode was left.
-    Kept,
     /// Not an x86_64 build: the default mode was left.
     Unsupported,
 }
 
-/// Sets the process's floating-point mode: flushes subnormals unless
-/// `FUNNEL_KEEP_DENORMALS=1`. Call it at the start of `main`.
+/// Sets the process's floating-point mode (subnormals flushed). Call it at the start of
+/// `main`.
 pub fn init() -> DenormalMode {
-    if std::env::var(KEEP_DENORMALS_ENV).is_ok_and(|v| v == "1") {
-        return DenormalMode::Kept;
-    }
     flush_denormals()
 }
 

@@ -5,7 +5,8 @@
 
 use std::path::PathBuf;
 
-fn workspace_root() -> PathBuf {
+/// The checkout this binary was built from.
+pub fn checkout() -> PathBuf {
     let core = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     // crates/core -> the checkout
     core.parent()
@@ -17,7 +18,7 @@ fn workspace_root() -> PathBuf {
 pub fn configs_dir() -> PathBuf {
     match std::env::var_os("FUNNEL_CONFIGS") {
         Some(dir) => PathBuf::from(dir),
-        None => workspace_root().join("configs"),
+        None => checkout().join("configs"),
     }
 }
 
@@ -25,6 +26,6 @@ pub fn configs_dir() -> PathBuf {
 pub fn deps_dir() -> PathBuf {
     match std::env::var_os("FUNNEL_DEPS_DIR") {
         Some(dir) => PathBuf::from(dir),
-        None => workspace_root().join(".deps"),
+        None => checkout().join(".deps"),
     }
 }

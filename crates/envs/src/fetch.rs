@@ -25,7 +25,7 @@ use mujoco_rs::prelude::{MjData, MjModel, MjSpec, MjtBias, MjtEq, MjtObjBase as 
 use rand::Rng as _;
 use serde::Deserialize;
 
-use crate::registry::{BuildContext, parse_toml};
+use crate::build::{BuildContext, parse_toml};
 use crate::types::clip_action;
 use crate::{
     EnvError, EnvSpec, EvalTrials, Landmark, StartGroup, StartState, Step, SuccessRule, World,

@@ -14,6 +14,7 @@
 //! is fully determined by its config and the start state it is reset to; all randomness comes
 //! from the caller's [`funnel_core::seed::Rng`].
 
+pub mod build;
 pub mod fetch;
 pub mod maze;
 pub mod point_maze;
@@ -24,7 +25,7 @@ mod error;
 mod types;
 
 pub use error::EnvError;
-pub use registry::{available_envs, load_world};
+pub use registry::{available_envs, load_shipped, load_world};
 pub use rollout::{EpisodeResult, RolloutError, RolloutOptions, run_episodes};
 pub use types::{
     ActError, Actor, Batch, Env, EnvSpec, EvalTrials, Landmark, StartGroup, StartState, Step,

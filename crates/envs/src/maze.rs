@@ -53,9 +53,18 @@ pub struct Maze {
     start: (usize, usize),
 }
 
+/// A maze layout that cannot be used; the message names the row and column.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct LayoutError(pub String);
+
 impl Maze {
     /// Parses rows of whitespace-separated tokens. Errors name the row and column.
-    pub fn parse<S: AsRef<str>>(rows: &[S], scale: f64) -> Result<Maze, String> {
+    pub fn parse<S: AsRef<str>>(rows: &[S], scale: f64) -> Result<Maze, LayoutError> {
+        Self::parse_rows(rows, scale).map_err(LayoutError)
+    }
+
+    fn parse_rows<S: AsRef<str>>(rows: &[S], scale: f64) -> Result<Maze, String> {
         if !(scale.is_finite() && scale > 0.0) {
             return Err(format!("scale must be a positive number, got {scale}"));
         }
@@ -409,13 +418,16 @@ mod tests {
     #[test]
     fn layout_errors_name_the_place() {
         let e = Maze::parse(&["B B", "B X"], 1.0).expect_err("bad token");
-        assert!(e.contains("row 1, column 1") && e.contains("'X'"), "{e}");
+        assert!(
+            e.0.contains("row 1, column 1") && e.0.contains("'X'"),
+            "{e}"
+        );
         let e = Maze::parse(&["B B", "B"], 1.0).expect_err("ragged");
-        assert!(e.contains("row 1"), "{e}");
+        assert!(e.0.contains("row 1"), "{e}");
         let e = Maze::parse(&["B E"], 1.0).expect_err("no start");
-        assert!(e.contains("no start"), "{e}");
+        assert!(e.0.contains("no start"), "{e}");
         let e = Maze::parse(&["R R"], 1.0).expect_err("two starts");
-        assert!(e.contains("second start"), "{e}");
+        assert!(e.0.contains("second start"), "{e}");
     }
 
     #[test]

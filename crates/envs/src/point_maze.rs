@@ -19,8 +19,8 @@ use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::Deserialize;
 
+use crate::build::{BuildContext, parse_toml};
 use crate::maze::{GoalConfig, Maze, MazeTask};
-use crate::registry::{BuildContext, parse_toml};
 use crate::types::clip_action;
 use crate::{Env, EnvError, EnvSpec, StartGroup, StartState, Step, SuccessRule, World};
 
@@ -144,7 +144,7 @@ impl PointMazeWorld {
         cfg: &PointMazeConfig,
         config_hash: String,
     ) -> Result<Self, EnvError> {
-        let maze = Maze::parse(&cfg.layout, cfg.scale).map_err(|m| invalid(path, "layout", m))?;
+        let maze = Maze::parse(&cfg.layout, cfg.scale).map_err(|m| invalid(path, "layout", m.0))?;
         let goal = cfg.goal.build().map_err(|(f, m)| invalid(path, &f, m))?;
         if cfg.horizon == 0 {
             return Err(invalid(path, "horizon", "must be at least 1"));

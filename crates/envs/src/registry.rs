@@ -2,21 +2,13 @@
 //!
 //! Adding a kind of env = one module with a `build` function + one line in [`KINDS`].
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 use serde::Deserialize;
-use serde::de::DeserializeOwned;
 
+use crate::build::{BuildContext, parse_toml};
 use crate::{EnvError, World};
-
-/// What a kind's builder gets: the env id, its config file and text, and the text's hash.
-pub struct BuildContext<'a> {
-    pub id: &'a str,
-    pub path: &'a Path,
-    pub text: &'a str,
-    pub config_hash: String,
-}
 
 type Builder = fn(&BuildContext) -> Result<Arc<dyn World>, EnvError>;
 
@@ -26,37 +18,16 @@ pub const KINDS: &[(&str, Builder)] = &[
     ("fetch", crate::fetch::build),
 ];
 
-/// Deserialises `text` (from `path`) into `T`; the error names the file, line and field.
-pub fn parse_toml<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, EnvError> {
-    toml::from_str(text).map_err(|e| EnvError::Parse {
-        path: path.to_path_buf(),
-        message: e.to_string().trim_end().to_string(),
-    })
-}
-
 #[derive(Deserialize)]
 struct KindOnly {
     kind: String,
 }
 
-/// The path of the config file of env `id` under `configs_dir`.
-pub fn config_path(id: &str, configs_dir: &Path) -> PathBuf {
-    configs_dir.join("envs").join(format!("{id}.toml"))
-}
+pub use funnel_config::envs::{available_envs, config_path};
 
-/// Ids of all env config files under `configs_dir/envs`, sorted.
-pub fn available_envs(configs_dir: &Path) -> Vec<String> {
-    let mut ids: Vec<String> = std::fs::read_dir(configs_dir.join("envs"))
-        .into_iter()
-        .flatten()
-        .flatten()
-        .filter_map(|e| {
-            let p = e.path();
-            (p.extension()? == "toml").then(|| p.file_stem()?.to_str().map(String::from))?
-        })
-        .collect();
-    ids.sort();
-    ids
+/// Loads env `id` from the configs of this checkout (or `$FUNNEL_CONFIGS`).
+pub fn load_shipped(id: &str) -> Result<Arc<dyn World>, EnvError> {
+    load_world(id, &funnel_core::paths::configs_dir())
 }
 
 /// Loads env `id` from `configs_dir/envs/<id>.toml`.

@@ -1,7 +1,6 @@
 //! Fetch Push and PickAndPlace: parity with gymnasium-robotics (values recorded once by
 //! scripts/record_fetch_parity.py), the fixed placements, S_R and determinism.
 
-use std::path::PathBuf;
 use std::sync::Arc;
 
 use funnel_core::seed;
@@ -16,12 +15,8 @@ const POSITION_TOL: f64 = 1e-5;
 /// Rotations, finger state and velocities (per-step displacements, metres or radians).
 const OTHER_TOL: f64 = 1e-4;
 
-fn configs() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
-}
-
 fn world(id: &str) -> Arc<dyn World> {
-    load_world(id, &configs()).unwrap_or_else(|e| panic!("{id}: {e}"))
+    funnel_envs::load_shipped(id).unwrap_or_else(|e| panic!("{id}: {e}"))
 }
 
 fn fetch(w: &Arc<dyn World>) -> &FetchWorld {
@@ -235,7 +230,9 @@ fn the_object_stays_within_5mm_when_the_arm_holds_still() {
 fn bad_fetch_configs_name_file_and_field() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::create_dir_all(dir.path().join("envs")).expect("mkdir");
-    let base = std::fs::read_to_string(configs().join("envs/fetch-push.toml")).expect("config");
+    let base =
+        std::fs::read_to_string(funnel_core::paths::configs_dir().join("envs/fetch-push.toml"))
+            .expect("config");
     let cases = [
         (
             "missing-model",

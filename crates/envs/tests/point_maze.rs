@@ -1,6 +1,5 @@
 //! Point-maze env: determinism, observation layout, walls, success, start distributions, configs.
 
-use std::path::PathBuf;
 use std::sync::Arc;
 
 use funnel_core::seed;
@@ -8,12 +7,8 @@ use funnel_envs::maze::Rect;
 use funnel_envs::{EnvError, StartState, World, load_world};
 use rand::Rng as _;
 
-fn configs() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
-}
-
 fn world(id: &str) -> Arc<dyn World> {
-    load_world(id, &configs()).unwrap_or_else(|e| panic!("{id}: {e}"))
+    funnel_envs::load_shipped(id).unwrap_or_else(|e| panic!("{id}: {e}"))
 }
 
 const MAZES: [&str; 3] = ["point-umaze", "point-room5x11", "point-corridor7x7"];
@@ -400,7 +395,7 @@ fn bad_configs_name_file_and_field() {
             "{id}: `{msg}` should name the file"
         );
     }
-    match load_world("nope", &configs()) {
+    match load_world("nope", &funnel_core::paths::configs_dir()) {
         Err(EnvError::UnknownEnv { available, .. }) => assert!(available.contains("point-umaze")),
         other => panic!("expected UnknownEnv, got {:?}", other.err()),
     }

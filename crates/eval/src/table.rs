@@ -25,23 +25,38 @@ pub struct RunRow {
 /// The paper's numbers: env -> method -> (mean %, CI half-width %).
 pub type PaperNumbers = BTreeMap<String, BTreeMap<String, (f64, f64)>>;
 
+/// The paper's numbers could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum PaperNumbersError {
+    #[error("cannot read {path}")]
+    Io {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("invalid {path}")]
+    Parse {
+        path: std::path::PathBuf,
+        #[source]
+        source: toml::de::Error,
+    },
+}
+
 /// Reads `configs/paper/bmil-table1.toml`.
-pub fn load_paper_numbers(path: &Path) -> Result<PaperNumbers, String> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+pub fn load_paper_numbers(path: &Path) -> Result<PaperNumbers, PaperNumbersError> {
+    let text = std::fs::read_to_string(path).map_err(|source| PaperNumbersError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let raw: BTreeMap<String, BTreeMap<String, [f64; 2]>> =
-        toml::from_str(&text).map_err(|e| format!("invalid {}: {e}", path.display()))?;
+        toml::from_str(&text).map_err(|source| PaperNumbersError::Parse {
+            path: path.to_path_buf(),
+            source,
+        })?;
     Ok(raw
         .into_iter()
         .map(|(env, m)| (env, m.into_iter().map(|(k, [a, b])| (k, (a, b))).collect()))
         .collect())
-}
-
-fn pct(v: Option<(f64, f64)>) -> String {
-    match v {
-        Some((m, h)) => format!("{:5.1} +- {:4.1}", 100.0 * m, 100.0 * h),
-        None => "-".into(),
-    }
 }
 
 /// One line of the summary: a method on an env over its seeds.
@@ -151,50 +166,10 @@ pub fn render(rows: &[RunRow], paper: &PaperNumbers) -> String {
 /// Summary rows as a text table (header and one line per row, no footnote). A "reached %"
 /// column follows robustness when any row has it (Fetch).
 pub fn render_rows(rows: &[SummaryRow]) -> String {
-    let reached = rows.iter().any(|r| r.reached.is_some());
-    let mut s = String::new();
-    let _ = write!(
-        s,
-        "{:<20} {:<9} {:>5} {:>16} {:>16}",
-        "env", "method", "seeds", "in-dist %", "robustness %"
-    );
-    if reached {
-        let _ = write!(s, " {:>16}", "reached %");
-    }
-    let _ = writeln!(
-        s,
-        " {:>16} {:>10} {:>16} {:>9}",
-        "rel. to BC", "expert %", "paper robust. %", "paper rel"
-    );
-    for r in rows {
-        let _ = write!(
-            s,
-            "{:<20} {:<9} {:>5} {:>16} {:>16}",
-            r.env,
-            r.method,
-            r.seeds,
-            pct(r.in_distribution),
-            pct(r.robustness)
-        );
-        if reached {
-            let _ = write!(s, " {:>16}", pct(r.reached));
-        }
-        let _ = writeln!(
-            s,
-            " {:>16} {:>10} {:>16} {:>9}",
-            ratio(r.relative_to_bc),
-            r.expert
-                .map_or("-".into(), |m| format!("{:5.1}", 100.0 * m)),
-            r.paper
-                .map_or("-".into(), |(m, h)| format!("{m:5.1} +- {h:3.1}")),
-            r.paper_relative_to_bc
-                .map_or("-".into(), |v| format!("{v:.2}")),
-        );
-    }
-    s
+    summary_grid(rows, false)
 }
 
-/// The summary table of `rows` as GitHub markdown (what the README shows).
+/// The summary table of `rows` as GitHub markdown (what the docs show).
 pub fn render_markdown(rows: &[RunRow], paper: &PaperNumbers) -> String {
     let rows = summarize(rows, paper);
     let mut s = render_rows_markdown(&rows);
@@ -205,41 +180,84 @@ pub fn render_markdown(rows: &[RunRow], paper: &PaperNumbers) -> String {
 /// Summary rows as a GitHub markdown table (no footnote), with the "reached %" column of
 /// [`render_rows`].
 pub fn render_rows_markdown(rows: &[SummaryRow]) -> String {
+    summary_grid(rows, true)
+}
+
+/// The summary rows' header and cells, in either form.
+fn summary_grid(rows: &[SummaryRow], markdown: bool) -> String {
     let reached = rows.iter().any(|r| r.reached.is_some());
-    let (head, rule) = if reached {
-        ("| reached % ", "|---")
-    } else {
-        ("", "")
-    };
-    let mut s = format!(
-        "| env | method | seeds | in-dist % | robustness % {head}| rel. to BC | expert % | paper robustness % | paper rel. to BC |\n|---|---|---|---|---{rule}|---|---|---|---|\n"
-    );
+    let mut header = vec!["env", "method", "seeds", "in-dist %", "robustness %"];
+    if reached {
+        header.push("reached %");
+    }
+    header.extend([
+        "rel. to BC",
+        "expert %",
+        "paper robustness %",
+        "paper rel. to BC",
+    ]);
+    // one seed has no interval
     let one = |v: Option<(f64, f64)>, seeds: usize, scale: f64, digits: usize| match v {
         Some((m, _)) if seeds < 2 => format!("{:.*}", digits, scale * m),
         Some((m, h)) => format!("{:.*} +- {:.*}", digits, scale * m, digits, scale * h),
         None => "-".into(),
     };
+    let cells: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            let mut c = vec![
+                r.env.clone(),
+                r.method.clone(),
+                r.seeds.to_string(),
+                one(r.in_distribution, r.seeds, 100.0, 1),
+                one(r.robustness, r.seeds, 100.0, 1),
+            ];
+            if reached {
+                c.push(one(r.reached, r.seeds, 100.0, 1));
+            }
+            c.extend([
+                one(r.relative_to_bc, r.seeds, 1.0, 2),
+                r.expert.map_or("-".into(), |m| format!("{:.1}", 100.0 * m)),
+                r.paper
+                    .map_or("-".into(), |(m, h)| format!("{m:.1} +- {h:.1}")),
+                r.paper_relative_to_bc
+                    .map_or("-".into(), |v| format!("{v:.2}")),
+            ]);
+            c
+        })
+        .collect();
+    grid(&header, &cells, 2, markdown)
+}
+
+/// A table of `header` and `rows`: GitHub markdown, or text with the first `left` columns
+/// aligned left and the others right.
+fn grid<S: AsRef<str>>(header: &[S], rows: &[Vec<String>], left: usize, markdown: bool) -> String {
+    use comfy_table::{CellAlignment, ContentArrangement, Table, presets};
+    let mut t = Table::new();
+    t.load_style(if markdown {
+        presets::ASCII_MARKDOWN
+    } else {
+        presets::NOTHING
+    });
+    t.set_content_arrangement(ContentArrangement::Disabled);
+    t.set_header(header.iter().map(AsRef::as_ref));
     for r in rows {
-        let reached_cell = if reached {
-            format!("| {} ", one(r.reached, r.seeds, 100.0, 1))
+        t.add_row(r);
+    }
+    for (i, col) in t.column_iter_mut().enumerate() {
+        col.set_cell_alignment(if i < left {
+            CellAlignment::Left
         } else {
-            String::new()
-        };
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {} {reached_cell}| {} | {} | {} | {} |",
-            r.env,
-            r.method,
-            r.seeds,
-            one(r.in_distribution, r.seeds, 100.0, 1),
-            one(r.robustness, r.seeds, 100.0, 1),
-            one(r.relative_to_bc, r.seeds, 1.0, 2),
-            r.expert.map_or("-".into(), |m| format!("{:.1}", 100.0 * m)),
-            r.paper
-                .map_or("-".into(), |(m, h)| format!("{m:.1} +- {h:.1}")),
-            r.paper_relative_to_bc
-                .map_or("-".into(), |v| format!("{v:.2}")),
-        );
+            CellAlignment::Right
+        });
+        if !markdown {
+            col.set_padding((0, 2));
+        }
+    }
+    let mut s = String::new();
+    for line in t.lines() {
+        s.push_str(line.trim_end());
+        s.push('\n');
     }
     s
 }
@@ -270,46 +288,27 @@ pub fn render_per_seed(rows: &[RunRow], markdown: bool) -> String {
     } else {
         "robustness %"
     };
-    let mut s = String::new();
-    let head: Vec<String> = seeds.iter().map(|k| format!("seed {k}")).collect();
-    if markdown {
-        let mut line = "| env | method |".to_string();
-        for h in &head {
-            let _ = write!(line, " {h} |");
-        }
-        let _ = writeln!(s, "{line}\n|---|---|{}", "---|".repeat(seeds.len()));
-    } else {
-        let _ = write!(s, "{:<20} {:<9}", "env", "method");
-        for h in &head {
-            let _ = write!(s, " {h:>13}");
-        }
-        s.push('\n');
-    }
-    for ((env, method), by_seed) in &cells {
-        let row: Vec<&str> = seeds
-            .iter()
-            .map(|k| by_seed.get(k).map_or("-", String::as_str))
-            .collect();
-        if markdown {
-            let _ = writeln!(s, "| {env} | {method} | {} |", row.join(" | "));
-        } else {
-            let _ = write!(s, "{env:<20} {method:<9}");
-            for c in row {
-                let _ = write!(s, " {c:>13}");
-            }
-            s.push('\n');
-        }
-    }
+    let mut header = vec!["env".to_string(), "method".to_string()];
+    header.extend(seeds.iter().map(|k| format!("seed {k}")));
+    let body: Vec<Vec<String>> = cells
+        .iter()
+        .map(|((env, method), by_seed)| {
+            let mut row = vec![env.to_string(), method.to_string()];
+            row.extend(
+                seeds
+                    .iter()
+                    .map(|k| by_seed.get(k).cloned().unwrap_or_else(|| "-".into())),
+            );
+            row
+        })
+        .collect();
+    let mut s = grid(&header, &body, 2, markdown);
     let _ = writeln!(
         s,
         "{}({what} of each run)",
         if markdown { "\n" } else { "" }
     );
     s
-}
-
-fn ratio(v: Option<(f64, f64)>) -> String {
-    v.map_or("-".into(), |(m, h)| format!("{m:5.2} +- {h:4.2}"))
 }
 
 #[cfg(test)]
@@ -328,6 +327,12 @@ mod tests {
         }
     }
 
+    /// The cells of a markdown table line, trimmed.
+    fn cells(line: &str) -> Vec<&str> {
+        let inner = line.trim().trim_start_matches('|').trim_end_matches('|');
+        inner.split('|').map(str::trim).collect()
+    }
+
     #[test]
     fn pairs_with_bc_by_seed_and_prints_the_paper() {
         let rows = vec![
@@ -344,11 +349,14 @@ mod tests {
         let t = render(&rows, &paper);
         let bmil = t.lines().find(|l| l.contains("bmil")).expect("bmil row");
         // ratios 1.5 and 1.0 -> mean 1.25
-        assert!(bmil.contains(" 1.25 +-"), "{bmil}");
+        assert!(bmil.contains("1.25 +-"), "{bmil}");
         assert!(bmil.contains("35.0 +-"), "{bmil}");
         assert!(bmil.contains("47.8 +- 3.5"), "{bmil}");
         let bc = t.lines().find(|l| l.contains(" bc ")).expect("bc row");
-        assert!(bc.contains(" 1.00 +- 0.00"), "{bc}");
+        assert!(bc.contains("1.00 +- 0.00"), "{bc}");
+        // the columns line up: every line has its robustness cell at the same place
+        let at = |l: &str| l.find("+-");
+        assert_eq!(at(bc).map(|_| ()), at(bmil).map(|_| ()));
     }
 
     #[test]
@@ -360,14 +368,24 @@ mod tests {
         env.insert("bmil".into(), (17.0, 0.9));
         let md = render_markdown(&rows, &paper);
         let lines: Vec<&str> = md.lines().collect();
-        assert!(lines[0].starts_with("| env | method |"), "{md}");
+        assert_eq!(cells(lines[0])[..2], ["env", "method"], "{md}");
         assert_eq!(
-            lines[3],
-            "| point-umaze | bmil | 1 | 100.0 | 50.0 | 2.50 | 99.0 | 17.0 +- 0.9 | 4.25 |",
+            cells(lines[3]),
+            [
+                "point-umaze",
+                "bmil",
+                "1",
+                "100.0",
+                "50.0",
+                "2.50",
+                "99.0",
+                "17.0 +- 0.9",
+                "4.25"
+            ],
             "{md}"
         );
         // no paper number: no paper ratio
-        assert!(lines[4].ends_with("| - | - |"), "{md}");
+        assert_eq!(cells(lines[4])[7..], ["-", "-"], "{md}");
         let s = summarize(&rows, &paper);
         assert_eq!(s[0].paper_relative_to_bc, Some(1.0));
     }
@@ -387,15 +405,19 @@ mod tests {
             .collect();
         let md = render_markdown(&rows, &paper);
         let lines: Vec<&str> = md.lines().collect();
-        assert!(
-            lines[0].contains("| robustness % | reached % | rel. to BC |"),
+        assert_eq!(
+            cells(lines[0])[4..7],
+            ["robustness %", "reached %", "rel. to BC"],
             "{md}"
         );
         assert_eq!(lines[0].matches('|').count(), lines[1].matches('|').count());
         let (_, robust_h) = mean_ci95(&[20.0, 40.0]).expect("ci");
         let (_, reached_h) = mean_ci95(&[50.0, 70.0]).expect("ci");
-        let cells = format!("| 30.0 +- {robust_h:.1} | 60.0 +- {reached_h:.1} |");
-        assert!(lines[2].contains(&cells), "{cells} not in {md}");
+        let want = [
+            format!("30.0 +- {robust_h:.1}"),
+            format!("60.0 +- {reached_h:.1}"),
+        ];
+        assert_eq!(cells(lines[2])[4..6], want, "{md}");
         let text = render(&rows, &paper);
         assert!(
             text.lines().next().expect("head").contains("reached %"),
@@ -425,12 +447,14 @@ mod tests {
         let md = render_per_seed(&rows, true);
         let lines: Vec<&str> = md.lines().collect();
         assert_eq!(
-            lines[0], "| env | method | seed 0 | seed 1 | seed 2 |",
+            cells(lines[0]),
+            ["env", "method", "seed 0", "seed 1", "seed 2"],
             "{md}"
         );
         assert_eq!(lines[1].matches('|').count(), lines[0].matches('|').count());
         assert_eq!(
-            lines[2], "| point-umaze | bc | 20.0 / 50.0 | - | 40.0 / - |",
+            cells(lines[2]),
+            ["point-umaze", "bc", "20.0 / 50.0", "-", "40.0 / -"],
             "{md}"
         );
         assert!(
@@ -440,7 +464,8 @@ mod tests {
         // no runs: header and rule still agree
         let empty = render_per_seed(&[], true);
         let lines: Vec<&str> = empty.lines().collect();
-        assert_eq!(lines[..2], ["| env | method |", "|---|---|"], "{empty}");
+        assert_eq!(cells(lines[0]), ["env", "method"], "{empty}");
+        assert_eq!(lines[0].matches('|').count(), lines[1].matches('|').count());
     }
 
     #[test]

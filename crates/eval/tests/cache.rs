@@ -2,18 +2,16 @@
 //! states bit for bit; anything an entry depends on changes its key; a damaged file is
 //! recomputed.
 
-use std::path::PathBuf;
 use std::sync::Arc;
 
-use funnel_envs::{World, load_world};
+use funnel_envs::World;
 use funnel_eval::cache::{cache_path, evaluate_cached, starts_cached};
 use funnel_eval::robustness::{all_starts, evaluate_on};
 use funnel_eval::{EvalConfig, EvalError, evaluate};
 use funnel_experts::make_expert;
 
 fn world(id: &str) -> Arc<dyn World> {
-    let configs = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"));
-    load_world(id, &configs).unwrap_or_else(|e| panic!("{id}: {e}"))
+    funnel_envs::load_shipped(id).unwrap_or_else(|e| panic!("{id}: {e}"))
 }
 
 fn cfg(seed: u64, trials: usize) -> EvalConfig {

@@ -1,21 +1,16 @@
 //! Robustness evaluation: the expert meets its bar, starts are paired, one actor call per
 //! step, counts are honest, plots are written.
 
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
-use funnel_envs::{ActError, Actor, Batch, World, load_world};
+use funnel_envs::{ActError, Actor, Batch, World};
 use funnel_eval::robustness::{robust_starts, train_starts};
 use funnel_eval::{EvalConfig, evaluate, plot};
 use funnel_experts::make_expert;
 
-fn configs() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
-}
-
 fn world(id: &str) -> Arc<dyn World> {
-    load_world(id, &configs()).unwrap_or_else(|e| panic!("{id}: {e}"))
+    funnel_envs::load_shipped(id).unwrap_or_else(|e| panic!("{id}: {e}"))
 }
 
 /// The full evaluation of envs.md/evaluation.md: 100 S_0 trials, 100 trials per cell.

@@ -3,17 +3,13 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use funnel_envs::{World, load_world};
+use funnel_envs::World;
 use funnel_experts::demos::{CollectOptions, DemoError, DemoSet, FORMAT, collect};
 use funnel_experts::make_expert;
 use safetensors::tensor::{Dtype, TensorView};
 
-fn configs() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
-}
-
 fn world(id: &str) -> Arc<dyn World> {
-    load_world(id, &configs()).unwrap_or_else(|e| panic!("{id}: {e}"))
+    funnel_envs::load_shipped(id).unwrap_or_else(|e| panic!("{id}: {e}"))
 }
 
 fn demos(id: &str, n: usize, seed: u64) -> DemoSet {

@@ -2,18 +2,16 @@
 //! from S_R starts (their robustness bounds the learned policies'; the full 10,000-trial numbers
 //! are in the README, from `funnel eval`).
 
-use std::path::PathBuf;
 use std::sync::Arc;
 
 use funnel_core::seed;
+use funnel_envs::World;
 use funnel_envs::rollout::{RolloutOptions, run_episodes};
-use funnel_envs::{World, load_world};
 use funnel_experts::fetch::{FetchPickPlaceExpert, FetchPushExpert};
 use funnel_experts::{expert_names, make_expert};
 
 fn world(id: &str) -> Arc<dyn World> {
-    let configs = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"));
-    load_world(id, &configs).unwrap_or_else(|e| panic!("{id}: {e}"))
+    funnel_envs::load_shipped(id).unwrap_or_else(|e| panic!("{id}: {e}"))
 }
 
 fn success_rate(id: &str, robust: bool, n: usize) -> f64 {

@@ -1,18 +1,12 @@
 //! The maze planner: BFS distances and paths.
 
-use std::path::PathBuf;
-
 use funnel_envs::load_world;
 use funnel_experts::maze::{GridPlanner, PointMazeExpert};
 use funnel_experts::{expert_names, make_expert};
 
-fn configs() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
-}
-
 #[test]
 fn bfs_distances_on_umaze() {
-    let w = load_world("point-umaze", &configs()).expect("umaze");
+    let w = load_world("point-umaze", &funnel_core::paths::configs_dir()).expect("umaze");
     let task = w.maze_task().expect("maze");
     let p = GridPlanner::new(task, "point-umaze").expect("planner");
     // goal cell (5,1); the U goes (1,1)-(1,2)-(1,3)-(2,3)-(3,3)-(4,3)-(5,3)-(5,2)-(5,1)
@@ -37,7 +31,7 @@ fn bfs_distances_on_umaze() {
 
 #[test]
 fn expert_lookup() {
-    let w = load_world("point-room5x11", &configs()).expect("room");
+    let w = load_world("point-room5x11", &funnel_core::paths::configs_dir()).expect("room");
     assert_eq!(expert_names(w.as_ref()), vec![PointMazeExpert::NAME]);
     assert!(make_expert(&w, "expert").is_ok());
     assert!(make_expert(&w, "planner").is_ok());

@@ -13,6 +13,7 @@
 //! when the holdout MSE has improved by at most `improvement_threshold` (relative) for more
 //! than `patience` passes over the training part.
 
+pub use funnel_config::ModelTrainConfig;
 use funnel_core::seed::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -20,7 +21,7 @@ use tch::nn;
 use tch::{Device, Kind, Tensor};
 
 use crate::adam::Adam;
-use crate::prob::{LogvarBound, ProbabilisticNet};
+use crate::prob::ProbabilisticNet;
 use crate::random::init_var_store;
 use crate::tensor::{rows, scalar};
 
@@ -64,84 +65,6 @@ impl Transitions {
     }
 }
 
-/// How a dynamics model is trained (methods.md defaults).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ModelTrainConfig {
-    /// Hidden widths of each probabilistic net (4 x 256; the last hidden layer is linear).
-    pub hidden: Vec<i64>,
-    pub lr: f64,
-    pub weight_decay: f64,
-    pub batch_size: usize,
-    /// Fraction of the data held out each call.
-    pub holdout_ratio: f64,
-    /// Relative holdout improvement that counts as progress.
-    pub improvement_threshold: f64,
-    /// Passes without progress tolerated before stopping (stop after more than this many).
-    pub patience: usize,
-    /// Hard cap on passes per call (a guard; convergence normally stops far earlier).
-    pub max_passes: usize,
-    /// Copies of every transition in the training data (the reference's
-    /// `demonstration.repeat`, 10 on Fetch): a pass takes `repeat` times as many steps, and
-    /// the holdout split is drawn over the copies, as the reference drew it from its buffer.
-    #[serde(default = "one", skip_serializing_if = "is_one")]
-    pub repeat: usize,
-    /// Standardise each net's inputs per column, `(x - mean) / std`, with the mean and std of
-    /// the data of the first fit (the demos, which do not change between fits). Off by
-    /// default, as in the reference (`use_scaler: false`).
-    #[serde(default, skip_serializing_if = "is_false")]
-    pub standardize_inputs: bool,
-    /// How the nets bound their log-variance: `"soft"` (between the learnable limits, the
-    /// default) or `"reference"` (the reference's `min - softplus(lv - min)`, which keeps it
-    /// below the lower limit; see [`LogvarBound`]).
-    #[serde(default, skip_serializing_if = "LogvarBound::is_soft")]
-    pub logvar_bound: LogvarBound,
-    /// Clamp the predicted means to the bounds in the training loss too, as the reference
-    /// does (default). Off: the loss sees the raw means, so a mean past a bound still gets a
-    /// gradient; sampling and the holdout error clamp either way.
-    #[serde(default = "yes", skip_serializing_if = "is_true")]
-    pub clamp_in_training: bool,
-}
-
-fn yes() -> bool {
-    true
-}
-
-fn is_true(x: &bool) -> bool {
-    *x
-}
-
-fn is_false(x: &bool) -> bool {
-    !*x
-}
-
-fn one() -> usize {
-    1
-}
-
-fn is_one(x: &usize) -> bool {
-    *x == 1
-}
-
-impl Default for ModelTrainConfig {
-    fn default() -> Self {
-        Self {
-            hidden: vec![256, 256, 256, 256],
-            lr: 1e-3,
-            weight_decay: 1e-5,
-            batch_size: 256,
-            holdout_ratio: 0.2,
-            improvement_threshold: 1e-3,
-            patience: 3,
-            max_passes: 500,
-            repeat: 1,
-            standardize_inputs: false,
-            logvar_bound: LogvarBound::Soft,
-            clamp_in_training: true,
-        }
-    }
-}
-
 /// What one call of [`fit_to_convergence`] did.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct FitLog {
@@ -171,38 +94,6 @@ impl StateBounds {
     /// Clamps a predicted delta so that `base + delta` stays inside the bounds.
     pub fn clamp_delta(&self, delta: &Tensor, base: &Tensor) -> Tensor {
         delta.clamp_tensor(Some(&(&self.low - base)), Some(&(&self.high - base)))
-    }
-}
-
-/// Per-column standardisation of a net's inputs, `(x - mean) / std`; a column whose std is
-/// below 1e-6 (a constant one) is only centred.
-#[derive(Debug)]
-pub struct InputScale {
-    pub mean: Tensor,
-    pub std: Tensor,
-}
-
-impl InputScale {
-    /// The mean and std of each column of `x` (`[n, d]`).
-    pub fn fit(x: &Tensor) -> Self {
-        let x = x.to_kind(Kind::Float);
-        let dims = [0i64];
-        let mean = x.mean_dim(dims.as_slice(), true, Kind::Float);
-        let std = x.std_dim(dims.as_slice(), false, true);
-        let std = std.where_self(&std.ge(1e-6), &std.ones_like());
-        Self { mean, std }
-    }
-
-    pub fn apply(&self, x: &Tensor) -> Tensor {
-        (x - &self.mean) / &self.std
-    }
-}
-
-/// `x`, standardised when a scale has been fitted.
-fn scaled(scale: &Option<InputScale>, x: &Tensor) -> Tensor {
-    match scale {
-        Some(s) => s.apply(x),
-        None => x.shallow_clone(),
     }
 }
 
@@ -296,10 +187,6 @@ pub struct BackwardModel {
     pub vs: nn::VarStore,
     pub act_net: ProbabilisticNet,
     pub obs_net: ProbabilisticNet,
-    /// Input standardisation of B_A (`s'`) and B_S (`[s', a]`), fitted at the first fit when
-    /// `standardize_inputs` is on.
-    act_in: Option<InputScale>,
-    obs_in: Option<InputScale>,
     opt: Adam,
     bounds: StateBounds,
     cfg: ModelTrainConfig,
@@ -335,8 +222,6 @@ impl BackwardModel {
             vs,
             act_net,
             obs_net,
-            act_in: None,
-            obs_in: None,
             opt,
             bounds,
             cfg: cfg.clone(),
@@ -345,36 +230,28 @@ impl BackwardModel {
 
     /// B_A: `(mu, logvar)` of the previous action, mean clamped to [-1, 1].
     pub fn action_dist(&self, next_obs: &Tensor) -> (Tensor, Tensor) {
-        let (mu, lv) = self.act_net.forward(&scaled(&self.act_in, next_obs));
+        let (mu, lv) = self.act_net.forward(next_obs);
         (mu.clamp(-1.0, 1.0), lv)
     }
 
     /// B_S: `(mu, logvar)` of the delta `s - s'`, mean clamped to the state bounds.
     pub fn state_dist(&self, next_obs: &Tensor, act: &Tensor) -> (Tensor, Tensor) {
         let input = Tensor::cat(&[next_obs, act], 1);
-        let (mu, lv) = self.obs_net.forward(&scaled(&self.obs_in, &input));
+        let (mu, lv) = self.obs_net.forward(&input);
         (self.bounds.clamp_delta(&mu, next_obs), lv)
     }
 
     /// Algorithm 1, line 2: trains both nets (one optimizer) to convergence on `data`.
     pub fn fit(&mut self, data: &Transitions, rng: &mut Rng) -> Result<FitLog, ModelError> {
-        if self.cfg.standardize_inputs && self.act_in.is_none() {
-            self.act_in = Some(InputScale::fit(&data.next_obs));
-            self.obs_in = Some(InputScale::fit(&Tensor::cat(
-                &[&data.next_obs, &data.act],
-                1,
-            )));
-        }
         let label = &data.obs - &data.next_obs;
         let (act_net, obs_net, bounds) = (&self.act_net, &self.obs_net, &self.bounds);
-        let (act_in, obs_in) = (&self.act_in, &self.obs_in);
         let clamp_in_training = self.cfg.clamp_in_training;
         let pieces = |idx: &[usize], clamp: bool| {
             let s_next = rows(&data.next_obs, idx);
             let a = rows(&data.act, idx);
             let d = rows(&label, idx);
-            let (amu, alv) = act_net.forward(&scaled(act_in, &s_next));
-            let (smu, slv) = obs_net.forward(&scaled(obs_in, &Tensor::cat(&[&s_next, &a], 1)));
+            let (amu, alv) = act_net.forward(&s_next);
+            let (smu, slv) = obs_net.forward(&Tensor::cat(&[&s_next, &a], 1));
             let (amu, smu) = if clamp {
                 (amu.clamp(-1.0, 1.0), bounds.clamp_delta(&smu, &s_next))
             } else {
@@ -406,9 +283,6 @@ impl BackwardModel {
 pub struct ForwardModel {
     pub vs: nn::VarStore,
     pub obs_net: ProbabilisticNet,
-    /// Input standardisation of `[s, a]`, fitted at the first fit when `standardize_inputs`
-    /// is on.
-    obs_in: Option<InputScale>,
     opt: Adam,
     bounds: StateBounds,
     cfg: ModelTrainConfig,
@@ -436,7 +310,6 @@ impl ForwardModel {
         Ok(Self {
             vs,
             obs_net,
-            obs_in: None,
             opt,
             bounds,
             cfg: cfg.clone(),
@@ -446,21 +319,18 @@ impl ForwardModel {
     /// `(mu, logvar)` of the delta `s' - s`, mean clamped to the state bounds.
     pub fn state_dist(&self, obs: &Tensor, act: &Tensor) -> (Tensor, Tensor) {
         let input = Tensor::cat(&[obs, act], 1);
-        let (mu, lv) = self.obs_net.forward(&scaled(&self.obs_in, &input));
+        let (mu, lv) = self.obs_net.forward(&input);
         (self.bounds.clamp_delta(&mu, obs), lv)
     }
 
     pub fn fit(&mut self, data: &Transitions, rng: &mut Rng) -> Result<FitLog, ModelError> {
-        if self.cfg.standardize_inputs && self.obs_in.is_none() {
-            self.obs_in = Some(InputScale::fit(&Tensor::cat(&[&data.obs, &data.act], 1)));
-        }
         let label = &data.next_obs - &data.obs;
-        let (net, bounds, obs_in) = (&self.obs_net, &self.bounds, &self.obs_in);
+        let (net, bounds) = (&self.obs_net, &self.bounds);
         let clamp_in_training = self.cfg.clamp_in_training;
         let pieces = |idx: &[usize], clamp: bool| {
             let s = rows(&data.obs, idx);
             let input = Tensor::cat(&[&s, &rows(&data.act, idx)], 1);
-            let (mu, lv) = net.forward(&scaled(obs_in, &input));
+            let (mu, lv) = net.forward(&input);
             let mu = if clamp {
                 bounds.clamp_delta(&mu, &s)
             } else {

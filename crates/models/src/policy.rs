@@ -4,19 +4,11 @@
 //! * `gaussian`: `f(s) = [m, log_std]`, mean `tanh(m)`, `log_std` clamped to [-5, 2], loss the
 //!   negative log-likelihood of the demo action (the paper's Eq. 2). Acting uses the mean.
 
-use serde::{Deserialize, Serialize};
+pub use funnel_config::PolicyHead;
 use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 use crate::{Activation, mlp};
-
-/// Which head the policy has.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum PolicyHead {
-    Deterministic,
-    Gaussian,
-}
 
 const LOG_STD_MIN: f64 = -5.0;
 const LOG_STD_MAX: f64 = 2.0;

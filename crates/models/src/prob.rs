@@ -13,7 +13,7 @@
 //! up enormously, so the means are fitted first; the log-variance rises to the ceiling and
 //! the ceiling with it, at the optimizer's pace, only on dimensions whose errors demand it.
 
-use serde::{Deserialize, Serialize};
+pub use funnel_config::LogvarBound;
 use tch::Tensor;
 use tch::nn::{self, Module};
 
@@ -25,23 +25,6 @@ pub const INIT_MAX_LOGVAR: f64 = 0.5;
 pub const INIT_MIN_LOGVAR: f64 = -10.0;
 /// Weight of the limits' penalty in the loss.
 pub const LOGVAR_BOUNDS_WEIGHT: f64 = 0.01;
-
-/// How the raw log-variance head is bounded (see the module docs).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum LogvarBound {
-    /// `min + softplus(lv - min)`: between the two limits.
-    #[default]
-    Soft,
-    /// `min - softplus(lv - min)`, as the reference computes it: below `min`.
-    Reference,
-}
-
-impl LogvarBound {
-    pub fn is_soft(&self) -> bool {
-        *self == Self::Soft
-    }
-}
 
 /// Mean and bounded log-variance for each input row.
 #[derive(Debug)]

@@ -199,66 +199,10 @@ fn too_few_rows_is_an_error_counted_over_the_copies() {
     assert_eq!(fit(10).expect("90 rows").passes, 2);
 }
 
-/// A maze-like state: one wide column far from 0 (x in [20, 40]) and one narrow one (y in
-/// [-0.05, 0.05]); s' = s + 0.2 [a, a / 10]. The reverse dynamics is exact and linear.
-fn maze_like_data(n: i64, seed_value: u64) -> Transitions {
-    let mut rng = seed::rng(seed_value);
-    let x = uniform(&mut rng, &[n, 1], 20.0, 40.0);
-    let y = uniform(&mut rng, &[n, 1], -0.05, 0.05);
-    let obs = Tensor::cat(&[&x, &y], 1);
-    let act = uniform(&mut rng, &[n, 1], -1.0, 1.0);
-    let next_obs = &obs + Tensor::cat(&[&act, &(&act * 0.1)], 1) * 0.2;
-    Transitions { obs, act, next_obs }
-}
-
-/// Mean absolute error of B_S's mean prediction of the previous state's narrow column.
-fn narrow_column_error(standardize_inputs: bool) -> f64 {
-    let cfg = ModelTrainConfig {
-        standardize_inputs,
-        ..small_cfg()
-    };
-    let bounds = StateBounds::new(&[0.0, -1.0], &[60.0, 1.0]);
-    let mut rng = seed::rng(7);
-    let mut model = BackwardModel::new(2, 1, bounds, &cfg, &mut rng).expect("model");
-    model.fit(&maze_like_data(2000, 8), &mut rng).expect("fit");
-    let test = maze_like_data(500, 9);
-    let (mu, _) = tch::no_grad(|| model.state_dist(&test.next_obs, &test.act));
-    (&test.next_obs + mu - &test.obs)
-        .select(1, 1)
-        .abs()
-        .mean(Kind::Float)
-        .double_value(&[])
-}
-
 #[test]
-fn standardized_inputs_resolve_a_narrow_column_beside_a_wide_one() {
-    let (plain, standardized) = (narrow_column_error(false), narrow_column_error(true));
-    // unscaled, the wide column swamps the narrow one: the error (about 0.09) is about the
-    // narrow column's whole range (0.1); standardized, it is a fraction of it
-    assert!(
-        standardized < 0.05,
-        "standardized inputs: error {standardized} in the narrow column"
-    );
-    assert!(
-        standardized * 2.0 < plain,
-        "standardizing should resolve the narrow column better: {standardized} vs {plain} unscaled"
-    );
-}
-
-#[test]
-fn standardize_inputs_is_left_out_of_a_default_configs_serialization() {
+fn departures_from_the_reference_are_left_out_of_a_default_configs_serialization() {
     // a job's config hash is that of its TOML: the default must not change existing hashes
     let default = toml::to_string(&ModelTrainConfig::default()).expect("toml");
-    assert!(!default.contains("standardize_inputs"), "{default}");
-    let on = ModelTrainConfig {
-        standardize_inputs: true,
-        ..Default::default()
-    };
-    let text = toml::to_string(&on).expect("toml");
-    assert!(text.contains("standardize_inputs = true"), "{text}");
-    let back: ModelTrainConfig = toml::from_str(&text).expect("parse");
-    assert_eq!(back, on);
-    // the same for the other departures from the reference's defaults
     for key in ["logvar_bound", "clamp_in_training"] {
         assert!(!default.contains(key), "{default}");
     }
@@ -272,19 +216,4 @@ fn standardize_inputs_is_left_out_of_a_default_configs_serialization() {
     assert!(text.contains("clamp_in_training = false"), "{text}");
     let back: ModelTrainConfig = toml::from_str(&text).expect("parse");
     assert_eq!(back, on);
-}
-
-#[test]
-fn input_scale_standardizes_columns_and_only_centres_constant_ones() {
-    use funnel_models::dynamics::InputScale;
-    let x = Tensor::from_slice(&[1.0f32, 5.0, 3.0, 5.0, 5.0, 5.0]).view([3, 2]);
-    let s = InputScale::fit(&x);
-    let z = s.apply(&x);
-    assert_eq!(to_vec(&s.mean), vec![3.0, 5.0]);
-    let col0 = to_vec(&z.select(1, 0));
-    let std0 = (8.0f32 / 3.0).sqrt();
-    for (got, want) in col0.iter().zip([-2.0 / std0, 0.0, 2.0 / std0]) {
-        assert!((got - want).abs() < 1e-6, "{col0:?}");
-    }
-    assert_eq!(to_vec(&z.select(1, 1)), vec![0.0, 0.0, 0.0]);
 }

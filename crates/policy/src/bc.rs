@@ -6,11 +6,11 @@ use std::time::Instant;
 use funnel_core::seed;
 use funnel_models::policy::PolicyNet;
 
-use crate::config::{ExperimentConfig, PolicyConfig};
 use crate::data::DemoTensors;
 use crate::{
     EpochLog, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed, new_policy, policy_epoch,
 };
+use funnel_config::{ExperimentConfig, PolicyConfig};
 
 pub struct Bc {
     policy: PolicyConfig,

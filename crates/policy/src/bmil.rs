@@ -15,9 +15,9 @@ use funnel_models::dynamics::{BackwardModel, FitLog, StateBounds};
 use funnel_rollout_gen::{TraceSpec, Traces, backward_traces};
 use tch::Tensor;
 
-use crate::config::{BmilConfig, ExperimentConfig, PolicyConfig};
 use crate::data::DemoTensors;
-use crate::{EpochLog, TrainError, TrainInput, Trained, Trainer, model_based_loop};
+use crate::{EpochLog, Mixing, TrainError, TrainInput, Trained, Trainer, model_based_loop};
+use funnel_config::{BmilConfig, ExperimentConfig, PolicyConfig};
 
 pub struct Bmil {
     policy: PolicyConfig,
@@ -51,7 +51,10 @@ impl Trainer for Bmil {
         model_based_loop(
             self.name(),
             &self.policy,
-            b,
+            Mixing {
+                demo_ratio: b.demo_ratio,
+                rollout_length: &b.rollout_length,
+            },
             input,
             &demos,
             progress,

@@ -11,22 +11,25 @@ use funnel_core::seed;
 use funnel_models::dynamics::{ForwardModel, StateBounds};
 use funnel_rollout_gen::forward_traces;
 
-use crate::config::{BmilConfig, ExperimentConfig, PolicyConfig};
 use crate::data::DemoTensors;
-use crate::{EpochLog, TrainError, TrainInput, Trained, Trainer, model_based_loop};
+use crate::{EpochLog, Mixing, TrainError, TrainInput, Trained, Trainer, model_based_loop};
+use funnel_config::{ExperimentConfig, ForwardConfig, PolicyConfig};
 
 pub struct BmilForward {
     policy: PolicyConfig,
-    bmil: BmilConfig,
+    fwd: ForwardConfig,
 }
 
 impl BmilForward {
     /// # Panics
-    /// If the config has no `[bmil]` section (validation guarantees it does).
+    /// If the config has no `[bmil-fwd]` section (validation guarantees it does).
     pub fn new(cfg: &ExperimentConfig) -> Self {
         Self {
             policy: cfg.policy.clone(),
-            bmil: cfg.bmil.clone().expect("validated: bmil section present"),
+            fwd: cfg
+                .bmil_fwd
+                .clone()
+                .expect("validated: bmil-fwd section present"),
         }
     }
 }
@@ -41,7 +44,7 @@ impl Trainer for BmilForward {
         input: &TrainInput,
         progress: &mut dyn FnMut(&EpochLog),
     ) -> Result<Trained, TrainError> {
-        let b = &self.bmil;
+        let b = &self.fwd;
         let demos = DemoTensors::new(input.demos);
         let m = &input.demos.meta;
         let bounds = StateBounds::new(&input.obs_low, &input.obs_high);
@@ -58,7 +61,10 @@ impl Trainer for BmilForward {
         model_based_loop(
             self.name(),
             &self.policy,
-            b,
+            Mixing {
+                demo_ratio: b.demo_ratio,
+                rollout_length: &b.rollout_length,
+            },
             input,
             &demos,
             progress,

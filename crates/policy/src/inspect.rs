@@ -12,9 +12,9 @@ use funnel_models::tensor::to_vec;
 use tch::{Kind, Tensor};
 
 use crate::bmil::Backwards;
-use crate::config::BmilConfig;
 use crate::data::DemoTensors;
 use crate::{TrainError, TrainInput};
+use funnel_config::BmilConfig;
 
 /// One state dimension.
 #[derive(Debug, Clone, PartialEq)]
@@ -72,9 +72,7 @@ pub fn backward_model_report(
     on_fit: &mut dyn FnMut(usize, &FitLog),
 ) -> Result<TraceReport, TrainError> {
     if fits == 0 || length == 0 {
-        return Err(TrainError::Data(format!(
-            "the report needs at least one fit and traces of at least one step (got {fits} fits, length {length})"
-        )));
+        return Err(TrainError::EmptyReport { fits, length });
     }
     let demos = DemoTensors::new(input.demos);
     let m = &input.demos.meta;

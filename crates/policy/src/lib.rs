@@ -9,7 +9,8 @@
 //! Every method trains the same policy network for the same number of gradient steps
 //! (`policy.epochs * policy.steps_per_epoch`) on batches of `policy.batch_size` (VINS: its
 //! BC prior).
-//! Adding a method = one file with a `Trainer` + one line in [`METHODS`].
+//! Adding a method = one file with a `Trainer`, one variant of `funnel_config::Method` and
+//! one arm in [`trainer`].
 //!
 //! Invariant: trainers see only demonstrations (no env interaction) and never compute
 //! evaluation statistics.
@@ -18,7 +19,6 @@ pub mod actor;
 pub mod bc;
 pub mod bmil;
 pub mod bmil_fwd;
-pub mod config;
 pub mod data;
 pub mod inspect;
 pub mod vins;
@@ -26,7 +26,7 @@ pub mod vins;
 use std::time::Instant;
 
 pub use actor::TorchPolicy;
-pub use config::{ConfigError, ExperimentConfig};
+pub use funnel_config::{ConfigError, ExperimentConfig, Method};
 pub use funnel_envs::Actor;
 
 use funnel_experts::demos::DemoSet;
@@ -138,8 +138,22 @@ pub enum TrainError {
     Torch(#[from] tch::TchError),
     #[error(transparent)]
     Checkpoint(#[from] funnel_models::checkpoint::CheckpointError),
-    #[error("{0}")]
-    Data(String),
+    #[error("checkpoint {path}: metadata `{key}` {problem}")]
+    CheckpointMetadata {
+        path: std::path::PathBuf,
+        key: String,
+        problem: String,
+    },
+    #[error(
+        "the report needs at least one fit and traces of at least one step (got {fits} fits, length {length})"
+    )]
+    EmptyReport { fits: usize, length: usize },
+    #[error("invalid [{section}] for these demos")]
+    Config {
+        section: &'static str,
+        #[source]
+        source: funnel_config::FieldError,
+    },
 }
 
 /// A learned policy: an [`Actor`] that can be saved as a checkpoint.
@@ -180,40 +194,14 @@ pub trait Trainer {
     ) -> Result<Box<dyn Policy>, TrainError>;
 }
 
-type MakeTrainer = fn(&ExperimentConfig) -> Box<dyn Trainer>;
-
-/// Every method: config `method` value -> constructor.
-pub const METHODS: &[(&str, MakeTrainer)] = &[
-    ("bc", |c| Box::new(bc::Bc::new(c))),
-    ("bmil", |c| Box::new(bmil::Bmil::new(c))),
-    ("bmil-fwd", |c| Box::new(bmil_fwd::BmilForward::new(c))),
-    ("vins", |c| Box::new(vins::Vins::new(c))),
-];
-
-/// The names of every method, in [`METHODS`] order.
-pub fn method_names() -> Vec<&'static str> {
-    METHODS.iter().map(|(m, _)| *m).collect()
-}
-
-/// An error naming the first of `names` that is not a method, with the known ones.
-pub fn check_methods<S: AsRef<str>>(names: &[S]) -> Result<(), String> {
-    let known = method_names();
-    match names.iter().find(|m| !known.contains(&m.as_ref())) {
-        Some(m) => Err(format!(
-            "unknown method '{}'; known: {}",
-            m.as_ref(),
-            known.join(", ")
-        )),
-        None => Ok(()),
+/// The trainer of `cfg.method` (one arm per method: adding a method is one file and one arm).
+pub fn trainer(cfg: &ExperimentConfig) -> Box<dyn Trainer> {
+    match cfg.method {
+        Method::Bc => Box::new(bc::Bc::new(cfg)),
+        Method::Bmil => Box::new(bmil::Bmil::new(cfg)),
+        Method::BmilFwd => Box::new(bmil_fwd::BmilForward::new(cfg)),
+        Method::Vins => Box::new(vins::Vins::new(cfg)),
     }
-}
-
-/// The trainer for a validated config.
-pub fn trainer(cfg: &ExperimentConfig) -> Option<Box<dyn Trainer>> {
-    METHODS
-        .iter()
-        .find(|(m, _)| *m == cfg.method)
-        .map(|(_, make)| make(cfg))
 }
 
 pub(crate) fn elapsed(t: Instant) -> f64 {
@@ -229,7 +217,7 @@ pub(crate) fn policy_epoch(
     demos: &data::DemoTensors,
     model: Option<&funnel_rollout_gen::Traces>,
     p_d: f64,
-    cfg: &config::PolicyConfig,
+    cfg: &funnel_config::PolicyConfig,
     rng: &mut funnel_core::seed::Rng,
     epoch: usize,
 ) -> Result<f64, TrainError> {
@@ -254,14 +242,20 @@ pub(crate) fn policy_epoch(
     Ok(total / cfg.steps_per_epoch as f64)
 }
 
+/// How a model-based method mixes its samples in: p_d and the trace length per epoch.
+pub(crate) struct Mixing<'a> {
+    pub demo_ratio: f64,
+    pub rollout_length: &'a funnel_config::LengthSchedule,
+}
+
 /// Algorithm 1's outer loop, shared by BMIL and BMIL-forwards. Each epoch `model_step(L,
 /// policy)` trains the dynamics model and generates the model samples (lines 2-3, given the
 /// epoch's trace length and the current policy); then `policy.steps_per_epoch` policy steps on
 /// batches mixing demos and model samples at p_d (lines 4-7).
 pub(crate) fn model_based_loop(
     name: &'static str,
-    cfg: &config::PolicyConfig,
-    bmil: &config::BmilConfig,
+    cfg: &funnel_config::PolicyConfig,
+    mixing: Mixing,
     input: &TrainInput,
     demos: &data::DemoTensors,
     progress: &mut dyn FnMut(&EpochLog),
@@ -275,14 +269,14 @@ pub(crate) fn model_based_loop(
     let mut log = TrainLog::new(name);
     for epoch in 0..cfg.epochs {
         let t = Instant::now();
-        let length = bmil.rollout_length.at(epoch);
+        let length = mixing.rollout_length.at(epoch);
         let (fit, traces) = model_step(length, &policy.net)?;
         let loss = policy_epoch(
             &policy.net,
             &mut opt,
             demos,
             Some(&traces),
-            bmil.demo_ratio,
+            mixing.demo_ratio,
             cfg,
             &mut batches,
             epoch,
@@ -309,7 +303,7 @@ pub(crate) fn model_based_loop(
 /// A policy network of `cfg`'s shape holding the parameters of the checkpoint at `path`.
 pub(crate) fn restore_policy(
     name: &str,
-    cfg: &config::PolicyConfig,
+    cfg: &funnel_config::PolicyConfig,
     input: &TrainInput,
     path: &std::path::Path,
 ) -> Result<Box<dyn Policy>, TrainError> {
@@ -324,7 +318,7 @@ pub(crate) fn restore_policy(
 /// The policy and its Adam optimizer, initialised from the run seed.
 pub(crate) fn new_policy(
     name: &str,
-    cfg: &config::PolicyConfig,
+    cfg: &funnel_config::PolicyConfig,
     input: &TrainInput,
 ) -> Result<(TorchPolicy, tch::nn::Optimizer), TrainError> {
     use tch::nn::OptimizerConfig;

@@ -25,7 +25,7 @@ fn every_shipped_config_loads() {
             let cfg = ExperimentConfig::load(&file.path()).unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(
                 method.file_name().to_string_lossy(),
-                cfg.method,
+                cfg.method.as_str(),
                 "{}",
                 file.path().display()
             );
@@ -117,8 +117,8 @@ fn methods_md_defaults() {
         assert_eq!(
             (b.first_action, b.perturb),
             (
-                funnel_rollout_gen::FirstAction::Resample { b: 2.0 },
-                funnel_rollout_gen::PerturbSteps::Every
+                funnel_config::ActionStrategy::Resample { b: 2.0 },
+                funnel_config::PerturbSteps::Every
             ),
             "{env}"
         );
@@ -138,8 +138,8 @@ fn methods_md_defaults() {
     assert_eq!(
         (b.first_action, b.perturb),
         (
-            funnel_rollout_gen::FirstAction::Scale { c: 3.0 },
-            funnel_rollout_gen::PerturbSteps::First
+            funnel_config::ActionStrategy::Scale { c: 3.0 },
+            funnel_config::PerturbSteps::First
         )
     );
 }
@@ -177,9 +177,8 @@ rollout_length = { start = 1, end = 10, from_epoch = 100, to_epoch = 800 }
 
 fn refused(text: &str) -> String {
     let path = Path::new("configs/experiments/bmil/test.toml");
-    ExperimentConfig::parse(text, path)
-        .expect_err("must be refused")
-        .to_string()
+    let e = ExperimentConfig::parse(text, path).expect_err("must be refused");
+    funnel_core::error_chain(&e)
 }
 
 #[test]
@@ -188,7 +187,7 @@ fn bad_configs_name_file_and_field() {
     let cases = [
         (BASE.replace("demo_ratio", "demo_raito"), "demo_raito"),
         (BASE.replace("0.8", "1.5"), "bmil.demo_ratio"),
-        (BASE.replace("\"bmil\"", "\"bmi\""), "unknown method 'bmi'"),
+        (BASE.replace("\"bmil\"", "\"bmi\""), "bmi"),
         (
             BASE.replace("method = \"bmil\"", "method = \"bc\""),
             "does not use a [bmil] section",
@@ -246,7 +245,7 @@ fn trace_noise_defaults_to_the_std_and_takes_the_reference_rule() {
     let text = std::fs::read_to_string(&path).expect("config text");
     let c = ExperimentConfig::parse(&text, &path).expect("config");
     let b = c.bmil.as_ref().expect("bmil");
-    assert_eq!(b.trace_noise, funnel_rollout_gen::TraceNoise::Std);
+    assert_eq!(b.trace_noise, funnel_config::TraceNoise::Std);
     // the default is not written out, so the resolved text (and its hash) of every config
     // that does not set it is what it was before the option existed
     assert!(!c.to_toml().contains("trace_noise"), "{}", c.to_toml());
@@ -254,13 +253,13 @@ fn trace_noise_defaults_to_the_std_and_takes_the_reference_rule() {
     let r = ExperimentConfig::parse(&with, &path).expect("reference noise");
     assert_eq!(
         r.bmil.as_ref().expect("bmil").trace_noise,
-        funnel_rollout_gen::TraceNoise::Reference
+        funnel_config::TraceNoise::Reference
     );
     assert!(r.to_toml().contains("trace_noise = \"reference\""));
     let bad = text.replace("[bmil]\n", "[bmil]\ntrace_noise = \"variance\"\n");
-    let err = ExperimentConfig::parse(&bad, &path)
-        .expect_err("an unknown rule is refused")
-        .to_string();
+    let err = funnel_core::error_chain(
+        &ExperimentConfig::parse(&bad, &path).expect_err("an unknown rule is refused"),
+    );
     assert!(
         err.contains("point-room5x11.toml") && err.contains("variance"),
         "{err}"

@@ -1,19 +1,13 @@
 //! The backwards-model report of `funnel traces`: its spreads are the demos' and the traces'
 //! own, and it refuses an empty request.
 
-use std::path::PathBuf;
-
+use funnel_config::BmilConfig;
 use funnel_envs::load_world;
 use funnel_experts::demos::{CollectOptions, DemoSet, collect};
 use funnel_experts::make_expert;
 use funnel_models::prob::LogvarBound;
-use funnel_policy::config::BmilConfig;
 use funnel_policy::inspect::backward_model_report;
 use funnel_policy::{ExperimentConfig, TrainInput};
-
-fn configs() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
-}
 
 /// Population std of column `j` of a row-major `[n, d]` matrix.
 fn col_std(data: &[f32], d: usize, j: usize) -> f64 {
@@ -31,7 +25,7 @@ fn col_std(data: &[f32], d: usize, j: usize) -> f64 {
 /// Point-umaze: `episodes` expert demos collected with `seed`, the env's observation bounds,
 /// and the `[bmil]` section of its BMIL config.
 fn umaze(episodes: usize, seed: u64) -> (DemoSet, (Vec<f32>, Vec<f32>), BmilConfig) {
-    let w = load_world("point-umaze", &configs()).expect("world");
+    let w = load_world("point-umaze", &funnel_core::paths::configs_dir()).expect("world");
     let mut expert = make_expert(&w, "expert").expect("expert");
     let demos = collect(
         w.as_ref(),
@@ -42,8 +36,10 @@ fn umaze(episodes: usize, seed: u64) -> (DemoSet, (Vec<f32>, Vec<f32>), BmilConf
         &|_| {},
     )
     .expect("demos");
-    let cfg = ExperimentConfig::load(&configs().join("experiments/bmil/point-umaze.toml"))
-        .expect("config");
+    let cfg = ExperimentConfig::load(
+        &funnel_core::paths::configs_dir().join("experiments/bmil/point-umaze.toml"),
+    )
+    .expect("config");
     (demos, w.obs_bounds(), cfg.bmil.expect("bmil section"))
 }
 
@@ -130,7 +126,6 @@ fn time_error(bmil: &BmilConfig, demos: &DemoSet, bounds: (Vec<f32>, Vec<f32>)) 
 fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
     // raw inputs, the reference's log-variance form, the loss on the raw means
     let (demos, bounds, mut bmil) = umaze(5, 0);
-    bmil.model.standardize_inputs = false;
     bmil.model.logvar_bound = LogvarBound::Reference;
     bmil.model.clamp_in_training = false;
     bmil.model.max_passes = 20;
@@ -167,7 +162,6 @@ fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
 #[test]
 fn the_backwards_model_fits_the_umaze_actions_unclamped_or_with_the_reference_logvar_form() {
     let (demos, (obs_low, obs_high), mut bmil) = umaze(5, 0);
-    bmil.model.standardize_inputs = false;
     let input = TrainInput {
         demos: &demos,
         obs_low,

@@ -1,10 +1,9 @@
 //! Model traces for BMIL and its forwards ablation.
 //!
-//! * [`schedule::LengthSchedule`]: the trace length L per epoch, a linear schedule that
-//!   reaches its end value exactly.
-//! * [`perturb::FirstAction`]: how the FIRST action of each trace is drawn (`none`,
-//!   `scale(c)`, `resample(b)`); later actions are plain samples, unless
-//!   [`perturb::PerturbSteps::Every`] draws them all that way.
+//! * [`perturb`]: how the first action of each trace is drawn with its [`ActionStrategy`]
+//!   (`none`, `scale(c)`, `resample(b)`); later actions are plain samples, unless
+//!   [`PerturbSteps::Every`] draws them all that way. The settings are plain data in
+//!   `funnel_config::trace`; the trace length per epoch is `funnel_config::LengthSchedule`.
 //! * [`backward_traces`]: from every demo state s', K traces of L steps backwards in time
 //!   (a ~ B_A(. | s'), s ~ B_S(. | a, s'), then s' := s).
 //! * [`forward_traces`]: from every demo state, L steps forwards with the current policy's
@@ -14,15 +13,13 @@
 //! Randomness comes from the caller's seeded [`Rng`] (never libtorch's global generator).
 
 pub mod perturb;
-pub mod schedule;
 
 use funnel_core::seed::Rng;
 use funnel_models::dynamics::{BackwardModel, ForwardModel};
 use funnel_models::random::normal;
 use tch::{Kind, Tensor};
 
-pub use perturb::{FirstAction, PerturbSteps, TraceNoise};
-pub use schedule::LengthSchedule;
+pub use funnel_config::{ActionStrategy, PerturbSteps, TraceNoise};
 
 /// Generated transitions `(s, a, s')`, flattened to `[n, d]`.
 #[derive(Debug)]
@@ -52,7 +49,7 @@ fn gaussian(mu: &Tensor, std: &Tensor, rng: &mut Rng) -> Tensor {
 pub struct TraceSpec<'a> {
     pub k: usize,
     pub length: usize,
-    pub first: &'a FirstAction,
+    pub first: &'a ActionStrategy,
     pub steps: PerturbSteps,
     pub noise: TraceNoise,
 }
@@ -78,13 +75,13 @@ pub fn backward_traces(
         for t in 0..spec.length {
             let (amu, alv) = model.action_dist(&s_next);
             let a = if spec.steps.applies(t) {
-                spec.first.sample(&amu, &alv, act_std, spec.noise, rng)
+                perturb::draw_action(spec.first, &amu, &alv, act_std, spec.noise, rng)
             } else {
-                gaussian(&amu, &spec.noise.std(&alv), rng)
+                gaussian(&amu, &perturb::noise_std(spec.noise, &alv), rng)
             };
             let a = a.clamp(-1.0, 1.0);
             let (smu, slv) = model.state_dist(&s_next, &a);
-            let s = &s_next + gaussian(&smu, &spec.noise.std(&slv), rng);
+            let s = &s_next + gaussian(&smu, &perturb::noise_std(spec.noise, &slv), rng);
             obs.push(s.shallow_clone());
             act.push(a);
             next.push(s_next);

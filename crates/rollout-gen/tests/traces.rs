@@ -6,7 +6,7 @@ use funnel_models::prob::LogvarBound;
 use funnel_models::random::uniform;
 use funnel_models::tensor::to_vec;
 use funnel_rollout_gen::{
-    FirstAction, PerturbSteps, TraceNoise, TraceSpec, backward_traces, forward_traces,
+    ActionStrategy, PerturbSteps, TraceNoise, TraceSpec, backward_traces, forward_traces,
 };
 use tch::{Kind, Tensor};
 
@@ -31,7 +31,7 @@ fn backward_traces_chain_back_to_the_demo_states() {
     let (n, k, l) = (7usize, 3usize, 4usize);
     let s = starts(n as i64);
     let act_std = Tensor::from_slice(&[0.3f32, 0.3]);
-    let first = FirstAction::Scale { c: 3.0 };
+    let first = ActionStrategy::Scale { c: 3.0 };
     let spec = TraceSpec {
         k,
         length: l,
@@ -67,7 +67,7 @@ fn first_action_strategies_change_the_spread() {
     let model = BackwardModel::new(3, 2, bounds(), &cfg(), &mut seed::rng(0)).expect("model");
     let s = starts(2000);
     let act_std = Tensor::from_slice(&[0.5f32, 0.5]);
-    let spread = |first: FirstAction| {
+    let spread = |first: ActionStrategy| {
         let spec = TraceSpec {
             k: 1,
             length: 1,
@@ -79,16 +79,16 @@ fn first_action_strategies_change_the_spread() {
         let (mu, _) = tch::no_grad(|| model.action_dist(&s));
         (t.act - mu).abs().mean(Kind::Float).double_value(&[])
     };
-    let none = spread(FirstAction::None);
-    let resample = spread(FirstAction::Resample { b: 1.0 });
+    let none = spread(ActionStrategy::None);
+    let resample = spread(ActionStrategy::Resample { b: 1.0 });
     assert!(
         resample > none,
         "resample must add spread: {resample} vs {none}"
     );
     // scale(c): std = c * (-logvar) * exp(logvar); bigger c -> wider
     let (small, big) = (
-        spread(FirstAction::Scale { c: 0.1 }),
-        spread(FirstAction::Scale { c: 10.0 }),
+        spread(ActionStrategy::Scale { c: 0.1 }),
+        spread(ActionStrategy::Scale { c: 10.0 }),
     );
     assert!(big > small, "{big} vs {small}");
 }
@@ -106,7 +106,7 @@ fn perturbing_every_step_widens_the_later_actions_only() {
     let model = BackwardModel::new(3, 2, bounds(), &peaked, &mut seed::rng(0)).expect("model");
     let s = starts(1000);
     let act_std = Tensor::from_slice(&[0.5f32, 0.5]);
-    let first = FirstAction::Resample { b: 3.0 };
+    let first = ActionStrategy::Resample { b: 3.0 };
     // mean |a - mu| at step 0 and at the later steps
     let spread = |steps: PerturbSteps| {
         let spec = TraceSpec {
@@ -161,7 +161,7 @@ fn reference_noise_draws_states_with_the_variance_as_the_std() {
         let spec = TraceSpec {
             k: 1,
             length: 1,
-            first: &FirstAction::None,
+            first: &ActionStrategy::None,
             steps: PerturbSteps::First,
             noise,
         };

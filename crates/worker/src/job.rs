@@ -8,11 +8,15 @@ use std::time::Instant;
 use funnel_core::{hash, seed};
 use funnel_envs::{EnvError, World, load_world};
 use funnel_eval::cache::{evaluate_cached, starts_cached};
+use funnel_eval::plot::{self, PlotError};
 use funnel_eval::robustness::evaluate_on;
-use funnel_eval::{EvalConfig, EvalError, EvalReport, plot};
+use funnel_eval::{EvalConfig, EvalError, EvalReport};
 use funnel_experts::demos::{self, DemoError, DemoSet};
 use funnel_experts::{ExpertError, make_expert};
-use funnel_policy::{EpochLog, ExperimentConfig, TrainError, TrainInput, TrainLog, trainer};
+use funnel_models::checkpoint::CheckpointError;
+use funnel_policy::{
+    EpochLog, ExperimentConfig, Method, TrainError, TrainInput, TrainLog, trainer,
+};
 use serde::{Deserialize, Serialize};
 
 /// Why a job failed.
@@ -24,9 +28,9 @@ pub enum JobError {
     Demo(#[from] DemoError),
     #[error(transparent)]
     Expert(#[from] ExpertError),
-    #[error("training failed: {0}")]
+    #[error("training failed")]
     Train(#[from] TrainError),
-    #[error("evaluation failed: {0}")]
+    #[error("evaluation failed")]
     Eval(#[from] EvalError),
     #[error("demo file {path} holds {found} episodes, the config asks for {wanted}")]
     DemoCount {
@@ -34,12 +38,65 @@ pub enum JobError {
         wanted: usize,
         found: usize,
     },
-    #[error("method '{0}' has no trainer")]
-    UnknownMethod(String),
-    #[error("cannot write {path}: {message}")]
-    Write { path: PathBuf, message: String },
-    #[error("cannot resume from {path}: {message}")]
-    Resume { path: PathBuf, message: String },
+    #[error("cannot write {path}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot write {path}")]
+    Json {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("cannot save the checkpoint {path}")]
+    Save {
+        path: PathBuf,
+        #[source]
+        source: CheckpointError,
+    },
+    #[error("cannot draw the region plots in {dir}")]
+    Plot {
+        dir: PathBuf,
+        #[source]
+        source: PlotError,
+    },
+    #[error("cannot resume from {path}")]
+    Resume {
+        path: PathBuf,
+        #[source]
+        source: ResumeError,
+    },
+}
+
+/// Why a saved checkpoint cannot stand in for training.
+#[derive(Debug, thiserror::Error)]
+pub enum ResumeError {
+    #[error("cannot read its metadata")]
+    Metadata(#[source] CheckpointError),
+    #[error("it was saved with {key} {saved}, this run has {wanted}{hint}")]
+    Mismatch {
+        key: String,
+        saved: String,
+        wanted: String,
+        /// What to do about it, or nothing.
+        hint: &'static str,
+    },
+    #[error("it was trained by code {trained_by}, this is {this}")]
+    OtherCode { trained_by: String, this: String },
+    #[error("cannot read its training log {path}")]
+    LogIo {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("its training log {path} is not valid")]
+    LogJson {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
 }
 
 /// What a job needs.
@@ -122,7 +179,7 @@ pub struct TrainSummary {
 /// Everything a job produces, as written to `result.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JobResult {
-    pub method: String,
+    pub method: Method,
     pub env: String,
     pub seed: u64,
     /// Hash of the resolved config text below.
@@ -139,50 +196,56 @@ pub struct JobResult {
 }
 
 fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), JobError> {
-    let err = |message: String| JobError::Write {
+    let text = serde_json::to_string_pretty(value).map_err(|source| JobError::Json {
         path: path.to_path_buf(),
-        message,
-    };
-    let text = serde_json::to_string_pretty(value).map_err(|e| err(e.to_string()))?;
-    funnel_core::fs::write_atomic(path, (text + "\n").as_bytes()).map_err(|e| err(e.to_string()))
+        source,
+    })?;
+    funnel_core::fs::write_atomic(path, (text + "\n").as_bytes()).map_err(|source| {
+        JobError::Write {
+            path: path.to_path_buf(),
+            source,
+        }
+    })
 }
 
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, JobError> {
-    let err = |message: String| JobError::Resume {
+fn read_log(path: &Path) -> Result<TrainLog, ResumeError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ResumeError::LogIo {
         path: path.to_path_buf(),
-        message,
-    };
-    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
-    serde_json::from_str(&text).map_err(|e| err(e.to_string()))
+        source,
+    })?;
+    serde_json::from_str(&text).map_err(|source| ResumeError::LogJson {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// Checks that the checkpoint at `path` was saved by a run with this job's identity (`meta`:
 /// method, env, seed, env config hash and the hash of everything in the config that training
-/// reads) and returns the code version that trained it.
+/// reads) and returns the code version that trained it. `hint` ends the message of a
+/// checkpoint that is not this job's.
 ///
 /// The `[eval]` section is not part of that identity: a policy can be evaluated again with
-/// other trial counts. Checkpoints saved before `train_config_hash` was recorded are matched
-/// on the whole config's `config_hash` instead.
-fn resumable(path: &Path, meta: &BTreeMap<String, String>) -> Result<String, JobError> {
-    let saved = funnel_models::checkpoint::metadata(path).map_err(|e| JobError::Resume {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    let config_key = if saved.contains_key("train_config_hash") {
-        "train_config_hash"
-    } else {
-        "config_hash"
-    };
-    for key in ["method", "env", "seed", config_key, "env_config_hash"] {
+/// other trial counts.
+fn resumable(
+    path: &Path,
+    meta: &BTreeMap<String, String>,
+    hint: &'static str,
+) -> Result<String, ResumeError> {
+    let saved = funnel_models::checkpoint::metadata(path).map_err(ResumeError::Metadata)?;
+    for key in [
+        "method",
+        "env",
+        "seed",
+        "train_config_hash",
+        "env_config_hash",
+    ] {
         let (have, want) = (saved.get(key), meta.get(key));
         if have != want {
-            return Err(JobError::Resume {
-                path: path.to_path_buf(),
-                message: format!(
-                    "it was saved with {key} {}, this run has {}",
-                    have.map_or("(none)", String::as_str),
-                    want.map_or("(none)", String::as_str)
-                ),
+            return Err(ResumeError::Mismatch {
+                key: key.to_string(),
+                saved: have.map_or("(none)", String::as_str).to_string(),
+                wanted: want.map_or("(none)", String::as_str).to_string(),
+                hint,
             });
         }
     }
@@ -235,78 +298,89 @@ pub fn demos_for(
     })
 }
 
-/// Runs one job and writes `policy.safetensors`, `train_log.json`, `result.json` and the heat
-/// maps (mazes) into `spec.out_dir`.
-pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobError> {
-    let started = Instant::now();
+/// What identifies a job's checkpoint, and the hashes its result records.
+struct Identity {
+    config_toml: String,
+    config_hash: String,
+    /// Checkpoint metadata: method, env, seed, the hashes, the code version, the net's shape.
+    meta: BTreeMap<String, String>,
+}
+
+impl Identity {
+    fn new(cfg: &ExperimentConfig, seed: u64, world: &dyn World, demos: &DemoSet) -> Self {
+        let config_toml = cfg.to_toml();
+        let config_hash = hash::short_hash(config_toml.as_bytes());
+        // what training reads: the config without its evaluation budget
+        let train_config_hash = {
+            let mut train_cfg = cfg.clone();
+            train_cfg.eval = Default::default();
+            hash::short_hash(train_cfg.to_toml().as_bytes())
+        };
+        let meta = [
+            ("env", cfg.env.clone()),
+            ("method", cfg.method.to_string()),
+            ("seed", seed.to_string()),
+            ("config_hash", config_hash.clone()),
+            ("train_config_hash", train_config_hash),
+            ("env_config_hash", world.spec().config_hash.clone()),
+            ("code_version", funnel_core::code_version().to_string()),
+            ("obs_dim", demos.meta.obs_dim.to_string()),
+            ("act_dim", demos.meta.act_dim.to_string()),
+            ("head", format!("{:?}", cfg.policy.head).to_lowercase()),
+            ("hidden", format!("{:?}", cfg.policy.hidden)),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        Self {
+            config_toml,
+            config_hash,
+            meta,
+        }
+    }
+}
+
+/// A trained (or restored) policy, its log, and the code that trained it when restored.
+struct Policy {
+    policy: Box<dyn funnel_policy::Policy>,
+    log: TrainLog,
+    resumed_from: Option<String>,
+}
+
+/// Steps 2 and 3: the checkpoint in `spec.out_dir` when `spec.resume` allows it, else
+/// training, then the checkpoint and its log written.
+fn train_or_restore(
+    spec: &JobSpec,
+    input: &TrainInput,
+    id: &Identity,
+    progress: &dyn Progress,
+) -> Result<Policy, JobError> {
     let cfg = spec.config;
-    let world = load_world(&cfg.env, spec.configs_dir)?;
-    std::fs::create_dir_all(spec.out_dir).map_err(|e| JobError::Write {
-        path: spec.out_dir.to_path_buf(),
-        message: e.to_string(),
-    })?;
-    let config_toml = cfg.to_toml();
-    let config_hash = hash::short_hash(config_toml.as_bytes());
-    // what training reads: the config without its evaluation budget
-    let train_config_hash = {
-        let mut train_cfg = cfg.clone();
-        train_cfg.eval = Default::default();
-        hash::short_hash(train_cfg.to_toml().as_bytes())
-    };
-
-    // 1. demos: the same run seed gives every method the same demos
-    let demos = demos_for(cfg, &world, spec.seed, progress)?;
-    tracing::info!(env = %cfg.env, method = %cfg.method, seed = spec.seed, transitions = demos.len(), "demos ready");
-
-    // 2. train (or restore) and 3. checkpoint
-    let trainer = trainer(cfg).ok_or_else(|| JobError::UnknownMethod(cfg.method.clone()))?;
-    let (obs_low, obs_high) = world.obs_bounds();
-    let input = TrainInput {
-        demos: &demos,
-        obs_low,
-        obs_high,
-        seed: spec.seed,
-    };
-    let meta: BTreeMap<String, String> = [
-        ("env", cfg.env.clone()),
-        ("method", cfg.method.clone()),
-        ("seed", spec.seed.to_string()),
-        ("config_hash", config_hash.clone()),
-        ("train_config_hash", train_config_hash),
-        ("env_config_hash", world.spec().config_hash.clone()),
-        ("code_version", funnel_core::code_version().to_string()),
-        ("obs_dim", demos.meta.obs_dim.to_string()),
-        ("act_dim", demos.meta.act_dim.to_string()),
-        ("head", format!("{:?}", cfg.policy.head).to_lowercase()),
-        ("hidden", format!("{:?}", cfg.policy.hidden)),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect();
+    let trainer = trainer(cfg);
     let ckpt = spec.out_dir.join(CHECKPOINT_FILES[0]);
     let log_path = spec.out_dir.join(CHECKPOINT_FILES[1]);
-    // the saved policy, its log and the code that trained it. `same_code` also asks that this
-    // code trained it; `hint` ends the message of a checkpoint that is not this job's.
-    let restore_saved = |same_code: bool, hint: &str| -> Result<_, JobError> {
-        let trained_by = resumable(&ckpt, &meta).map_err(|e| match e {
-            JobError::Resume { path, message } => JobError::Resume {
-                path,
-                message: format!("{message}{hint}"),
-            },
-            e => e,
-        })?;
-        if same_code && trained_by != funnel_core::code_version() {
-            return Err(JobError::Resume {
-                path: ckpt.clone(),
-                message: format!(
-                    "it was trained by code {trained_by}, this is {}",
-                    funnel_core::code_version()
-                ),
-            });
+    // the saved policy, its log and the code that trained it; `same_code` also asks that this
+    // code trained it
+    let restore_saved = |same_code: bool, hint: &'static str| -> Result<Policy, JobError> {
+        let resume_err = |source| JobError::Resume {
+            path: ckpt.clone(),
+            source,
+        };
+        let trained_by = resumable(&ckpt, &id.meta, hint).map_err(resume_err)?;
+        let this = funnel_core::code_version();
+        if same_code && trained_by != this {
+            return Err(resume_err(ResumeError::OtherCode {
+                trained_by,
+                this: this.to_string(),
+            }));
         }
-        let policy = trainer.restore(&input, &ckpt)?;
-        let log: TrainLog = read_json(&log_path)?;
-        Ok((policy, log, trained_by))
+        let policy = trainer.restore(input, &ckpt)?;
+        let log = read_log(&log_path).map_err(resume_err)?;
+        Ok(Policy {
+            policy,
+            log,
+            resumed_from: Some(trained_by),
+        })
     };
     let restored = match spec.resume {
         Resume::Strict if ckpt.is_file() => {
@@ -315,44 +389,55 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         Resume::IfIdentical if ckpt.is_file() => match restore_saved(true, "") {
             Ok(r) => Some(r),
             Err(e) => {
-                tracing::warn!(error = %e, "not reusing the checkpoint there: training");
+                tracing::warn!(error = %funnel_core::error_chain(&e), "not reusing the checkpoint there: training");
                 None
             }
         },
         Resume::Never | Resume::Strict | Resume::IfIdentical => None,
     };
-    let (mut policy, log, resumed_from) = if let Some((policy, log, trained_by)) = restored {
-        tracing::info!(checkpoint = %ckpt.display(), trained_by = %trained_by, "resuming: training skipped, evaluating the saved policy");
-        (policy, log, Some(trained_by))
-    } else {
-        // an older log must never end up beside this run's checkpoint
-        match std::fs::remove_file(&log_path) {
-            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                return Err(JobError::Write {
-                    path: log_path.clone(),
-                    message: e.to_string(),
-                });
-            }
-            _ => {}
+    if let Some(r) = restored {
+        tracing::info!(checkpoint = %ckpt.display(), trained_by = ?r.resumed_from, "resuming: training skipped, evaluating the saved policy");
+        return Ok(r);
+    }
+    // an older log must never end up beside this run's checkpoint
+    match std::fs::remove_file(&log_path) {
+        Err(source) if source.kind() != std::io::ErrorKind::NotFound => {
+            return Err(JobError::Write {
+                path: log_path.clone(),
+                source,
+            });
         }
-        progress.phase("train", cfg.policy.epochs as u64);
-        let trained = trainer.fit(&input, &mut |e| {
-            progress.epoch(e);
-            progress.advance(1);
+        _ => {}
+    }
+    progress.phase("train", cfg.policy.epochs as u64);
+    let trained = trainer.fit(input, &mut |e| {
+        progress.epoch(e);
+        progress.advance(1);
+    })?;
+    progress.done();
+    trained
+        .policy
+        .save(&ckpt, &id.meta)
+        .map_err(|source| JobError::Save {
+            path: ckpt.clone(),
+            source,
         })?;
-        progress.done();
-        trained
-            .policy
-            .save(&ckpt, &meta)
-            .map_err(|e| JobError::Write {
-                path: ckpt.clone(),
-                message: e.to_string(),
-            })?;
-        write_json(&log_path, &trained.log)?;
-        (trained.policy, trained.log, None)
-    };
+    write_json(&log_path, &trained.log)?;
+    Ok(Policy {
+        policy: trained.policy,
+        log: trained.log,
+        resumed_from: None,
+    })
+}
 
-    // 4. evaluate the policy and the expert on the same starts
+/// Step 4: the policy and the expert on the same starts, with their region plots.
+fn evaluate_paired(
+    spec: &JobSpec,
+    world: &Arc<dyn World>,
+    policy: &mut dyn funnel_policy::Policy,
+    progress: &dyn Progress,
+) -> Result<(EvalReport, EvalReport), JobError> {
+    let cfg = spec.config;
     let eval_cfg = EvalConfig {
         seed: seed::derive(spec.seed, "eval"),
         trials_per_group: cfg.eval.trials_per_group,
@@ -370,11 +455,11 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         .join(".eval-cache");
     let (starts, _) = starts_cached(world.as_ref(), &eval_cfg, &cache_dir)?;
     progress.phase("eval policy", total);
-    let policy_report = evaluate_on(world.as_ref(), policy.as_mut(), &eval_cfg, &starts, &|n| {
+    let policy_report = evaluate_on(world.as_ref(), policy, &eval_cfg, &starts, &|n| {
         progress.advance(n as u64)
     })?;
     progress.done();
-    let mut expert = make_expert(&world, "expert")?;
+    let mut expert = make_expert(world, "expert")?;
     progress.phase("eval expert", total);
     let (expert_report, cached) = evaluate_cached(
         world.as_ref(),
@@ -389,20 +474,56 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     }
     progress.done();
     for (report, suffix) in [(&policy_report, ""), (&expert_report, "-expert")] {
-        plot::region_plot(world.as_ref(), report, spec.out_dir, suffix).map_err(|e| {
-            JobError::Write {
-                path: spec.out_dir.to_path_buf(),
-                message: e.to_string(),
+        plot::region_plot(world.as_ref(), report, spec.out_dir, suffix).map_err(|source| {
+            JobError::Plot {
+                dir: spec.out_dir.to_path_buf(),
+                source,
             }
         })?;
     }
+    Ok((policy_report, expert_report))
+}
 
+/// Runs one job and writes `policy.safetensors`, `train_log.json`, `result.json` and the heat
+/// maps (mazes) into `spec.out_dir`.
+pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobError> {
+    let started = Instant::now();
+    let cfg = spec.config;
+    let world = load_world(&cfg.env, spec.configs_dir)?;
+    std::fs::create_dir_all(spec.out_dir).map_err(|source| JobError::Write {
+        path: spec.out_dir.to_path_buf(),
+        source,
+    })?;
+
+    // 1. demos: the same run seed gives every method the same demos
+    let demos = demos_for(cfg, &world, spec.seed, progress)?;
+    tracing::info!(env = %cfg.env, method = %cfg.method, seed = spec.seed, transitions = demos.len(), "demos ready");
+    let id = Identity::new(cfg, spec.seed, world.as_ref(), &demos);
+
+    // 2. train (or restore) and 3. checkpoint
+    let (obs_low, obs_high) = world.obs_bounds();
+    let input = TrainInput {
+        demos: &demos,
+        obs_low,
+        obs_high,
+        seed: spec.seed,
+    };
+    let Policy {
+        mut policy,
+        log,
+        resumed_from,
+    } = train_or_restore(spec, &input, &id, progress)?;
+
+    // 4. evaluate the policy and the expert on the same starts
+    let (policy_report, expert_report) = evaluate_paired(spec, &world, policy.as_mut(), progress)?;
+
+    // 5. the result
     let result = JobResult {
-        method: cfg.method.clone(),
+        method: cfg.method,
         env: cfg.env.clone(),
         seed: spec.seed,
-        config_hash,
-        config_toml,
+        config_hash: id.config_hash,
+        config_toml: id.config_toml,
         code_version: funnel_core::code_version().to_string(),
         demos: DemoSummary {
             episodes: demos.meta.episodes,

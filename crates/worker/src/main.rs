@@ -7,7 +7,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use funnel_policy::ExperimentConfig;
-use funnel_proto::Token;
+use funnel_worker::cli::{ConnectArgs, start};
 use funnel_worker::exec::{LineProgress, exit_with_parent};
 use funnel_worker::job::{self, JobSpec, Resume};
 use funnel_worker::runner::{self, RunnerOptions, Stop};
@@ -23,18 +23,11 @@ struct Cli {
 enum Command {
     /// Lease jobs from the coordinator until stopped (SIGTERM gives the current job back).
     Run {
-        /// The coordinator, e.g. http://127.0.0.1:50051 (https:// needs --tls-ca).
-        #[arg(long)]
-        coordinator: String,
+        #[command(flatten)]
+        conn: ConnectArgs,
         /// Threads per job for torch and env stepping.
         #[arg(long, default_value_t = 1)]
         threads: usize,
-        /// Token file (else $FUNNEL_TOKEN).
-        #[arg(long)]
-        token_file: Option<PathBuf>,
-        /// PEM of the CA that signed the coordinator's certificate (for https://).
-        #[arg(long)]
-        tls_ca: Option<PathBuf>,
         /// Where jobs write checkpoints, heat maps, logs and result.json.
         #[arg(long, default_value = "runs/worker")]
         work_dir: PathBuf,
@@ -75,20 +68,14 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
-    // before any thread starts, so every thread inherits it
-    let denormals = funnel_core::numerics::init();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    tracing::debug!(?denormals, "floating-point mode");
     funnel_core::exit(run().map_err(|e| e.chain().map(|c| c.to_string()).collect::<Vec<_>>()))
 }
 
 fn run() -> Result<()> {
-    match Cli::parse().command {
+    let cli = Cli::parse();
+    // the threads of `exec` are set with its job's; `run` only leases and waits
+    start(None)?;
+    match cli.command {
         Command::Exec {
             config,
             seed,
@@ -98,7 +85,7 @@ fn run() -> Result<()> {
             reuse_own_checkpoint,
         } => {
             exit_with_parent();
-            funnel_worker::limit_threads(threads).map_err(anyhow::Error::msg)?;
+            funnel_worker::limit_threads(threads)?;
             let cfg = ExperimentConfig::load(&config)?;
             let configs = configs.unwrap_or_else(funnel_core::paths::configs_dir);
             let spec = JobSpec {
@@ -121,10 +108,8 @@ fn run() -> Result<()> {
             Ok(())
         }
         Command::Run {
-            coordinator,
+            conn,
             threads,
-            token_file,
-            tls_ca,
             work_dir,
             id,
             methods,
@@ -132,18 +117,11 @@ fn run() -> Result<()> {
             poll_seconds,
             configs,
         } => {
-            let known = funnel_policy::method_names();
-            if let Some(m) = methods.iter().find(|m| !known.contains(&m.as_str())) {
-                anyhow::bail!(
-                    "--methods: unknown method '{m}'; known: {}",
-                    known.join(", ")
-                );
-            }
+            funnel_config::method::parse_all(&methods).context("--methods")?;
             anyhow::ensure!(
                 poll_seconds.is_finite() && poll_seconds > 0.0,
                 "--poll-seconds must be positive"
             );
-            let token = Token::load(token_file.as_deref())?;
             let opts = RunnerOptions {
                 worker_id: id
                     .unwrap_or_else(|| format!("{}-{}", runner::host(), std::process::id())),
@@ -161,7 +139,7 @@ fn run() -> Result<()> {
                 .context("starting the async runtime")?;
             rt.block_on(async move {
                 // the channel needs the runtime
-                let client = funnel_proto::connect(&coordinator, &token, tls_ca.as_deref())?;
+                let client = conn.client()?;
                 let stop = Stop::default();
                 let s = stop.clone();
                 tokio::spawn(async move {
@@ -177,7 +155,7 @@ fn run() -> Result<()> {
                         _ = term.recv() => tracing::info!("SIGTERM: giving back the current job"),
                         _ = tokio::signal::ctrl_c() => tracing::info!("interrupted: giving back the current job"),
                     }
-                    s.trigger();
+                    s.cancel();
                 });
                 runner::run(client, opts, stop).await?;
                 anyhow::Ok(())

@@ -21,13 +21,13 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use funnel_proto::{Client, v1};
 use tokio::io::AsyncBufReadExt;
 use tokio::process::{Child, Command};
-use tokio::sync::{Mutex, Notify};
+use tokio::sync::Mutex;
+use tokio_util::sync::CancellationToken;
 use tonic::{Code, Status};
 
 use crate::job::{CHECKPOINT_FILES, JobResult};
@@ -67,42 +67,38 @@ pub enum RunnerError {
         method: String,
         asked: Vec<String>,
     },
-    #[error("cannot prepare job directory {path}: {message}")]
-    WorkDir { path: PathBuf, message: String },
-    #[error("cannot start the job process {exe}: {message}")]
-    Spawn { exe: PathBuf, message: String },
+    #[error("cannot prepare job directory {path}")]
+    WorkDir {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot start the job process {exe}")]
+    Spawn {
+        exe: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
-/// Set to stop: the current job is given back and the worker returns.
-#[derive(Clone, Default)]
-pub struct Stop {
-    flag: Arc<AtomicBool>,
-    notify: Arc<Notify>,
+/// An earlier attempt's checkpoint could not be copied into the job's directory.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot copy {from} to {to}")]
+pub struct AdoptError {
+    pub from: PathBuf,
+    pub to: PathBuf,
+    #[source]
+    source: std::io::Error,
 }
 
-impl Stop {
-    pub fn trigger(&self) {
-        self.flag.store(true, Ordering::SeqCst);
-        self.notify.notify_waiters();
-    }
-    pub fn is_set(&self) -> bool {
-        self.flag.load(Ordering::SeqCst)
-    }
-    async fn wait(&self) {
-        while !self.is_set() {
-            let notified = self.notify.notified();
-            if self.is_set() {
-                break;
-            }
-            notified.await;
-        }
-    }
-    /// Sleeps `d` unless stopped first; true when stopped.
-    async fn sleep(&self, d: Duration) -> bool {
-        tokio::select! {
-            () = tokio::time::sleep(d) => self.is_set(),
-            () = self.wait() => true,
-        }
+/// Cancelled to stop: the current job is given back and the worker returns.
+pub type Stop = CancellationToken;
+
+/// Sleeps `d` unless `stop` is cancelled first; true when stopped.
+async fn sleep_or_stop(stop: &Stop, d: Duration) -> bool {
+    tokio::select! {
+        () = tokio::time::sleep(d) => stop.is_cancelled(),
+        () = stop.cancelled() => true,
     }
 }
 
@@ -132,7 +128,7 @@ where
             Err(s) if transient(&s) => {
                 tracing::warn!(call = what, error = %s.message(), retry_in = ?wait, "coordinator unreachable");
                 let stopped = match stop {
-                    Some(stop) => stop.sleep(wait).await,
+                    Some(stop) => sleep_or_stop(stop, wait).await,
                     None => {
                         tokio::time::sleep(wait).await;
                         false
@@ -156,7 +152,7 @@ fn fatal(s: Status) -> Option<RunnerError> {
 pub async fn run(client: Client, opts: RunnerOptions, stop: Stop) -> Result<(), RunnerError> {
     let code_version = funnel_core::code_version().to_string();
     tracing::info!(worker = %opts.worker_id, threads = opts.threads, methods = ?opts.methods, "worker started");
-    while !stop.is_set() {
+    while !stop.is_cancelled() {
         let req = v1::LeaseJobRequest {
             worker_id: opts.worker_id.clone(),
             code_version: code_version.clone(),
@@ -179,11 +175,11 @@ pub async fn run(client: Client, opts: RunnerOptions, stop: Stop) -> Result<(), 
                 if s.code() == Code::InvalidArgument {
                     return Err(RunnerError::Refused(s.message().into()));
                 }
-                if stop.is_set() {
+                if stop.is_cancelled() {
                     break;
                 }
                 tracing::error!(error = %s, "LeaseJob failed");
-                stop.sleep(opts.poll).await;
+                sleep_or_stop(&stop, opts.poll).await;
                 continue;
             }
         };
@@ -203,7 +199,7 @@ pub async fn run(client: Client, opts: RunnerOptions, stop: Stop) -> Result<(), 
                 break;
             }
             None => {
-                stop.sleep(opts.poll).await;
+                sleep_or_stop(&stop, opts.poll).await;
             }
         }
     }
@@ -217,6 +213,8 @@ enum Ending {
     Stopped,
 }
 
+/// One leased job: its directory prepared, the child started and watched (heartbeats
+/// carry its progress), then its result or failure reported.
 async fn run_job(
     client: &Client,
     opts: &RunnerOptions,
@@ -224,112 +222,13 @@ async fn run_job(
     job: v1::Job,
 ) -> Result<(), RunnerError> {
     let dir = job_dir(&opts.work_dir, &job, job.attempt);
-    let prep = |e: std::io::Error| RunnerError::WorkDir {
-        path: dir.clone(),
-        message: e.to_string(),
-    };
-    std::fs::create_dir_all(&dir).map_err(prep)?;
-    // only a speed-up: when it fails, the job trains
-    match adopt_checkpoint(&opts.work_dir, &job, &dir) {
-        Ok(Some(from)) => {
-            tracing::info!(job = job.job_id, from = %from.display(), "checkpoint of an earlier attempt copied");
-        }
-        Ok(None) => {}
-        Err(e) => {
-            tracing::warn!(job = job.job_id, error = %e, "cannot copy an earlier attempt's checkpoint: the job trains");
-        }
-    }
-    let config = dir.join("config.toml");
-    std::fs::write(&config, &job.config_toml).map_err(prep)?;
-    // appended: a job given back keeps its attempt number, and so its directory and log
-    let log_path = dir.join("job.log");
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&log_path)
-        .map_err(prep)?;
-    writeln!(
-        log,
-        "---- job {} attempt {} lease {} on worker {}",
-        job.job_id, job.attempt, job.lease_id, opts.worker_id
-    )
-    .map_err(prep)?;
+    let (config, log_path, log) = prepare_dir(opts, &job, &dir)?;
     tracing::info!(job = job.job_id, attempt = job.attempt, method = %job.method, env = %job.env, seed = job.seed, dir = %dir.display(), "running job");
-
-    let mut child: Child = Command::new(&opts.exe)
-        .arg("exec")
-        .arg("--config")
-        .arg(&config)
-        .arg("--seed")
-        .arg(job.seed.to_string())
-        .arg("--out")
-        .arg(&dir)
-        .arg("--threads")
-        .arg(opts.threads.to_string())
-        .arg("--configs")
-        .arg(&opts.configs_dir)
-        // a checkpoint this code saved for this job (an attempt stopped after training) is
-        // evaluated instead of trained again; anything else is trained over
-        .arg("--reuse-own-checkpoint")
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::from(log))
-        .kill_on_drop(true)
-        .spawn()
-        .map_err(|e| RunnerError::Spawn {
-            exe: opts.exe.clone(),
-            message: e.to_string(),
-        })?;
+    let mut child = spawn_exec(opts, &job, &config, &dir, log)?;
     // Held until the job is over: `wait()` would close the child's stdin, which the child
     // reads as "the parent is gone".
     let _stdin = child.stdin.take();
-    // The child reads progress lines to us on stdout; we keep the latest for heartbeats.
-    let progress = Arc::new(Mutex::new(String::from("starting")));
-    if let Some(out) = child.stdout.take() {
-        let progress = progress.clone();
-        tokio::spawn(async move {
-            let mut lines = tokio::io::BufReader::new(out).lines();
-            while let Ok(Some(line)) = lines.next_line().await {
-                *progress.lock().await = line;
-            }
-        });
-    }
-
-    // A third of the lease, and at least every 10 s so that status shows fresh progress.
-    let interval =
-        Duration::from_millis((u64::from(job.lease_seconds) * 1000 / 3).clamp(200, 10_000));
-    let ending = loop {
-        tokio::select! {
-            status = child.wait() => {
-                match status {
-                    Ok(s) => break Ending::Exited(s),
-                    Err(e) => break Ending::LeaseLost(format!("lost the job process: {e}")),
-                }
-            }
-            () = stop.wait() => break Ending::Stopped,
-            () = tokio::time::sleep(interval) => {
-                let req = v1::HeartbeatRequest {
-                    lease_id: job.lease_id.clone(),
-                    worker_id: opts.worker_id.clone(),
-                    progress: progress.lock().await.clone(),
-                };
-                let mut c = client.clone();
-                match c.heartbeat(req).await {
-                    Ok(r) if !r.get_ref().keep_going => {
-                        break Ending::LeaseLost(r.into_inner().reason);
-                    }
-                    Ok(_) => {}
-                    Err(s) if fatal(s.clone()).is_some() => {
-                        let _ = child.kill().await;
-                        return Err(RunnerError::Unauthenticated(s.message().into()));
-                    }
-                    // Unreachable coordinator: the job goes on; we try again next interval.
-                    Err(s) => tracing::warn!(job = job.job_id, error = %s.message(), "heartbeat failed"),
-                }
-            }
-        }
-    };
-
+    let ending = supervise(client, opts, stop, &job, &mut child).await?;
     match ending {
         Ending::Exited(status) if status.success() => report_result(client, opts, &job, &dir).await,
         Ending::Exited(status) => {
@@ -348,6 +247,134 @@ async fn run_job(
             let _ = child.kill().await;
             tracing::info!(job = job.job_id, "stopping: giving the job back");
             report_failure(client, opts, &job, "worker stopped".into(), true).await
+        }
+    }
+}
+
+/// The job's directory with its config, an earlier attempt's checkpoint when it has none,
+/// and its log opened for appending: `(config path, log path, log file)`.
+fn prepare_dir(
+    opts: &RunnerOptions,
+    job: &v1::Job,
+    dir: &Path,
+) -> Result<(PathBuf, PathBuf, std::fs::File), RunnerError> {
+    let prep = |source: std::io::Error| RunnerError::WorkDir {
+        path: dir.to_path_buf(),
+        source,
+    };
+    std::fs::create_dir_all(dir).map_err(prep)?;
+    // only a speed-up: when it fails, the job trains
+    match adopt_checkpoint(&opts.work_dir, job, dir) {
+        Ok(Some(from)) => {
+            tracing::info!(job = job.job_id, from = %from.display(), "checkpoint of an earlier attempt copied");
+        }
+        Ok(None) => {}
+        Err(e) => {
+            tracing::warn!(job = job.job_id, error = %funnel_core::error_chain(&e), "cannot copy an earlier attempt's checkpoint: the job trains");
+        }
+    }
+    let config = dir.join("config.toml");
+    std::fs::write(&config, &job.config_toml).map_err(prep)?;
+    // appended: a job given back keeps its attempt number, and so its directory and log
+    let log_path = dir.join("job.log");
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(prep)?;
+    writeln!(
+        log,
+        "---- job {} attempt {} lease {} on worker {}",
+        job.job_id, job.attempt, job.lease_id, opts.worker_id
+    )
+    .map_err(prep)?;
+    Ok((config, log_path, log))
+}
+
+/// `worker exec` for the job, its stderr into the job's log.
+fn spawn_exec(
+    opts: &RunnerOptions,
+    job: &v1::Job,
+    config: &Path,
+    dir: &Path,
+    log: std::fs::File,
+) -> Result<Child, RunnerError> {
+    Command::new(&opts.exe)
+        .arg("exec")
+        .arg("--config")
+        .arg(config)
+        .arg("--seed")
+        .arg(job.seed.to_string())
+        .arg("--out")
+        .arg(dir)
+        .arg("--threads")
+        .arg(opts.threads.to_string())
+        .arg("--configs")
+        .arg(&opts.configs_dir)
+        // a checkpoint this code saved for this job (an attempt stopped after training) is
+        // evaluated instead of trained again; anything else is trained over
+        .arg("--reuse-own-checkpoint")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::from(log))
+        .kill_on_drop(true)
+        .spawn()
+        .map_err(|source| RunnerError::Spawn {
+            exe: opts.exe.clone(),
+            source,
+        })
+}
+
+/// Waits for the child, heartbeating a third of the lease apart (at least every 10 s, so
+/// status shows fresh progress) with the latest progress line it printed.
+async fn supervise(
+    client: &Client,
+    opts: &RunnerOptions,
+    stop: &Stop,
+    job: &v1::Job,
+    child: &mut Child,
+) -> Result<Ending, RunnerError> {
+    let progress = Arc::new(Mutex::new(String::from("starting")));
+    if let Some(out) = child.stdout.take() {
+        let progress = progress.clone();
+        tokio::spawn(async move {
+            let mut lines = tokio::io::BufReader::new(out).lines();
+            while let Ok(Some(line)) = lines.next_line().await {
+                *progress.lock().await = line;
+            }
+        });
+    }
+    let interval =
+        Duration::from_millis((u64::from(job.lease_seconds) * 1000 / 3).clamp(200, 10_000));
+    loop {
+        tokio::select! {
+            status = child.wait() => {
+                return Ok(match status {
+                    Ok(s) => Ending::Exited(s),
+                    Err(e) => Ending::LeaseLost(format!("lost the job process: {e}")),
+                });
+            }
+            () = stop.cancelled() => return Ok(Ending::Stopped),
+            () = tokio::time::sleep(interval) => {
+                let req = v1::HeartbeatRequest {
+                    lease_id: job.lease_id.clone(),
+                    worker_id: opts.worker_id.clone(),
+                    progress: progress.lock().await.clone(),
+                };
+                let mut c = client.clone();
+                match c.heartbeat(req).await {
+                    Ok(r) if !r.get_ref().keep_going => {
+                        return Ok(Ending::LeaseLost(r.into_inner().reason));
+                    }
+                    Ok(_) => {}
+                    Err(s) if fatal(s.clone()).is_some() => {
+                        let _ = child.kill().await;
+                        return Err(RunnerError::Unauthenticated(s.message().into()));
+                    }
+                    // Unreachable coordinator: the job goes on; we try again next interval.
+                    Err(s) => tracing::warn!(job = job.job_id, error = %s.message(), "heartbeat failed"),
+                }
+            }
         }
     }
 }
@@ -389,7 +416,7 @@ pub fn adopt_checkpoint(
     work_dir: &Path,
     job: &v1::Job,
     dir: &Path,
-) -> Result<Option<PathBuf>, String> {
+) -> Result<Option<PathBuf>, AdoptError> {
     if dir.join(CHECKPOINT_FILES[0]).is_file() {
         return Ok(None);
     }
@@ -399,10 +426,13 @@ pub fn adopt_checkpoint(
             // the log first: a checkpoint without its log is not reused
             for f in CHECKPOINT_FILES.iter().rev() {
                 let (src, dst) = (from.join(f), dir.join(f));
-                let bytes =
-                    std::fs::read(&src).map_err(|e| format!("reading {}: {e}", src.display()))?;
-                funnel_core::fs::write_atomic(&dst, &bytes)
-                    .map_err(|e| format!("writing {}: {e}", dst.display()))?;
+                let err = |source| AdoptError {
+                    from: src.clone(),
+                    to: dst.clone(),
+                    source,
+                };
+                let bytes = std::fs::read(&src).map_err(err)?;
+                funnel_core::fs::write_atomic(&dst, &bytes).map_err(err)?;
             }
             return Ok(Some(from));
         }

@@ -2,6 +2,7 @@
 //! loadable checkpoints and results, divergence is an error. The full-budget BMIL check is
 //! `#[ignore]`d (minutes of CPU): `just test-slow` runs it.
 
+use funnel_config::Method;
 use std::path::{Path, PathBuf};
 use std::sync::LazyLock;
 
@@ -68,7 +69,7 @@ fn tiny_bmil() -> ExperimentConfig {
     let b = c.bmil.as_mut().expect("bmil");
     b.model.hidden = vec![32, 32];
     b.model.max_passes = 4;
-    b.rollout_length = funnel_rollout_gen::LengthSchedule {
+    b.rollout_length = funnel_config::LengthSchedule {
         start: 1,
         end: 3,
         from_epoch: 0,
@@ -77,6 +78,20 @@ fn tiny_bmil() -> ExperimentConfig {
     c.eval.trials_per_group = 2;
     c.eval.in_distribution_trials = 4;
     c.demos.episodes = 2;
+    c
+}
+
+/// `tiny_bmil` as BMIL-forwards: the same model, rollout lengths and mixing.
+fn tiny_bmil_fwd() -> ExperimentConfig {
+    let mut c = tiny_bmil();
+    let b = c.bmil.take().expect("bmil");
+    c.method = Method::BmilFwd;
+    c.bmil_fwd = Some(funnel_config::ForwardConfig {
+        demo_ratio: b.demo_ratio,
+        traces_per_state: b.traces_per_state,
+        rollout_length: b.rollout_length,
+        model: b.model,
+    });
     c
 }
 
@@ -91,7 +106,6 @@ fn bc_reaches_95_percent_from_s0_on_umaze() {
     let d = demo_set(&w, 20, seed::derive(0, "demos"));
     let (lo, hi) = w.obs_bounds();
     let trained = trainer(&c)
-        .expect("bc")
         .fit(
             &TrainInput {
                 demos: &d,
@@ -125,23 +139,14 @@ fn same_seed_same_losses() {
     let w = world("point-umaze");
     let d = demo_set(&w, 2, 1);
     let (lo, hi) = w.obs_bounds();
-    for c in [
-        tiny_bmil(),
-        {
-            let mut b = tiny_bmil();
-            b.method = "bmil-fwd".into();
-            b
-        },
-        {
-            let mut b = tiny_bmil();
-            b.method = "bc".into();
-            b.bmil = None;
-            b
-        },
-    ] {
+    for c in [tiny_bmil(), tiny_bmil_fwd(), {
+        let mut b = tiny_bmil();
+        b.method = Method::Bc;
+        b.bmil = None;
+        b
+    }] {
         let run = |s: u64| {
             trainer(&c)
-                .expect("trainer")
                 .fit(
                     &TrainInput {
                         demos: &d,
@@ -186,7 +191,6 @@ fn bmil_mixes_model_samples_with_growing_traces() {
     let (lo, hi) = w.obs_bounds();
     let c = tiny_bmil();
     let t = trainer(&c)
-        .expect("bmil")
         .fit(
             &TrainInput {
                 demos: &d,
@@ -219,10 +223,9 @@ fn diverging_training_is_an_error() {
     d.obs[3] = f32::NAN;
     let (lo, hi) = w.obs_bounds();
     let mut c = tiny_bmil();
-    c.method = "bc".into();
+    c.method = Method::Bc;
     c.bmil = None;
     let err = trainer(&c)
-        .expect("bc")
         .fit(
             &TrainInput {
                 demos: &d,
@@ -391,7 +394,7 @@ fn vins_job_runs_and_logs_its_phases() {
     c.eval.trials_per_group = 1;
     c.eval.in_distribution_trials = 2;
     let r = job::run(&job_spec(&c, 1, dir.path(), Resume::Never), &Quiet).expect("job");
-    assert_eq!(r.method, "vins");
+    assert_eq!(r.method, Method::Vins);
     assert_eq!(
         r.train.policy_steps, 40,
         "the BC prior gets the policy steps"
@@ -488,15 +491,10 @@ fn every_method_restores_the_policy_it_saved_bit_for_bit() {
         obs_high: hi,
         seed: 2,
     };
-    let mut configs = vec![tiny_bmil(), tiny_vins()];
-    for m in ["bc", "bmil-fwd"] {
-        let mut c = tiny_bmil();
-        c.method = m.into();
-        if m == "bc" {
-            c.bmil = None;
-        }
-        configs.push(c);
-    }
+    let mut bc = tiny_bmil();
+    bc.method = Method::Bc;
+    bc.bmil = None;
+    let configs = vec![tiny_bmil(), tiny_vins(), bc, tiny_bmil_fwd()];
     let n = 64;
     let obs = Batch {
         rows: n,
@@ -506,7 +504,7 @@ fn every_method_restores_the_policy_it_saved_bit_for_bit() {
     for c in configs {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = dir.path().join("policy.safetensors");
-        let t = trainer(&c).expect("trainer");
+        let t = trainer(&c);
         let mut trained = t.fit(&input, &mut |_| {}).expect("train").policy;
         trained.save(&path, &Default::default()).expect("save");
         let mut restored = t.restore(&input, &path).expect("restore");
@@ -536,7 +534,7 @@ fn resume_refuses_a_checkpoint_of_another_run() {
         &Quiet,
     )
     .expect_err("another seed's checkpoint must not be reused");
-    let text = err.to_string();
+    let text = funnel_core::error_chain(&err);
     assert!(matches!(err, job::JobError::Resume { .. }), "{text}");
     assert!(
         text.contains("policy.safetensors") && text.contains("seed 4") && text.contains("has 5"),
@@ -554,7 +552,8 @@ fn resume_refuses_a_checkpoint_of_another_run() {
         &Quiet,
     )
     .expect_err("another config's checkpoint must not be reused");
-    assert!(err.to_string().contains("config_hash"), "{err}");
+    let text = funnel_core::error_chain(&err);
+    assert!(text.contains("train_config_hash"), "{text}");
 }
 
 #[test]
@@ -627,15 +626,16 @@ fn a_worker_job_reuses_only_a_checkpoint_this_code_saved_for_it() {
     assert_eq!(fifth.train.resumed_from, None);
     // a checkpoint without its log (stopped between the two writes): trained over too
     std::fs::remove_file(dir.path().join("train_log.json")).expect("rm");
-    let e = job::run(
-        &JobSpec {
-            resume: Resume::Strict,
-            ..other
-        },
-        &Quiet,
-    )
-    .expect_err("Strict needs the log")
-    .to_string();
+    let e = funnel_core::error_chain(
+        &job::run(
+            &JobSpec {
+                resume: Resume::Strict,
+                ..other
+            },
+            &Quiet,
+        )
+        .expect_err("Strict needs the log"),
+    );
     // it names the missing log; removing the output would not be the remedy
     assert!(
         e.contains("train_log.json") && !e.contains("remove it"),

@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::FieldError;
+
 /// L = `start` until epoch `from_epoch`, then linear up to `end`, reached exactly at epoch
 /// `to_epoch - 1` (the last epoch of the range; the reference truncated and never got there).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -49,17 +51,17 @@ impl LengthSchedule {
         }
     }
 
-    /// Checks the fields; errors are `(field, message)`.
-    pub fn validate(&self) -> Result<(), (String, String)> {
+    /// Checks the fields; the field is named relative to the schedule.
+    pub fn validate(&self) -> Result<(), FieldError> {
         if self.start == 0 || self.end == 0 {
-            return Err((
-                "start/end".into(),
-                "trace lengths must be at least 1".into(),
+            return Err(FieldError::new(
+                "start/end",
+                "trace lengths must be at least 1",
             ));
         }
         if self.to_epoch <= self.from_epoch {
-            return Err((
-                "to_epoch".into(),
+            return Err(FieldError::new(
+                "to_epoch",
                 format!("must be greater than from_epoch ({})", self.from_epoch),
             ));
         }

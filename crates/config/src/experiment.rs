@@ -5,35 +5,20 @@
 
 use std::path::{Path, PathBuf};
 
-use funnel_models::dynamics::ModelTrainConfig;
-use funnel_models::policy::PolicyHead;
-use funnel_rollout_gen::{FirstAction, LengthSchedule, PerturbSteps, TraceNoise};
 use serde::{Deserialize, Serialize};
 
-/// Why a config was refused.
-#[derive(Debug, thiserror::Error)]
-pub enum ConfigError {
-    #[error("cannot read config {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("invalid config {path}: {message}")]
-    Parse { path: PathBuf, message: String },
-    #[error("invalid config {path}: field `{field}`: {message}")]
-    Invalid {
-        path: PathBuf,
-        field: String,
-        message: String,
-    },
-}
+use crate::error::{ConfigError, FieldError};
+use crate::method::Method;
+use crate::model::ModelTrainConfig;
+use crate::schedule::LengthSchedule;
+use crate::trace::{ActionStrategy, PerturbSteps, TraceNoise};
+use crate::vins::VinsConfig;
 
 /// A whole experiment: method, env, demos, policy, method section, evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentConfig {
-    /// `bc`, `bmil`, `bmil-fwd` or `vins`.
-    pub method: String,
+    pub method: Method,
     /// Env id (a file stem of configs/envs/).
     pub env: String,
     #[serde(default)]
@@ -41,10 +26,13 @@ pub struct ExperimentConfig {
     pub demos: DemoConfig,
     #[serde(default)]
     pub policy: PolicyConfig,
-    /// Required for `bmil` and `bmil-fwd`, refused otherwise.
+    /// Required for `bmil`, refused otherwise.
     pub bmil: Option<BmilConfig>,
+    /// Required for `bmil-fwd`, refused otherwise.
+    #[serde(rename = "bmil-fwd")]
+    pub bmil_fwd: Option<ForwardConfig>,
     /// Only for `vins` (its defaults apply when absent).
-    pub vins: Option<crate::vins::VinsConfig>,
+    pub vins: Option<VinsConfig>,
     #[serde(default)]
     pub eval: EvalSection,
 }
@@ -76,6 +64,17 @@ fn is_false(x: &bool) -> bool {
 
 fn is_zero(x: &f64) -> bool {
     *x == 0.0
+}
+
+/// Which head the policy network has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PolicyHead {
+    /// `a = tanh(f(s))`, loss `mean((a - a_demo)^2)` (what the reference used).
+    Deterministic,
+    /// `f(s) = [m, log_std]`, mean `tanh(m)`, loss the negative log-likelihood of the demo
+    /// action (the paper's Eq. 2). Acting uses the mean.
+    Gaussian,
 }
 
 /// The policy and its optimisation (shared by every method).
@@ -112,10 +111,11 @@ pub struct BmilConfig {
     /// K: traces per demo state.
     #[serde(default = "one")]
     pub traces_per_state: usize,
-    /// How the first action of each backwards trace is drawn.
-    pub first_action: FirstAction,
+    /// How a trace's actions are drawn from B_A (the paper's action selection strategy); the
+    /// key keeps the paper's name, though with `perturb = "every"` it draws every action.
+    pub first_action: ActionStrategy,
     /// Which actions `first_action` draws: `first` (default, methods.md) or `every` (every
-    /// action of the trace, as the reference's entropy mode does).
+    /// action of the trace, as the reference's sampler does).
     #[serde(default, skip_serializing_if = "PerturbSteps::is_first")]
     pub perturb: PerturbSteps,
     /// L per epoch.
@@ -130,6 +130,50 @@ pub struct BmilConfig {
 
 fn one() -> usize {
     1
+}
+
+/// BMIL-forwards (`[bmil-fwd]`): its forwards model, rollouts and mixing. Its rollouts take
+/// the policy's own actions, so it has no action strategy and no trace noise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForwardConfig {
+    /// p_d: fraction of each policy batch drawn from the demos.
+    pub demo_ratio: f64,
+    /// Rollouts per demo state.
+    #[serde(default = "one")]
+    pub traces_per_state: usize,
+    /// L per epoch.
+    pub rollout_length: LengthSchedule,
+    #[serde(default)]
+    pub model: ModelTrainConfig,
+}
+
+/// What every model-based method mixes into its batches, checked alike.
+fn validate_mixing(
+    section: &str,
+    demo_ratio: f64,
+    traces_per_state: usize,
+    rollout_length: &LengthSchedule,
+    model: &ModelTrainConfig,
+) -> Result<(), FieldError> {
+    if !(0.0..=1.0).contains(&demo_ratio) {
+        return Err(FieldError::new(
+            format!("{section}.demo_ratio"),
+            format!("must be in [0, 1], got {demo_ratio}"),
+        ));
+    }
+    if traces_per_state == 0 {
+        return Err(FieldError::new(
+            format!("{section}.traces_per_state"),
+            "must be at least 1",
+        ));
+    }
+    rollout_length
+        .validate()
+        .map_err(|e| e.under(&format!("{section}.rollout_length")))?;
+    model
+        .validate()
+        .map_err(|e| e.under(&format!("{section}.model")))
 }
 
 /// Evaluation budget.
@@ -149,6 +193,14 @@ impl Default for EvalSection {
     }
 }
 
+/// `configs_dir/experiments/<method>/<env>.toml`, the config of `method` on `env`.
+pub fn config_path(method: Method, env: &str, configs_dir: &Path) -> PathBuf {
+    configs_dir
+        .join("experiments")
+        .join(method.as_str())
+        .join(format!("{env}.toml"))
+}
+
 impl ExperimentConfig {
     /// Reads, parses and validates a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -161,11 +213,14 @@ impl ExperimentConfig {
 
     /// Parses and validates config text (`path` is used in messages).
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let cfg: Self = toml::from_str(text).map_err(|source| ConfigError::Parse {
             path: path.to_path_buf(),
-            message: e.to_string().trim_end().to_string(),
+            source,
         })?;
-        cfg.validate(path)?;
+        cfg.validate().map_err(|source| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Ok(cfg)
     }
 
@@ -188,12 +243,14 @@ impl ExperimentConfig {
         }
         let f = budget.max(0.0);
         c.policy.epochs = ((self.policy.epochs as f64 * f).round() as usize).max(1);
+        let epochs_scale = c.policy.epochs as f64 / self.policy.epochs as f64;
         if let Some(b) = c.bmil.as_mut() {
-            b.rollout_length = b
-                .rollout_length
-                .scaled(c.policy.epochs as f64 / self.policy.epochs as f64);
+            b.rollout_length = b.rollout_length.scaled(epochs_scale);
         }
-        if c.method == "vins" {
+        if let Some(f) = c.bmil_fwd.as_mut() {
+            f.rollout_length = f.rollout_length.scaled(epochs_scale);
+        }
+        if c.method == Method::Vins {
             let v = c.vins.get_or_insert_with(Default::default);
             v.value_epochs = ((v.value_epochs as f64 * f).round() as usize).max(1);
             v.model_epochs = ((v.model_epochs as f64 * f).round() as usize).max(1);
@@ -201,44 +258,30 @@ impl ExperimentConfig {
         c
     }
 
-    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |field: &str, message: String| ConfigError::Invalid {
-            path: path.to_path_buf(),
-            field: field.to_string(),
-            message,
-        };
-        let methods = crate::method_names();
-        if !methods.contains(&self.method.as_str()) {
-            return Err(bad(
-                "method",
-                format!(
-                    "unknown method '{}'; known: {}",
-                    self.method,
-                    methods.join(", ")
-                ),
-            ));
-        }
-        let needs_bmil = matches!(self.method.as_str(), "bmil" | "bmil-fwd");
-        match (&self.bmil, needs_bmil) {
-            (None, true) => {
-                return Err(bad(
-                    "bmil",
-                    format!("method '{}' needs a [bmil] section", self.method),
-                ));
-            }
-            (Some(_), false) => {
-                return Err(bad(
-                    "bmil",
+    /// Checks every field; the error names the first bad one by its dotted path.
+    pub fn validate(&self) -> Result<(), FieldError> {
+        for (section, present, owner) in [
+            ("bmil", self.bmil.is_some(), Method::Bmil),
+            ("bmil-fwd", self.bmil_fwd.is_some(), Method::BmilFwd),
+        ] {
+            if present && self.method != owner {
+                return Err(FieldError::new(
+                    section,
                     format!(
-                        "method '{}' does not use a [bmil] section; remove it",
+                        "method '{}' does not use a [{section}] section; remove it",
                         self.method
                     ),
                 ));
             }
-            _ => {}
+            if !present && self.method == owner {
+                return Err(FieldError::new(
+                    section,
+                    format!("method '{}' needs a [{section}] section", self.method),
+                ));
+            }
         }
-        if self.vins.is_some() && self.method != "vins" {
-            return Err(bad(
+        if self.vins.is_some() && self.method != Method::Vins {
+            return Err(FieldError::new(
                 "vins",
                 format!(
                     "method '{}' does not use a [vins] section; remove it",
@@ -247,22 +290,21 @@ impl ExperimentConfig {
             ));
         }
         if let Some(v) = &self.vins {
-            v.validate(None)
-                .map_err(|(f, m)| bad(&format!("vins.{f}"), m))?;
+            v.validate(None).map_err(|e| e.under("vins"))?;
         }
         if self.demos.episodes == 0 {
-            return Err(bad("demos.episodes", "must be at least 1".into()));
+            return Err(FieldError::new("demos.episodes", "must be at least 1"));
         }
         let noise = self.demos.action_noise;
         if !(noise.is_finite() && noise >= 0.0) {
-            return Err(bad(
+            return Err(FieldError::new(
                 "demos.action_noise",
                 format!("must be a finite std >= 0, got {noise}"),
             ));
         }
         let p = &self.policy;
         if p.hidden.is_empty() || p.hidden.iter().any(|&h| h <= 0) {
-            return Err(bad(
+            return Err(FieldError::new(
                 "policy.hidden",
                 format!(
                     "must be a non-empty list of positive widths, got {:?}",
@@ -271,7 +313,7 @@ impl ExperimentConfig {
             ));
         }
         if !(p.lr.is_finite() && p.lr > 0.0) {
-            return Err(bad(
+            return Err(FieldError::new(
                 "policy.lr",
                 format!("must be a positive number, got {}", p.lr),
             ));
@@ -282,51 +324,32 @@ impl ExperimentConfig {
             ("policy.steps_per_epoch", p.steps_per_epoch),
         ] {
             if v == 0 {
-                return Err(bad(field, "must be at least 1".into()));
+                return Err(FieldError::new(field, "must be at least 1"));
             }
         }
         if self.eval.trials_per_group == 0 || self.eval.in_distribution_trials == 0 {
-            return Err(bad("eval", "trial counts must be at least 1".into()));
+            return Err(FieldError::new("eval", "trial counts must be at least 1"));
         }
         if let Some(b) = &self.bmil {
-            if !(0.0..=1.0).contains(&b.demo_ratio) {
-                return Err(bad(
-                    "bmil.demo_ratio",
-                    format!("must be in [0, 1], got {}", b.demo_ratio),
-                ));
-            }
-            if b.traces_per_state == 0 {
-                return Err(bad("bmil.traces_per_state", "must be at least 1".into()));
-            }
+            validate_mixing(
+                "bmil",
+                b.demo_ratio,
+                b.traces_per_state,
+                &b.rollout_length,
+                &b.model,
+            )?;
             b.first_action
                 .validate()
-                .map_err(|(f, m)| bad(&format!("bmil.first_action.{f}"), m))?;
-            b.rollout_length
-                .validate()
-                .map_err(|(f, m)| bad(&format!("bmil.rollout_length.{f}"), m))?;
-            let m = &b.model;
-            if m.hidden.iter().any(|&h| h <= 0) {
-                return Err(bad(
-                    "bmil.model.hidden",
-                    format!("widths must be positive, got {:?}", m.hidden),
-                ));
-            }
-            if !(m.holdout_ratio > 0.0 && m.holdout_ratio < 1.0) {
-                return Err(bad(
-                    "bmil.model.holdout_ratio",
-                    format!("must be in (0, 1), got {}", m.holdout_ratio),
-                ));
-            }
-            if !(m.lr.is_finite() && m.lr > 0.0)
-                || m.batch_size == 0
-                || m.max_passes == 0
-                || m.repeat == 0
-            {
-                return Err(bad(
-                    "bmil.model",
-                    "lr must be positive, batch_size, max_passes and repeat at least 1".into(),
-                ));
-            }
+                .map_err(|e| e.under("bmil.first_action"))?;
+        }
+        if let Some(f) = &self.bmil_fwd {
+            validate_mixing(
+                "bmil-fwd",
+                f.demo_ratio,
+                f.traces_per_state,
+                &f.rollout_length,
+                &f.model,
+            )?;
         }
         Ok(())
     }

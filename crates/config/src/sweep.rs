@@ -1,4 +1,4 @@
-//! Sweep files (`configs/sweeps/*.toml`): envs x methods x seeds, a budget and overrides,
+//! Sweep files (`configs/sweeps/*.toml`, `results/<study>/sweep.toml`): envs x methods x seeds, a budget and overrides,
 //! expanded into jobs whose configs are fully resolved at submit time.
 //!
 //! ```toml
@@ -26,8 +26,11 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
 use funnel_core::hash::short_hash;
-use funnel_policy::ExperimentConfig;
 use serde::Deserialize;
+
+use crate::error::FieldError;
+use crate::experiment::ExperimentConfig;
+use crate::method::Method;
 
 /// Most jobs one sweep may hold.
 pub const MAX_JOBS: usize = 10_000;
@@ -77,7 +80,7 @@ fn five_minutes() -> i64 {
 /// One job of a sweep, ready to queue.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobPlan {
-    pub method: String,
+    pub method: Method,
     pub env: String,
     pub seed: u64,
     pub config_toml: String,
@@ -121,14 +124,20 @@ fn merge(base: &mut toml::Table, over: &toml::Table) {
 fn no_duplicates<'a>(
     items: impl IntoIterator<Item = &'a String>,
     field: &str,
-) -> Result<(), (String, String)> {
+) -> Result<(), FieldError> {
     let mut seen = BTreeSet::new();
     for (i, x) in items.into_iter().enumerate() {
         if x.is_empty() {
-            return Err((format!("{field}[{i}]"), "must not be empty".into()));
+            return Err(FieldError::new(
+                format!("{field}[{i}]"),
+                "must not be empty",
+            ));
         }
         if !seen.insert(x) {
-            return Err((format!("{field}[{i}]"), format!("'{x}' is listed twice")));
+            return Err(FieldError::new(
+                format!("{field}[{i}]"),
+                format!("'{x}' is listed twice"),
+            ));
         }
     }
     Ok(())
@@ -142,106 +151,11 @@ pub fn plan(text: &str, source: &str, configs_dir: &Path) -> Result<SweepPlan, S
         field: field.to_string(),
         message,
     };
-    if text.len() > MAX_SWEEP_BYTES {
-        return Err(err(
-            "(file)",
-            format!("{} bytes, more than {MAX_SWEEP_BYTES}", text.len()),
-        ));
-    }
-    let file: SweepFile = toml::from_str(text).map_err(|e| {
-        let msg = e.message().to_string();
-        // serde names unknown/missing fields in its message; the span gives the line.
-        let line = e.span().map(|s| {
-            1 + text.as_bytes()[..s.start.min(text.len())]
-                .iter()
-                .filter(|&&b| b == b'\n')
-                .count()
-        });
-        let field = e
-            .span()
-            .and_then(|s| text.get(s.clone()))
-            .map(|t| t.trim().to_string())
-            .filter(|t| !t.is_empty() && t.len() < 64)
-            .unwrap_or_else(|| "(file)".into());
-        match line {
-            Some(l) => err(&field, format!("{msg} (line {l})")),
-            None => err(&field, msg),
-        }
-    })?;
-
-    let name_ok = !file.name.is_empty()
-        && file.name.len() <= 64
-        && file
-            .name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
-    if !name_ok {
-        return Err(err(
-            "name",
-            format!(
-                "'{}' must be 1-64 characters of letters, digits, '-', '_' or '.'",
-                file.name
-            ),
-        ));
-    }
-    for (field, list) in [("envs", &file.envs), ("methods", &file.methods)] {
-        if list.is_empty() {
-            return Err(err(field, "must list at least one".into()));
-        }
-        no_duplicates(list.iter(), field).map_err(|(f, m)| err(&f, m))?;
-    }
-    if file.seeds.is_empty() {
-        return Err(err("seeds", "must list at least one seed".into()));
-    }
-    let mut seeds = Vec::with_capacity(file.seeds.len());
-    for (i, &s) in file.seeds.iter().enumerate() {
-        if s < 0 {
-            return Err(err(
-                &format!("seeds[{i}]"),
-                format!("must be >= 0, got {s}"),
-            ));
-        }
-        if seeds.contains(&(s as u64)) {
-            return Err(err(&format!("seeds[{i}]"), format!("{s} is listed twice")));
-        }
-        seeds.push(s as u64);
-    }
-    if !(file.budget.is_finite() && file.budget > 0.0 && file.budget <= 10.0) {
-        return Err(err(
-            "budget",
-            format!("must be in (0, 10], got {}", file.budget),
-        ));
-    }
-    if !(1..=20).contains(&file.max_attempts) {
-        return Err(err(
-            "max_attempts",
-            format!("must be 1..=20, got {}", file.max_attempts),
-        ));
-    }
-    if !(1..=7 * 24 * 3600).contains(&file.lease_seconds) {
-        return Err(err(
-            "lease_seconds",
-            format!("must be 1..=604800 (a week), got {}", file.lease_seconds),
-        ));
-    }
-    let n_jobs = file.envs.len() * file.methods.len() * seeds.len();
-    if n_jobs > MAX_JOBS {
-        return Err(err(
-            "seeds",
-            format!("{n_jobs} jobs (envs x methods x seeds), more than {MAX_JOBS}"),
-        ));
-    }
-    for m in file.method_overrides.keys() {
-        if !file.methods.contains(m) {
-            return Err(err(
-                &format!("method_overrides.{m}"),
-                format!("'{m}' is not one of methods = {:?}", file.methods),
-            ));
-        }
-    }
-
-    let known_envs = funnel_envs::available_envs(configs_dir);
-    let mut jobs = Vec::with_capacity(n_jobs);
+    // 1. the file, 2. its fields, 3. every job's resolved config
+    let file = parse_file(text).map_err(|e| err(&e.field, e.message))?;
+    let (methods, seeds) = check_fields(&file).map_err(|e| err(&e.field, e.message))?;
+    let known_envs = crate::envs::available_envs(configs_dir);
+    let mut jobs = Vec::with_capacity(file.envs.len() * methods.len() * seeds.len());
     let mut hash_input = text.to_string();
     for (ei, env) in file.envs.iter().enumerate() {
         if !known_envs.contains(env) {
@@ -249,64 +163,26 @@ pub fn plan(text: &str, source: &str, configs_dir: &Path) -> Result<SweepPlan, S
                 &format!("envs[{ei}]"),
                 format!(
                     "unknown env '{env}' (no {}); known: {}",
-                    funnel_envs::registry::config_path(env, configs_dir).display(),
+                    crate::envs::config_path(env, configs_dir).display(),
                     known_envs.join(", ")
                 ),
             ));
         }
-        for (mi, method) in file.methods.iter().enumerate() {
-            let path = configs_dir
-                .join("experiments")
-                .join(method)
-                .join(format!("{env}.toml"));
-            let base = std::fs::read_to_string(&path).map_err(|e| {
-                err(
-                    &format!("methods[{mi}]"),
-                    format!(
-                        "no experiment config for '{method}' on '{env}': {}: {e}",
-                        path.display()
-                    ),
-                )
-            })?;
-            let mut table: toml::Table = toml::from_str(&base).map_err(|e| {
-                err(
-                    &format!("methods[{mi}]"),
-                    format!("{}: {e}", path.display()),
-                )
-            })?;
-            merge(&mut table, &file.overrides);
-            if let Some(o) = file.method_overrides.get(method) {
-                merge(&mut table, o);
-            }
-            let merged = toml::to_string(&table).map_err(|e| {
-                err(
-                    "overrides",
-                    format!("cannot apply to {}: {e}", path.display()),
-                )
-            })?;
-            let label = format!("{} with the sweep's overrides", path.display());
-            let cfg = ExperimentConfig::parse(&merged, Path::new(&label))
-                .map_err(|e| err("overrides", e.to_string()))?;
-            if cfg.env != *env || cfg.method != *method {
-                return Err(err(
-                    &format!("methods[{mi}]"),
-                    format!(
-                        "{} says method '{}' env '{}', expected '{method}' on '{env}'",
-                        path.display(),
-                        cfg.method,
-                        cfg.env
-                    ),
-                ));
-            }
-            let resolved = cfg.with_budget(file.budget).to_toml();
-            let config_hash = short_hash(resolved.as_bytes());
+        for (mi, &method) in methods.iter().enumerate() {
+            let (config_toml, config_hash) =
+                resolve_job(&file, method, env, configs_dir).map_err(|(field, message)| {
+                    err(
+                        field.as_deref().unwrap_or(&format!("methods[{mi}]")),
+                        message,
+                    )
+                })?;
             hash_input.push_str(&config_hash);
             for &seed in &seeds {
                 jobs.push(JobPlan {
-                    method: method.clone(),
+                    method,
                     env: env.clone(),
                     seed,
-                    config_toml: resolved.clone(),
+                    config_toml: config_toml.clone(),
                     config_hash: config_hash.clone(),
                 });
             }
@@ -323,6 +199,174 @@ pub fn plan(text: &str, source: &str, configs_dir: &Path) -> Result<SweepPlan, S
         lease_seconds: file.lease_seconds as u32,
         jobs,
     })
+}
+
+/// The file's TOML; an error names the field serde names (or the text at the error's span)
+/// and the line.
+fn parse_file(text: &str) -> Result<SweepFile, FieldError> {
+    if text.len() > MAX_SWEEP_BYTES {
+        return Err(FieldError::new(
+            "(file)",
+            format!("{} bytes, more than {MAX_SWEEP_BYTES}", text.len()),
+        ));
+    }
+    toml::from_str(text).map_err(|e| {
+        let msg = e.message().to_string();
+        // serde names unknown/missing fields in its message; the span gives the line.
+        let line = e.span().map(|s| {
+            1 + text.as_bytes()[..s.start.min(text.len())]
+                .iter()
+                .filter(|&&b| b == b'\n')
+                .count()
+        });
+        let field = e
+            .span()
+            .and_then(|s| text.get(s.clone()))
+            .map(|t| t.trim().to_string())
+            .filter(|t| !t.is_empty() && t.len() < 64)
+            .unwrap_or_else(|| "(file)".into());
+        match line {
+            Some(l) => FieldError::new(field, format!("{msg} (line {l})")),
+            None => FieldError::new(field, msg),
+        }
+    })
+}
+
+/// Every field of the file that needs no config to check: the name, the lists, the counts.
+/// Returns the methods and the seeds.
+fn check_fields(file: &SweepFile) -> Result<(Vec<Method>, Vec<u64>), FieldError> {
+    let name_ok = !file.name.is_empty()
+        && file.name.len() <= 64
+        && file
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+    if !name_ok {
+        return Err(FieldError::new(
+            "name",
+            format!(
+                "'{}' must be 1-64 characters of letters, digits, '-', '_' or '.'",
+                file.name
+            ),
+        ));
+    }
+    for (field, list) in [("envs", &file.envs), ("methods", &file.methods)] {
+        if list.is_empty() {
+            return Err(FieldError::new(field, "must list at least one"));
+        }
+        no_duplicates(list.iter(), field)?;
+    }
+    let mut methods = Vec::with_capacity(file.methods.len());
+    for (i, name) in file.methods.iter().enumerate() {
+        let m: Method = name.parse().map_err(|e: crate::method::UnknownMethod| {
+            FieldError::new(format!("methods[{i}]"), e.to_string())
+        })?;
+        methods.push(m);
+    }
+    if file.seeds.is_empty() {
+        return Err(FieldError::new("seeds", "must list at least one seed"));
+    }
+    let mut seeds = Vec::with_capacity(file.seeds.len());
+    for (i, &s) in file.seeds.iter().enumerate() {
+        if s < 0 {
+            return Err(FieldError::new(
+                format!("seeds[{i}]"),
+                format!("must be >= 0, got {s}"),
+            ));
+        }
+        if seeds.contains(&(s as u64)) {
+            return Err(FieldError::new(
+                format!("seeds[{i}]"),
+                format!("{s} is listed twice"),
+            ));
+        }
+        seeds.push(s as u64);
+    }
+    if !(file.budget.is_finite() && file.budget > 0.0 && file.budget <= 10.0) {
+        return Err(FieldError::new(
+            "budget",
+            format!("must be in (0, 10], got {}", file.budget),
+        ));
+    }
+    if !(1..=20).contains(&file.max_attempts) {
+        return Err(FieldError::new(
+            "max_attempts",
+            format!("must be 1..=20, got {}", file.max_attempts),
+        ));
+    }
+    if !(1..=7 * 24 * 3600).contains(&file.lease_seconds) {
+        return Err(FieldError::new(
+            "lease_seconds",
+            format!("must be 1..=604800 (a week), got {}", file.lease_seconds),
+        ));
+    }
+    let n_jobs = file.envs.len() * methods.len() * seeds.len();
+    if n_jobs > MAX_JOBS {
+        return Err(FieldError::new(
+            "seeds",
+            format!("{n_jobs} jobs (envs x methods x seeds), more than {MAX_JOBS}"),
+        ));
+    }
+    for m in file.method_overrides.keys() {
+        if !file.methods.contains(m) {
+            return Err(FieldError::new(
+                format!("method_overrides.{m}"),
+                format!("'{m}' is not one of methods = {:?}", file.methods),
+            ));
+        }
+    }
+    Ok((methods, seeds))
+}
+
+/// The resolved config of `method` on `env`: its experiment config with the overrides merged
+/// in, validated, scaled by the budget; `(TOML text, hash)`. An error is `(field, message)`,
+/// the field `None` when it is the method's entry in `methods`.
+fn resolve_job(
+    file: &SweepFile,
+    method: Method,
+    env: &str,
+    configs_dir: &Path,
+) -> Result<(String, String), (Option<String>, String)> {
+    let path = crate::experiment::config_path(method, env, configs_dir);
+    let base = std::fs::read_to_string(&path).map_err(|e| {
+        (
+            None,
+            format!(
+                "no experiment config for '{method}' on '{env}': {}: {e}",
+                path.display()
+            ),
+        )
+    })?;
+    let mut table: toml::Table =
+        toml::from_str(&base).map_err(|e| (None, format!("{}: {e}", path.display())))?;
+    merge(&mut table, &file.overrides);
+    if let Some(o) = file.method_overrides.get(method.as_str()) {
+        merge(&mut table, o);
+    }
+    let overrides = Some("overrides".to_string());
+    let merged = toml::to_string(&table).map_err(|e| {
+        (
+            overrides.clone(),
+            format!("cannot apply to {}: {e}", path.display()),
+        )
+    })?;
+    let label = format!("{} with the sweep's overrides", path.display());
+    let cfg = ExperimentConfig::parse(&merged, Path::new(&label))
+        .map_err(|e| (overrides.clone(), funnel_core::error_chain(&e)))?;
+    if cfg.env != env || cfg.method != method {
+        return Err((
+            None,
+            format!(
+                "{} says method '{}' env '{}', expected '{method}' on '{env}'",
+                path.display(),
+                cfg.method,
+                cfg.env
+            ),
+        ));
+    }
+    let resolved = cfg.with_budget(file.budget).to_toml();
+    let hash = short_hash(resolved.as_bytes());
+    Ok((resolved, hash))
 }
 
 #[cfg(test)]
@@ -343,18 +387,32 @@ budget = 0.01
 eval.trials_per_group = 3
 "#;
 
+    /// `configs/sweeps/*.toml` and every study's `results/<study>/sweep.toml` (not the
+    /// archive's: those name settings no current config has).
     #[test]
     fn every_shipped_sweep_plans() {
-        let dir = configs().join("sweeps");
-        let mut n = 0;
-        for file in std::fs::read_dir(&dir).expect("configs/sweeps").flatten() {
-            let text = std::fs::read_to_string(file.path()).expect("read");
-            let p = plan(&text, &file.path().display().to_string(), &configs())
-                .unwrap_or_else(|e| panic!("{}: {e}", file.path().display()));
-            assert!(!p.jobs.is_empty());
-            n += 1;
+        let root = configs().join("..");
+        let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(configs().join("sweeps"))
+            .expect("configs/sweeps")
+            .flatten()
+            .map(|f| f.path())
+            .collect();
+        for study in std::fs::read_dir(root.join("results"))
+            .expect("results")
+            .flatten()
+        {
+            let sweep = study.path().join("sweep.toml");
+            if sweep.is_file() {
+                files.push(sweep);
+            }
         }
-        assert!(n >= 3, "{n} sweep files");
+        for file in &files {
+            let text = std::fs::read_to_string(file).expect("read");
+            let p = plan(&text, &file.display().to_string(), &configs())
+                .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+            assert!(!p.jobs.is_empty());
+        }
+        assert!(files.len() >= 4, "{} sweep files", files.len());
     }
 
     #[test]
@@ -365,8 +423,8 @@ eval.trials_per_group = 3
         let cfg = ExperimentConfig::parse(&p.jobs[0].config_toml, Path::new("job")).expect("cfg");
         assert_eq!(cfg.eval.trials_per_group, 3);
         assert_eq!(cfg.policy.epochs, 8); // 800 x 0.01
-        assert_eq!((p.jobs[0].method.as_str(), p.jobs[0].seed), ("bc", 0));
-        assert_eq!((p.jobs[3].method.as_str(), p.jobs[3].seed), ("bmil", 1));
+        assert_eq!((p.jobs[0].method, p.jobs[0].seed), (Method::Bc, 0));
+        assert_eq!((p.jobs[3].method, p.jobs[3].seed), (Method::Bmil, 1));
         // the same text gives the same hash; other overrides another one
         assert_eq!(plan(GOOD, "t.toml", &configs()).expect("plan").hash, p.hash);
         let other = GOOD.replace("= 3", "= 4");
@@ -389,15 +447,15 @@ eval.trials_per_group = 3
             let b = cfg.bmil.expect("bmil section");
             (b.first_action, b.rollout_length)
         };
-        use funnel_rollout_gen::FirstAction;
+        use crate::trace::ActionStrategy;
         // the shipped umaze config resamples with b = 2: scale's table replaces it whole
         let (first, _) = bmil("bmil.first_action = { kind = \"scale\", c = 3.0 }");
-        assert_eq!(first, FirstAction::Scale { c: 3.0 });
+        assert_eq!(first, ActionStrategy::Scale { c: 3.0 });
         // the same kind, or no kind, merges key by key
         let (first, _) = bmil("bmil.first_action = { kind = \"resample\", b = 1.0 }");
-        assert_eq!(first, FirstAction::Resample { b: 1.0 });
+        assert_eq!(first, ActionStrategy::Resample { b: 1.0 });
         let (first, length) = bmil("bmil.first_action.b = 0.5\nbmil.rollout_length.end = 5");
-        assert_eq!(first, FirstAction::Resample { b: 0.5 });
+        assert_eq!(first, ActionStrategy::Resample { b: 0.5 });
         assert_eq!((length.start, length.end), (1, 5));
     }
 

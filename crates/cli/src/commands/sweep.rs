@@ -1,43 +1,29 @@
-//! `funnel sweep ...` (talk to a coordinator) and `funnel report` (read a results store).
+//! `funnel sweep submit|status|watch|cancel`: talk to a coordinator.
 
 use std::io::IsTerminal;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use clap::{Args, Subcommand};
-use funnel_proto::{Client, Token, v1};
+use clap::Subcommand;
+use funnel_proto::{Client, v1};
+use funnel_worker::cli::ConnectArgs;
 use indicatif::{ProgressBar, ProgressStyle};
 
-#[derive(Args)]
-pub struct Conn {
-    /// The coordinator (https:// needs --tls-ca).
-    #[arg(
-        long,
-        env = "FUNNEL_COORDINATOR",
-        default_value = "http://127.0.0.1:50051"
-    )]
-    coordinator: String,
-    /// Token file (else $FUNNEL_TOKEN).
-    #[arg(long)]
-    token_file: Option<PathBuf>,
-    /// PEM of the CA that signed the coordinator's certificate.
-    #[arg(long)]
-    tls_ca: Option<PathBuf>,
+/// Talk to a sweep coordinator: submit, status, watch, cancel.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    command: SweepCommand,
 }
 
-impl Conn {
-    fn client(&self) -> Result<Client> {
-        let token = Token::load(self.token_file.as_deref())?;
-        Ok(funnel_proto::connect(
-            &self.coordinator,
-            &token,
-            self.tls_ca.as_deref(),
-        )?)
+impl Args {
+    pub fn run(self) -> Result<()> {
+        run(self.command)
     }
 }
 
-#[derive(Subcommand)]
+#[derive(Debug, Subcommand)]
 pub enum SweepCommand {
     /// Submit a sweep file (configs/sweeps/*.toml); resubmitting the same file resumes it.
     Submit {
@@ -46,7 +32,7 @@ pub enum SweepCommand {
         #[arg(long)]
         id_only: bool,
         #[command(flatten)]
-        conn: Conn,
+        conn: ConnectArgs,
     },
     /// Job counts per sweep (and each job with --jobs).
     Status {
@@ -55,21 +41,21 @@ pub enum SweepCommand {
         #[arg(long)]
         jobs: bool,
         #[command(flatten)]
-        conn: Conn,
+        conn: ConnectArgs,
     },
     /// A progress bar until the sweep has nothing queued or running.
     Watch {
         #[arg(long)]
         sweep: i64,
         #[command(flatten)]
-        conn: Conn,
+        conn: ConnectArgs,
     },
     /// Cancel a sweep: queued jobs are dropped, running ones stop at their next heartbeat.
     Cancel {
         #[arg(long)]
         sweep: i64,
         #[command(flatten)]
-        conn: Conn,
+        conn: ConnectArgs,
     },
 }
 
@@ -84,7 +70,7 @@ fn rpc(what: &str, s: tonic::Status) -> anyhow::Error {
     anyhow::anyhow!("{what}: {} ({:?})", s.message(), s.code())
 }
 
-pub fn run(cmd: SweepCommand) -> Result<()> {
+fn run(cmd: SweepCommand) -> Result<()> {
     runtime()?.block_on(async move {
         match cmd {
             SweepCommand::Submit {
@@ -256,25 +242,4 @@ async fn watch(client: &Client, sweep: i64) -> Result<()> {
         }
         tokio::time::sleep(Duration::from_secs(2)).await;
     }
-}
-
-/// `funnel report`: the summary table of a results store.
-pub fn report(db: &Path, sweep: Option<&str>, paper: &Path, markdown: bool) -> Result<()> {
-    if !db.exists() {
-        bail!(
-            "no results store at {} (run `just sweep`, or pass --db)",
-            db.display()
-        );
-    }
-    let paper = funnel_eval::table::load_paper_numbers(paper).map_err(anyhow::Error::msg)?;
-    runtime()?.block_on(async {
-        let store = funnel_coordinator::Store::open(db).await?;
-        let rows = funnel_coordinator::report::summary(store.pool(), sweep).await?;
-        print!(
-            "{}",
-            funnel_coordinator::report::render(&rows, &paper, markdown)
-        );
-        store.close().await;
-        Ok(())
-    })
 }

@@ -1,0 +1,378 @@
+//! The Table-1-style report: per env and method, mean and 95% CI over seeds, relative to BC
+//! (paired by seed), the expert, and the paper's number beside ours. From a results store's
+//! `summary` view, from `result.json` files, or from a study folder (`results/<study>/`, its
+//! `store.db` or its `runs/*/result.json`); [`update_results_doc`] rewrites the generated
+//! tables of `docs/results.md`.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use funnel_eval::table::{self, PaperNumbers, RunRow};
+use funnel_worker::job::JobResult;
+use sqlx::SqlitePool;
+use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
+
+/// Why a report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("cannot read {path}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path} is not a training result (result.json)")]
+    NotAResult {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error(
+        "{first} and {second} are both {method} on {env} with seed {seed}: a seed is counted once"
+    )]
+    SameRun {
+        first: PathBuf,
+        second: PathBuf,
+        method: String,
+        env: String,
+        seed: u64,
+    },
+    #[error("cannot query the results store {path}")]
+    Store {
+        path: PathBuf,
+        #[source]
+        source: sqlx::Error,
+    },
+    #[error("{dir} is not a study: it has neither store.db nor runs/*/result.json")]
+    NotAStudy { dir: PathBuf },
+    #[error("{doc}: the study block opened at line {line} has no `{END}` line")]
+    Unclosed { doc: PathBuf, line: usize },
+}
+
+/// Opens a results store read-only: a report never writes to the store it reads (a
+/// committed store stays byte for byte what its sweep left).
+pub async fn open_read_only(path: &Path) -> Result<SqlitePool, ReportError> {
+    let err = |source| ReportError::Store {
+        path: path.to_path_buf(),
+        source,
+    };
+    if !path.is_file() {
+        return Err(err(sqlx::Error::Io(std::io::Error::new(
+            std::io::ErrorKind::NotFound,
+            "no such file",
+        ))));
+    }
+    let opts = SqliteConnectOptions::new()
+        .filename(path)
+        .read_only(true)
+        .immutable(true);
+    SqlitePoolOptions::new()
+        .max_connections(1)
+        .connect_with(opts)
+        .await
+        .map_err(err)
+}
+
+/// The runs of `result.json` files, one per (env, method, seed).
+pub fn runs_from_results(paths: &[PathBuf]) -> Result<Vec<RunRow>, ReportError> {
+    let mut rows = Vec::new();
+    let mut seen: BTreeMap<(String, String, u64), &Path> = BTreeMap::new();
+    for path in paths {
+        let text = std::fs::read_to_string(path).map_err(|source| ReportError::Read {
+            path: path.clone(),
+            source,
+        })?;
+        let r: JobResult =
+            serde_json::from_str(&text).map_err(|source| ReportError::NotAResult {
+                path: path.clone(),
+                source,
+            })?;
+        let key = (r.env.clone(), r.method.to_string(), r.seed);
+        if let Some(first) = seen.insert(key, path) {
+            return Err(ReportError::SameRun {
+                first: first.to_path_buf(),
+                second: path.clone(),
+                method: r.method.to_string(),
+                env: r.env,
+                seed: r.seed,
+            });
+        }
+        rows.push(RunRow {
+            env: r.env,
+            method: r.method.to_string(),
+            seed: r.seed,
+            in_distribution: r.policy.in_distribution.rate,
+            robustness: r.policy.robustness.rate,
+            expert_robustness: r.expert.robustness.rate,
+            reached: r.policy.reached.map(|x| x.robustness.rate),
+        });
+    }
+    Ok(rows)
+}
+
+/// The table of result files (text, or GitHub markdown), with the code versions that made
+/// them.
+pub fn results_report(
+    paths: &[PathBuf],
+    paper: &PaperNumbers,
+    markdown: bool,
+) -> Result<String, ReportError> {
+    let rows = runs_from_results(paths)?;
+    let mut versions = Vec::new();
+    for path in paths {
+        let text = std::fs::read_to_string(path).map_err(|source| ReportError::Read {
+            path: path.clone(),
+            source,
+        })?;
+        let r: JobResult =
+            serde_json::from_str(&text).map_err(|source| ReportError::NotAResult {
+                path: path.clone(),
+                source,
+            })?;
+        versions.push(r.code_version);
+    }
+    versions.sort_unstable();
+    versions.dedup();
+    let head = format!("{} runs (code {})\n", rows.len(), versions.join(", "));
+    Ok(if markdown {
+        format!("{head}\n{}", table::render_markdown(&rows, paper))
+    } else {
+        format!("{head}{}", table::render(&rows, paper))
+    })
+}
+
+/// The report of one store (of one sweep, by name or id, or of all).
+pub async fn store_report(
+    db: &Path,
+    sweep: Option<&str>,
+    paper: &PaperNumbers,
+    markdown: bool,
+) -> Result<String, ReportError> {
+    let pool = open_read_only(db).await?;
+    let rows = summary(&pool, sweep)
+        .await
+        .map_err(|source| ReportError::Store {
+            path: db.to_path_buf(),
+            source,
+        })?;
+    pool.close().await;
+    Ok(render(&rows, paper, markdown))
+}
+
+/// The report of a study folder: its `store.db`, else its `runs/*/result.json`.
+pub async fn study_report(
+    dir: &Path,
+    paper: &PaperNumbers,
+    markdown: bool,
+) -> Result<String, ReportError> {
+    let db = dir.join("store.db");
+    if db.is_file() {
+        return store_report(&db, None, paper, markdown).await;
+    }
+    let mut results: Vec<PathBuf> = std::fs::read_dir(dir.join("runs"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path().join("result.json"))
+        .filter(|p| p.is_file())
+        .collect();
+    if results.is_empty() {
+        return Err(ReportError::NotAStudy {
+            dir: dir.to_path_buf(),
+        });
+    }
+    results.sort();
+    results_report(&results, paper, markdown)
+}
+
+/// The markdown files under `root` that hold generated blocks: `docs/*.md` and
+/// `results/*/README.md`.
+pub fn generated_docs(root: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    let mut docs = Vec::new();
+    let listed = |dir: PathBuf| -> Result<Vec<PathBuf>, ReportError> {
+        let entries = std::fs::read_dir(&dir).map_err(|source| ReportError::Read {
+            path: dir.clone(),
+            source,
+        })?;
+        let mut paths: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
+        paths.sort();
+        Ok(paths)
+    };
+    let candidates = listed(root.join("docs"))?
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|e| e == "md"))
+        .chain(
+            listed(root.join("results"))?
+                .into_iter()
+                .map(|d| d.join("README.md")),
+        );
+    for path in candidates.filter(|p| p.is_file()) {
+        let text = std::fs::read_to_string(&path).map_err(|source| ReportError::Read {
+            path: path.clone(),
+            source,
+        })?;
+        if !doc_studies(&text).is_empty() {
+            docs.push(path);
+        }
+    }
+    Ok(docs)
+}
+
+/// Opens a generated block of `docs/results.md`: `<!-- study: results/<study> -->`.
+pub const BEGIN: &str = "<!-- study: ";
+/// Closes it.
+pub const END: &str = "<!-- end study -->";
+
+/// The study folders that `doc` names in its generated blocks, relative to the checkout.
+pub fn doc_studies(doc: &str) -> Vec<String> {
+    doc.lines()
+        .filter_map(|l| l.trim().strip_prefix(BEGIN)?.strip_suffix("-->"))
+        .map(|s| s.trim().to_string())
+        .collect()
+}
+
+/// `doc` with every generated block's body replaced by `tables[study]`. `path` names the
+/// document in errors.
+pub fn update_results_doc(
+    path: &Path,
+    doc: &str,
+    tables: &BTreeMap<String, String>,
+) -> Result<String, ReportError> {
+    let mut out = String::with_capacity(doc.len());
+    let mut open: Option<(usize, String)> = None;
+    for (i, line) in doc.lines().enumerate() {
+        match &open {
+            None => {
+                out.push_str(line);
+                out.push('\n');
+                let study = line
+                    .trim()
+                    .strip_prefix(BEGIN)
+                    .and_then(|s| s.strip_suffix("-->"));
+                if let Some(study) = study {
+                    open = Some((i + 1, study.trim().to_string()));
+                }
+            }
+            Some((_, study)) if line.trim() == END => {
+                if let Some(t) = tables.get(study) {
+                    out.push_str(t.trim_end());
+                    out.push('\n');
+                }
+                out.push_str(line);
+                out.push('\n');
+                open = None;
+            }
+            Some(_) => {}
+        }
+    }
+    match open {
+        Some((line, _)) => Err(ReportError::Unclosed {
+            doc: path.to_path_buf(),
+            line,
+        }),
+        None => Ok(out),
+    }
+}
+
+/// One row of the `summary` view.
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct SummaryRow {
+    pub sweep: String,
+    pub env: String,
+    pub method: String,
+    pub seeds: i64,
+    pub robustness: f64,
+    pub robustness_ci95: Option<f64>,
+    pub in_dist: f64,
+    pub in_dist_ci95: Option<f64>,
+    pub expert_robustness: f64,
+    pub vs_bc: Option<f64>,
+    pub vs_bc_ci95: Option<f64>,
+    /// Mean S_R goal reached at any step and its half-width (envs judging success at the
+    /// last step, when every seed has it).
+    pub reached: Option<f64>,
+    pub reached_ci95: Option<f64>,
+    /// The code version of the runs, or `lowest..highest` when they differ.
+    pub code_version: String,
+}
+
+/// The `summary` view's rows, of one sweep (by name or id) or of all.
+pub async fn summary(
+    pool: &SqlitePool,
+    sweep: Option<&str>,
+) -> Result<Vec<SummaryRow>, sqlx::Error> {
+    sqlx::query_as(
+        "SELECT sweep, env, method, seeds, robustness, robustness_ci95, in_dist, in_dist_ci95,
+                expert_robustness, vs_bc, vs_bc_ci95, reached, reached_ci95,
+                CASE WHEN code_version = code_version_max THEN code_version
+                     ELSE code_version || '..' || code_version_max END AS code_version
+         FROM summary WHERE ? IS NULL OR sweep = ? OR CAST(sweep_id AS TEXT) = ?
+         ORDER BY sweep_id, env,
+                  CASE method WHEN 'bc' THEN 0 WHEN 'vins' THEN 1 WHEN 'bmil' THEN 2
+                              WHEN 'bmil-fwd' THEN 3 ELSE 4 END, method",
+    )
+    .bind(sweep)
+    .bind(sweep)
+    .bind(sweep)
+    .fetch_all(pool)
+    .await
+}
+
+/// A view row as a row of the runs table of [`funnel_eval::table`] (the paper's number
+/// looked up in `paper`), so that the store and `funnel report` on result files print the same table.
+pub fn table_row(r: &SummaryRow, paper: &PaperNumbers) -> table::SummaryRow {
+    let (paper_row, paper_relative_to_bc) = table::paper_entry(paper, &r.env, &r.method);
+    table::SummaryRow {
+        env: r.env.clone(),
+        method: r.method.clone(),
+        seeds: usize::try_from(r.seeds).unwrap_or(0),
+        in_distribution: Some((r.in_dist, r.in_dist_ci95.unwrap_or(0.0))),
+        robustness: Some((r.robustness, r.robustness_ci95.unwrap_or(0.0))),
+        reached: r.reached.map(|m| (m, r.reached_ci95.unwrap_or(0.0))),
+        relative_to_bc: r.vs_bc.map(|m| (m, r.vs_bc_ci95.unwrap_or(0.0))),
+        expert: Some(r.expert_robustness),
+        paper: paper_row,
+        paper_relative_to_bc,
+    }
+}
+
+/// The report, one table per sweep (text, or GitHub markdown as the README shows it), each
+/// with the code versions of its runs.
+pub fn render(rows: &[SummaryRow], paper: &PaperNumbers, markdown: bool) -> String {
+    if rows.is_empty() {
+        return "no finished runs yet\n".into();
+    }
+    let mut s = String::new();
+    let mut sweeps: Vec<&str> = Vec::new();
+    for r in rows {
+        if !sweeps.contains(&r.sweep.as_str()) {
+            sweeps.push(&r.sweep);
+        }
+    }
+    for (i, sweep) in sweeps.into_iter().enumerate() {
+        let of_sweep: Vec<&SummaryRow> = rows.iter().filter(|r| r.sweep == sweep).collect();
+        let mut versions: Vec<&str> = of_sweep.iter().map(|r| r.code_version.as_str()).collect();
+        versions.sort_unstable();
+        versions.dedup();
+        let table_rows: Vec<table::SummaryRow> =
+            of_sweep.iter().map(|r| table_row(r, paper)).collect();
+        if i > 0 {
+            s.push('\n');
+        }
+        let _ = writeln!(s, "sweep '{sweep}' (code {})", versions.join(", "));
+        if markdown {
+            s.push('\n');
+            s.push_str(&table::render_rows_markdown(&table_rows));
+            s.push('\n');
+        } else {
+            s.push_str(&table::render_rows(&table_rows));
+        }
+    }
+    let _ = writeln!(
+        s,
+        "({}; paper: Park & Wong 2022, Tables 1-2, their envs and experts)",
+        table::FOOTNOTE
+    );
+    s
+}

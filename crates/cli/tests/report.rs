@@ -1,0 +1,150 @@
+//! The store's `summary` view and the report built on it, against the statistics computed in
+//! Rust from the same runs.
+
+use funnel_coordinator::store::Store;
+use funnel_coordinator::sweep;
+use funnel_proto::v1;
+
+const SWEEP: &str = r#"
+name = "s"
+envs = ["point-umaze"]
+methods = ["bc", "bmil"]
+seeds = [0, 1, 2]
+budget = 0.01
+max_attempts = 2
+lease_seconds = 10
+"#;
+
+fn plan(text: &str) -> sweep::SweepPlan {
+    sweep::plan(text, "s.toml", &funnel_core::paths::configs_dir()).expect("plan")
+}
+
+fn counts(robust: u64, trials_per_cell: u64) -> v1::Counts {
+    // two cells splitting the successes
+    let a = robust / 2;
+    v1::Counts {
+        in_dist_successes: 10,
+        in_dist_trials: 10,
+        robust_successes: robust,
+        robust_trials: 2 * trials_per_cell,
+        cells: vec![
+            v1::Cell {
+                group: "0,1".into(),
+                successes: a,
+                trials: trials_per_cell,
+            },
+            v1::Cell {
+                group: "0,2".into(),
+                successes: robust - a,
+                trials: trials_per_cell,
+            },
+        ],
+    }
+}
+
+fn report(lease: &str, worker: &str, robust: u64) -> v1::ReportResultRequest {
+    v1::ReportResultRequest {
+        lease_id: lease.into(),
+        worker_id: worker.into(),
+        policy: Some(counts(robust, 50)),
+        expert: Some(counts(99, 50)),
+        losses: Some(v1::LossSummary {
+            epochs: 8,
+            policy_steps: 2000,
+            model_steps: 0,
+            final_policy_loss: 0.01,
+        }),
+        timings: Some(v1::Timings {
+            train_seconds: 1.0,
+            eval_seconds: 1.0,
+            total_seconds: 2.0,
+        }),
+        code_version: "test".into(),
+        env_config_hash: "h".into(),
+        artifacts: "nowhere".into(),
+        result_json: "{}".into(),
+    }
+}
+
+#[tokio::test]
+async fn summary_view_matches_the_rust_statistics() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let store = Store::open(&dir.path().join("r.db")).await.expect("open");
+    store.submit(&plan(SWEEP), 0).await.expect("submit");
+    // robustness per (method, seed): bc 20, 40, 30 %; bmil 30, 40, 60 %  (of 100 trials)
+    let want = |m: &str, s: u64| match (m, s) {
+        ("bc", 0) => 20,
+        ("bc", 1) => 40,
+        ("bc", _) => 30,
+        (_, 0) => 30,
+        (_, 1) => 40,
+        _ => 60,
+    };
+    // the goal reached at any step (as Fetch results have it): bmil 50, 60, 90 %; bc none
+    let reached = [0.5, 0.6, 0.9];
+    while let Some(j) = store.lease("w", "v", &[], 10).await.expect("lease").job {
+        let mut r = report(&j.lease_id, "w", want(&j.method, j.seed));
+        if j.method == "bmil" {
+            r.result_json = format!(
+                r#"{{"policy": {{"reached": {{"robustness": {{"rate": {}}}}}}}}}"#,
+                reached[j.seed as usize]
+            );
+        }
+        store.report_result(&r, 20).await.expect("report");
+    }
+    let rows = funnel::report::summary(store.pool(), Some("s"))
+        .await
+        .expect("summary");
+    assert_eq!(rows.len(), 2);
+    let bc = &rows[0];
+    let bmil = &rows[1];
+    assert_eq!((bc.method.as_str(), bmil.method.as_str()), ("bc", "bmil"));
+    let (m, h) = funnel_eval::stats::mean_ci95(&[0.3, 0.4, 0.6]).expect("ci");
+    assert!((bmil.robustness - m).abs() < 1e-12);
+    assert!((bmil.robustness_ci95.expect("ci") - h).abs() < 1e-9);
+    let (rm, rh) = funnel_eval::stats::mean_ci95(&[1.5, 1.0, 2.0]).expect("ci");
+    assert!((bmil.vs_bc.expect("ratio") - rm).abs() < 1e-9);
+    assert!((bmil.vs_bc_ci95.expect("ratio ci") - rh).abs() < 1e-9);
+    assert!((bc.vs_bc.expect("bc ratio") - 1.0).abs() < 1e-12);
+    assert!((bc.expert_robustness - 0.99).abs() < 1e-12);
+    let (xm, xh) = funnel_eval::stats::mean_ci95(&reached).expect("ci");
+    assert!((bmil.reached.expect("reached") - xm).abs() < 1e-12);
+    assert!((bmil.reached_ci95.expect("reached ci") - xh).abs() < 1e-9);
+    assert_eq!((bc.reached, bc.reached_ci95), (None, None));
+    // the store's report prints the table the same runs' result files give
+    let runs: Vec<funnel_eval::table::RunRow> = [("bc", [20, 40, 30]), ("bmil", [30, 40, 60])]
+        .into_iter()
+        .flat_map(|(method, r)| {
+            r.into_iter()
+                .enumerate()
+                .map(move |(seed, k)| funnel_eval::table::RunRow {
+                    env: "point-umaze".into(),
+                    method: method.into(),
+                    seed: seed as u64,
+                    in_distribution: bc.in_dist,
+                    robustness: f64::from(k) / 100.0,
+                    expert_robustness: 0.99,
+                    reached: (method == "bmil").then_some(reached[seed]),
+                })
+        })
+        .collect();
+    let paper = funnel_eval::table::PaperNumbers::from([(
+        "point-umaze".to_string(),
+        [
+            ("bc".to_string(), (49.0, 1.9)),
+            ("bmil".to_string(), (47.8, 3.5)),
+        ]
+        .into(),
+    )]);
+    let mut from_runs = funnel_eval::table::summarize(&runs, &paper);
+    from_runs.sort_by_key(|r| r.method != "bc");
+    let text = funnel::report::render(&rows, &paper, false);
+    let table = funnel_eval::table::render_rows(&from_runs);
+    assert!(text.starts_with("sweep 's' (code "), "{text}");
+    assert!(text.contains(&table), "{text}\nwithout\n{table}");
+    let md = funnel::report::render(&rows, &paper, true);
+    assert!(
+        md.contains(&funnel_eval::table::render_rows_markdown(&from_runs)),
+        "{md}"
+    );
+}

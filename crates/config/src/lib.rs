@@ -1,0 +1,32 @@
+//! The config files of funnel, as plain data: what a run, a sweep and an env id are.
+//!
+//! * [`Method`]: the learning methods, one enum matched everywhere instead of strings.
+//! * [`experiment`]: `configs/experiments/<method>/<env>.toml` ([`ExperimentConfig`]), with the
+//!   method sections ([`BmilConfig`], [`ForwardConfig`], [`VinsConfig`]) and the trace
+//!   settings they hold.
+//! * [`sweep`]: sweep files expanded into jobs with resolved configs ([`sweep::plan`]).
+//! * [`envs`]: env ids (the file stems of `configs/envs/`).
+//!
+//! Invariant: serde and file reading only. This crate links neither libtorch nor MuJoCo, so
+//! the coordinator plans sweeps without them; the crates that act on a config (models,
+//! traces, trainers) depend on it, never the other way round.
+
+pub mod envs;
+pub mod error;
+pub mod experiment;
+pub mod method;
+pub mod model;
+pub mod schedule;
+pub mod sweep;
+pub mod trace;
+pub mod vins;
+
+pub use error::{ConfigError, FieldError};
+pub use experiment::{
+    BmilConfig, DemoConfig, EvalSection, ExperimentConfig, ForwardConfig, PolicyConfig, PolicyHead,
+};
+pub use method::Method;
+pub use model::{LogvarBound, ModelTrainConfig};
+pub use schedule::LengthSchedule;
+pub use trace::{ActionStrategy, PerturbSteps, TraceNoise};
+pub use vins::VinsConfig;
