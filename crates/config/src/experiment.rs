@@ -49,21 +49,13 @@ pub struct DemoConfig {
     /// Std of Gaussian noise on the expert's actions while collecting (Fetch: its S_0 is one
     /// state, so noise-free demos would all be the same episode). Not used with `file` (the
     /// file's `expert` metadata names the noise it was made with).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default)]
     pub action_noise: f64,
     /// End every demo episode at its first success (the reference's Fetch demos were recorded
     /// with `terminate_on_success`; without it a Fetch demo holds the block at the goal until
     /// step 50). Not used with `file`.
-    #[serde(default, skip_serializing_if = "is_false")]
+    #[serde(default)]
     pub stop_at_success: bool,
-}
-
-fn is_false(x: &bool) -> bool {
-    !*x
-}
-
-fn is_zero(x: &f64) -> bool {
-    *x == 0.0
 }
 
 /// Which head the policy network has.
@@ -116,13 +108,13 @@ pub struct BmilConfig {
     pub first_action: ActionStrategy,
     /// Which actions `first_action` draws: `first` (default, methods.md) or `every` (every
     /// action of the trace, as the reference's sampler does).
-    #[serde(default, skip_serializing_if = "PerturbSteps::is_first")]
+    #[serde(default)]
     pub perturb: PerturbSteps,
     /// L per epoch.
     pub rollout_length: LengthSchedule,
     /// The std of the traces' Gaussian draws: `std` (default), exp(logvar / 2); `reference`,
     /// exp(logvar), the variance passed as the std as the reference implementation does.
-    #[serde(default, skip_serializing_if = "TraceNoise::is_std")]
+    #[serde(default)]
     pub trace_noise: TraceNoise,
     #[serde(default)]
     pub model: ModelTrainConfig,
@@ -224,7 +216,8 @@ impl ExperimentConfig {
         Ok(cfg)
     }
 
-    /// The config as TOML text (the resolved config recorded with results).
+    /// The config as TOML text, every field written out (the resolved config recorded with
+    /// jobs and results). Its identity is [`ExperimentConfig::identity`], not this text's hash.
     pub fn to_toml(&self) -> String {
         toml::to_string(self).unwrap_or_default()
     }

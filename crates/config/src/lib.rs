@@ -6,6 +6,7 @@
 //!   settings they hold.
 //! * [`sweep`]: sweep files expanded into jobs with resolved configs ([`sweep::plan`]).
 //! * [`envs`]: env ids (the file stems of `configs/envs/`).
+//! * [`identity`]: a config's identity, the hash of its canonical form (defaults left out).
 //!
 //! Invariant: serde and file reading only. This crate links neither libtorch nor MuJoCo, so
 //! the coordinator plans sweeps without them; the crates that act on a config (models,
@@ -14,6 +15,7 @@
 pub mod envs;
 pub mod error;
 pub mod experiment;
+pub mod identity;
 pub mod method;
 pub mod model;
 pub mod schedule;

@@ -17,12 +17,6 @@ pub enum LogvarBound {
     Reference,
 }
 
-impl LogvarBound {
-    pub fn is_soft(&self) -> bool {
-        *self == Self::Soft
-    }
-}
-
 /// How a dynamics model is trained (methods.md defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -43,17 +37,17 @@ pub struct ModelTrainConfig {
     /// Copies of every transition in the training data (the reference's
     /// `demonstration.repeat`, 10 on Fetch): a pass takes `repeat` times as many steps, and
     /// the holdout split is drawn over the copies, as the reference drew it from its buffer.
-    #[serde(default = "one", skip_serializing_if = "is_one")]
+    #[serde(default = "one")]
     pub repeat: usize,
     /// How the nets bound their log-variance: `"soft"` (between the learnable limits, the
     /// default) or `"reference"` (the reference's `min - softplus(lv - min)`, which keeps it
     /// below the lower limit).
-    #[serde(default, skip_serializing_if = "LogvarBound::is_soft")]
+    #[serde(default)]
     pub logvar_bound: LogvarBound,
     /// Clamp the predicted means to the bounds in the training loss too, as the reference
     /// does (default). Off: the loss sees the raw means, so a mean past a bound still gets a
     /// gradient; sampling and the holdout error clamp either way.
-    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    #[serde(default = "yes")]
     pub clamp_in_training: bool,
 }
 
@@ -61,16 +55,8 @@ fn yes() -> bool {
     true
 }
 
-fn is_true(x: &bool) -> bool {
-    *x
-}
-
 fn one() -> usize {
     1
-}
-
-fn is_one(x: &usize) -> bool {
-    *x == 1
 }
 
 impl Default for ModelTrainConfig {

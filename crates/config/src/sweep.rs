@@ -364,9 +364,8 @@ fn resolve_job(
             ),
         ));
     }
-    let resolved = cfg.with_budget(file.budget).to_toml();
-    let hash = short_hash(resolved.as_bytes());
-    Ok((resolved, hash))
+    let resolved = cfg.with_budget(file.budget);
+    Ok((resolved.to_toml(), resolved.identity()))
 }
 
 #[cfg(test)]

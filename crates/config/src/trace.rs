@@ -52,10 +52,6 @@ pub enum PerturbSteps {
 }
 
 impl PerturbSteps {
-    pub fn is_first(&self) -> bool {
-        *self == PerturbSteps::First
-    }
-
     /// Whether step `t` (0 = the first action) is drawn with the strategy.
     pub fn applies(self, t: usize) -> bool {
         t == 0 || self == PerturbSteps::Every
@@ -74,12 +70,6 @@ pub enum TraceNoise {
     /// trace actions and trace states alike. Below a variance of 1 that is the smaller of the
     /// two (a std of 0.05 becomes 0.0025), so its traces stay closer to the demos.
     Reference,
-}
-
-impl TraceNoise {
-    pub fn is_std(&self) -> bool {
-        *self == TraceNoise::Std
-    }
 }
 
 /// Parses the config's spelling (`std`, `reference`), so a command-line override and

@@ -35,12 +35,7 @@ pub struct VinsConfig {
     pub alpha: f64,
     /// Copies of every demo transition in the data the value and dynamics passes go over (the
     /// reference's `demonstration.repeat`: 10 on Fetch, so an epoch is 10x as many steps).
-    #[serde(skip_serializing_if = "is_one")]
     pub repeat: usize,
-}
-
-fn is_one(x: &usize) -> bool {
-    *x == 1
 }
 
 impl Default for VinsConfig {

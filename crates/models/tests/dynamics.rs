@@ -7,7 +7,6 @@ use funnel_models::checkpoint;
 use funnel_models::dynamics::{
     BackwardModel, ForwardModel, ModelTrainConfig, StateBounds, Transitions,
 };
-use funnel_models::prob::LogvarBound;
 use funnel_models::random::uniform;
 use funnel_models::tensor::to_vec;
 use tch::{Kind, Tensor};
@@ -197,23 +196,4 @@ fn too_few_rows_is_an_error_counted_over_the_copies() {
         "{err}"
     );
     assert_eq!(fit(10).expect("90 rows").passes, 2);
-}
-
-#[test]
-fn departures_from_the_reference_are_left_out_of_a_default_configs_serialization() {
-    // a job's config hash is that of its TOML: the default must not change existing hashes
-    let default = toml::to_string(&ModelTrainConfig::default()).expect("toml");
-    for key in ["logvar_bound", "clamp_in_training"] {
-        assert!(!default.contains(key), "{default}");
-    }
-    let on = ModelTrainConfig {
-        logvar_bound: LogvarBound::Reference,
-        clamp_in_training: false,
-        ..Default::default()
-    };
-    let text = toml::to_string(&on).expect("toml");
-    assert!(text.contains("logvar_bound = \"reference\""), "{text}");
-    assert!(text.contains("clamp_in_training = false"), "{text}");
-    let back: ModelTrainConfig = toml::from_str(&text).expect("parse");
-    assert_eq!(back, on);
 }

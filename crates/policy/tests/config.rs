@@ -246,9 +246,10 @@ fn trace_noise_defaults_to_the_std_and_takes_the_reference_rule() {
     let c = ExperimentConfig::parse(&text, &path).expect("config");
     let b = c.bmil.as_ref().expect("bmil");
     assert_eq!(b.trace_noise, funnel_config::TraceNoise::Std);
-    // the default is not written out, so the resolved text (and its hash) of every config
-    // that does not set it is what it was before the option existed
-    assert!(!c.to_toml().contains("trace_noise"), "{}", c.to_toml());
+    // the default leaves the identity of every config that does not set it as it was
+    let explicit = text.replace("[bmil]\n", "[bmil]\ntrace_noise = \"std\"\n");
+    let e = ExperimentConfig::parse(&explicit, &path).expect("explicit default");
+    assert_eq!(e.identity(), c.identity());
     let with = text.replace("[bmil]\n", "[bmil]\ntrace_noise = \"reference\"\n");
     let r = ExperimentConfig::parse(&with, &path).expect("reference noise");
     assert_eq!(
@@ -256,6 +257,7 @@ fn trace_noise_defaults_to_the_std_and_takes_the_reference_rule() {
         funnel_config::TraceNoise::Reference
     );
     assert!(r.to_toml().contains("trace_noise = \"reference\""));
+    assert_ne!(r.identity(), c.identity());
     let bad = text.replace("[bmil]\n", "[bmil]\ntrace_noise = \"variance\"\n");
     let err = funnel_core::error_chain(
         &ExperimentConfig::parse(&bad, &path).expect_err("an unknown rule is refused"),

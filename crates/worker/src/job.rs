@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use funnel_core::{hash, seed};
+use funnel_core::seed;
 use funnel_envs::{EnvError, World, load_world};
 use funnel_eval::cache::{evaluate_cached, starts_cached};
 use funnel_eval::plot::{self, PlotError};
@@ -309,12 +309,12 @@ struct Identity {
 impl Identity {
     fn new(cfg: &ExperimentConfig, seed: u64, world: &dyn World, demos: &DemoSet) -> Self {
         let config_toml = cfg.to_toml();
-        let config_hash = hash::short_hash(config_toml.as_bytes());
+        let config_hash = cfg.identity();
         // what training reads: the config without its evaluation budget
         let train_config_hash = {
             let mut train_cfg = cfg.clone();
             train_cfg.eval = Default::default();
-            hash::short_hash(train_cfg.to_toml().as_bytes())
+            train_cfg.identity()
         };
         let meta = [
             ("env", cfg.env.clone()),
