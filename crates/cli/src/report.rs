@@ -74,41 +74,54 @@ pub async fn open_read_only(path: &Path) -> Result<SqlitePool, ReportError> {
         .map_err(err)
 }
 
-/// The runs of `result.json` files, one per (env, method, seed).
-pub fn runs_from_results(paths: &[PathBuf]) -> Result<Vec<RunRow>, ReportError> {
-    let mut rows = Vec::new();
-    let mut seen: BTreeMap<(String, String, u64), &Path> = BTreeMap::new();
-    for path in paths {
-        let text = std::fs::read_to_string(path).map_err(|source| ReportError::Read {
-            path: path.clone(),
-            source,
-        })?;
-        let r: JobResult =
-            serde_json::from_str(&text).map_err(|source| ReportError::NotAResult {
+/// `result.json` files, read and parsed.
+fn load_results(paths: &[PathBuf]) -> Result<Vec<JobResult>, ReportError> {
+    paths
+        .iter()
+        .map(|path| {
+            let text = std::fs::read_to_string(path).map_err(|source| ReportError::Read {
                 path: path.clone(),
                 source,
             })?;
+            serde_json::from_str(&text).map_err(|source| ReportError::NotAResult {
+                path: path.clone(),
+                source,
+            })
+        })
+        .collect()
+}
+
+/// The runs of `results` (read from `paths`), one per (env, method, seed).
+fn run_rows(paths: &[PathBuf], results: &[JobResult]) -> Result<Vec<RunRow>, ReportError> {
+    let mut rows = Vec::new();
+    let mut seen: BTreeMap<(String, String, u64), &Path> = BTreeMap::new();
+    for (path, r) in paths.iter().zip(results) {
         let key = (r.env.clone(), r.method.to_string(), r.seed);
         if let Some(first) = seen.insert(key, path) {
             return Err(ReportError::SameRun {
                 first: first.to_path_buf(),
                 second: path.clone(),
                 method: r.method.to_string(),
-                env: r.env,
+                env: r.env.clone(),
                 seed: r.seed,
             });
         }
         rows.push(RunRow {
-            env: r.env,
+            env: r.env.clone(),
             method: r.method.to_string(),
             seed: r.seed,
             in_distribution: r.policy.in_distribution.rate,
             robustness: r.policy.robustness.rate,
             expert_robustness: r.expert.robustness.rate,
-            reached: r.policy.reached.map(|x| x.robustness.rate),
+            reached: r.policy.reached.as_ref().map(|x| x.robustness.rate),
         });
     }
     Ok(rows)
+}
+
+/// The runs of `result.json` files, one per (env, method, seed).
+pub fn runs_from_results(paths: &[PathBuf]) -> Result<Vec<RunRow>, ReportError> {
+    run_rows(paths, &load_results(paths)?)
 }
 
 /// The table of result files (text, or GitHub markdown), with the code versions that made
@@ -118,20 +131,9 @@ pub fn results_report(
     paper: &PaperNumbers,
     markdown: bool,
 ) -> Result<String, ReportError> {
-    let rows = runs_from_results(paths)?;
-    let mut versions = Vec::new();
-    for path in paths {
-        let text = std::fs::read_to_string(path).map_err(|source| ReportError::Read {
-            path: path.clone(),
-            source,
-        })?;
-        let r: JobResult =
-            serde_json::from_str(&text).map_err(|source| ReportError::NotAResult {
-                path: path.clone(),
-                source,
-            })?;
-        versions.push(r.code_version);
-    }
+    let results = load_results(paths)?;
+    let rows = run_rows(paths, &results)?;
+    let mut versions: Vec<&str> = results.iter().map(|r| r.code_version.as_str()).collect();
     versions.sort_unstable();
     versions.dedup();
     let head = format!("{} runs (code {})\n", rows.len(), versions.join(", "));

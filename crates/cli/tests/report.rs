@@ -1,70 +1,8 @@
 //! The store's `summary` view and the report built on it, against the statistics computed in
 //! Rust from the same runs.
 
+use funnel_coordinator::fixtures::{SWEEP, plan, report};
 use funnel_coordinator::store::Store;
-use funnel_coordinator::sweep;
-use funnel_proto::v1;
-
-const SWEEP: &str = r#"
-name = "s"
-envs = ["point-umaze"]
-methods = ["bc", "bmil"]
-seeds = [0, 1, 2]
-budget = 0.01
-max_attempts = 2
-lease_seconds = 10
-"#;
-
-fn plan(text: &str) -> sweep::SweepPlan {
-    sweep::plan(text, "s.toml", &funnel_core::paths::configs_dir()).expect("plan")
-}
-
-fn counts(robust: u64, trials_per_cell: u64) -> v1::Counts {
-    // two cells splitting the successes
-    let a = robust / 2;
-    v1::Counts {
-        in_dist_successes: 10,
-        in_dist_trials: 10,
-        robust_successes: robust,
-        robust_trials: 2 * trials_per_cell,
-        cells: vec![
-            v1::Cell {
-                group: "0,1".into(),
-                successes: a,
-                trials: trials_per_cell,
-            },
-            v1::Cell {
-                group: "0,2".into(),
-                successes: robust - a,
-                trials: trials_per_cell,
-            },
-        ],
-    }
-}
-
-fn report(lease: &str, worker: &str, robust: u64) -> v1::ReportResultRequest {
-    v1::ReportResultRequest {
-        lease_id: lease.into(),
-        worker_id: worker.into(),
-        policy: Some(counts(robust, 50)),
-        expert: Some(counts(99, 50)),
-        losses: Some(v1::LossSummary {
-            epochs: 8,
-            policy_steps: 2000,
-            model_steps: 0,
-            final_policy_loss: 0.01,
-        }),
-        timings: Some(v1::Timings {
-            train_seconds: 1.0,
-            eval_seconds: 1.0,
-            total_seconds: 2.0,
-        }),
-        code_version: "test".into(),
-        env_config_hash: "h".into(),
-        artifacts: "nowhere".into(),
-        result_json: "{}".into(),
-    }
-}
 
 #[tokio::test]
 async fn summary_view_matches_the_rust_statistics() {

@@ -12,6 +12,7 @@
 //! Invariant: the coordinator never runs jobs and never trusts a report it cannot tie to the
 //! job's current lease.
 
+pub mod fixtures;
 pub mod service;
 pub mod store;
 

@@ -17,8 +17,8 @@ pub struct BuildContext<'a> {
 
 /// Deserialises `text` (from `path`) into `T`; the error names the file, line and field.
 pub fn parse_toml<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, EnvError> {
-    toml::from_str(text).map_err(|e| EnvError::Parse {
+    toml::from_str(text).map_err(|source| EnvError::Parse {
         path: path.to_path_buf(),
-        message: e.to_string().trim_end().to_string(),
+        source,
     })
 }

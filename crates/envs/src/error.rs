@@ -14,8 +14,12 @@ pub enum EnvError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("invalid env config {path}: {message}")]
-    Parse { path: PathBuf, message: String },
+    #[error("invalid env config {path}")]
+    Parse {
+        path: PathBuf,
+        #[source]
+        source: toml::de::Error,
+    },
     #[error("invalid env config {path}: field `{field}`: {message}")]
     Invalid {
         path: PathBuf,

@@ -287,7 +287,7 @@ fn bad_fetch_configs_name_file_and_field() {
         std::fs::write(dir.path().join("envs").join(format!("{id}.toml")), &text).expect("write");
         let msg = match load_world(id, dir.path()) {
             Ok(_) => panic!("{id} must be rejected"),
-            Err(e) => e.to_string(),
+            Err(e) => funnel_core::error_chain(&e),
         };
         assert!(
             msg.contains(needle),

@@ -385,7 +385,7 @@ fn bad_configs_name_file_and_field() {
         let err = load_world(id, dir.path())
             .err()
             .unwrap_or_else(|| panic!("{id} must be rejected"));
-        let msg = err.to_string();
+        let msg = funnel_core::error_chain(&err);
         assert!(
             msg.contains(needle),
             "{id}: `{msg}` should mention `{needle}`"

@@ -5,7 +5,6 @@ use funnel_config::BmilConfig;
 use funnel_envs::load_world;
 use funnel_experts::demos::{CollectOptions, DemoSet, collect};
 use funnel_experts::make_expert;
-use funnel_models::prob::LogvarBound;
 use funnel_policy::inspect::backward_model_report;
 use funnel_policy::{ExperimentConfig, TrainInput};
 
@@ -116,72 +115,33 @@ fn time_error(bmil: &BmilConfig, demos: &DemoSet, bounds: (Vec<f32>, Vec<f32>)) 
     (time.model_delta_err, mean_time)
 }
 
-/// The time feature moves by exactly -0.001 per step back. B_S must learn that. With the
-/// means clamped to a tight time bound in training (a window of 0.4), its first predictions
-/// stuck at the bound, a previous time of 0 for every state: here an error of exactly the
-/// demos' mean time after five fits (and still 0.14 after 80 fits on 20 demos). With the
-/// reference's log-variance form and the loss on the raw means, the model learns it inside
-/// that bound too (the soft form unclamped does not, in these few passes).
+/// The time feature moves by exactly -0.001 per step back, and B_S must learn that: with the
+/// shipped point-umaze config (the reference's log-variance form, the loss on the raw means)
+/// it does within five fits (docs/findings/2026-12-16-point-maze-bmil-model-settings.md has
+/// what the other settings did).
 #[test]
-fn the_backwards_model_learns_the_time_step_of_the_point_maze() {
-    // raw inputs, the reference's log-variance form, the loss on the raw means
-    let (demos, bounds, mut bmil) = umaze(5, 0);
-    bmil.model.logvar_bound = LogvarBound::Reference;
-    bmil.model.clamp_in_training = false;
-    bmil.model.max_passes = 20;
-    let (err, mean_time) = time_error(&bmil, &demos, bounds.clone());
+fn the_shipped_backwards_model_learns_the_time_step_of_the_point_maze() {
+    let (demos, bounds, bmil) = umaze(5, 0);
+    let (err, mean_time) = time_error(&bmil, &demos, bounds);
     assert!(
         err < 0.75 * mean_time,
         "B_S's time error {err} against a mean time of {mean_time}"
     );
-    // inside the bound the point mazes once had, [0, 0.4], as well
-    let (mut lo, mut hi) = bounds;
-    (lo[6], hi[6]) = (0.0, 0.4);
-    let (free, _) = time_error(&bmil, &demos, (lo.clone(), hi.clone()));
-    assert!(
-        free < 0.75 * mean_time,
-        "unclamped in training: time error {free}, mean time {mean_time}"
-    );
-    // with the soft log-variance form and the means clamped in training, they stick at it
-    bmil.model.logvar_bound = LogvarBound::Soft;
-    bmil.model.clamp_in_training = true;
-    let (stuck, _) = time_error(&bmil, &demos, (lo, hi));
-    assert!(
-        stuck > 0.99 * mean_time,
-        "clamped in training: time error {stuck}, mean time {mean_time}"
-    );
 }
 
-/// B_A's mean is clamped to [-1, 1]. With the clamp in the training loss (the reference's
-/// way) and the soft log-variance form, B_A sits on a plateau on the umaze demos: its holdout
-/// error stays near the actions' own spread (about 0.48 over the fits of a whole run), and the
-/// holdout early stopping ends every fit after a few passes. Either departure lets it fit
-/// the actions: the loss on the raw means, which keeps a gradient where a raw mean has
-/// passed the bound, or the reference's log-variance form, which starts every net below
-/// `exp(-10)` and so weighs the squared error up.
+/// B_A's mean is clamped to [-1, 1]. With the shipped point-umaze config B_A fits the umaze
+/// actions within five fits: its holdout error falls far below the actions' own spread (about
+/// 0.48), where the soft log-variance form with clamped means left it on a plateau.
 #[test]
-fn the_backwards_model_fits_the_umaze_actions_unclamped_or_with_the_reference_logvar_form() {
-    let (demos, (obs_low, obs_high), mut bmil) = umaze(5, 0);
+fn the_shipped_backwards_model_fits_the_umaze_actions() {
+    let (demos, (obs_low, obs_high), bmil) = umaze(5, 0);
     let input = TrainInput {
         demos: &demos,
         obs_low,
         obs_high,
         seed: 0,
     };
-    let mut holdout = |bound, clamp_in_training| {
-        bmil.model.logvar_bound = bound;
-        bmil.model.clamp_in_training = clamp_in_training;
-        let r = backward_model_report(&input, &bmil, 5, 1, &mut |_, _| {}).expect("report");
-        r.fits.last().expect("fits").holdout_mse
-    };
-    let plateau = holdout(LogvarBound::Soft, true);
-    let unclamped = holdout(LogvarBound::Soft, false);
-    let reference = holdout(LogvarBound::Reference, true);
-    assert!(plateau > 0.3, "soft form, clamped in training: {plateau}");
-    for (what, mse) in [("unclamped", unclamped), ("reference form", reference)] {
-        assert!(
-            mse < 0.1 * plateau,
-            "holdout MSE {mse} {what}, {plateau} with the soft form clamped in training"
-        );
-    }
+    let r = backward_model_report(&input, &bmil, 5, 1, &mut |_, _| {}).expect("report");
+    let mse = r.fits.last().expect("fits").holdout_mse;
+    assert!(mse < 0.05, "holdout MSE {mse} after five fits");
 }

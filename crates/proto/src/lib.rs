@@ -29,8 +29,12 @@ pub const TOKEN_ENV: &str = "FUNNEL_TOKEN";
 pub enum ProtoError {
     #[error("no token: set {TOKEN_ENV} or pass --token-file")]
     NoToken,
-    #[error("cannot read token file {path}: {message}")]
-    TokenFile { path: PathBuf, message: String },
+    #[error("cannot read token file {path}")]
+    TokenFile {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("the token {where_} {problem}")]
     BadToken {
         where_: String,
@@ -38,8 +42,12 @@ pub enum ProtoError {
     },
     #[error("invalid coordinator address '{url}': {message}")]
     Url { url: String, message: String },
-    #[error("cannot read CA certificate {path}: {message}")]
-    Ca { path: PathBuf, message: String },
+    #[error("cannot read CA certificate {path}")]
+    Ca {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// A shared secret. Compared in constant time; never printed.
@@ -73,10 +81,11 @@ impl Token {
     pub fn load(file: Option<&Path>) -> Result<Self, ProtoError> {
         match file {
             Some(path) => {
-                let text = std::fs::read_to_string(path).map_err(|e| ProtoError::TokenFile {
-                    path: path.to_path_buf(),
-                    message: e.to_string(),
-                })?;
+                let text =
+                    std::fs::read_to_string(path).map_err(|source| ProtoError::TokenFile {
+                        path: path.to_path_buf(),
+                        source,
+                    })?;
                 Self::new(&text, &format!("in {}", path.display()))
             }
             None => match std::env::var(TOKEN_ENV) {
@@ -148,9 +157,9 @@ pub fn connect(url: &str, token: &Token, ca: Option<&Path>) -> Result<Client, Pr
         .tcp_nodelay(true);
     match (url.starts_with("https://"), ca) {
         (true, Some(path)) => {
-            let pem = std::fs::read(path).map_err(|e| ProtoError::Ca {
+            let pem = std::fs::read(path).map_err(|source| ProtoError::Ca {
                 path: path.to_path_buf(),
-                message: e.to_string(),
+                source,
             })?;
             let tls = ClientTlsConfig::new().ca_certificate(Certificate::from_pem(pem));
             endpoint = endpoint
