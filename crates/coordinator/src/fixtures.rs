@@ -1,6 +1,6 @@
 //! Small valid inputs for the store and the service: a sweep of six tiny jobs and the report
-//! a worker would send. Used by this crate's tests, the report tests of `funnel` and the
-//! system tests; nothing in the coordinator itself calls them.
+//! a worker would send. Used by this crate's store tests and the report tests of `funnel`;
+//! nothing in the coordinator itself calls them.
 
 use funnel_proto::v1;
 
