@@ -25,7 +25,7 @@ pub enum ConfigError {
     },
 }
 
-/// A field with a value it may not have: `field` is its dotted path (`bmil.first_action.c`).
+/// A field with a value it may not have: `field` is its dotted path (`bmil.action_strategy.c`).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("field `{field}`: {message}")]
 pub struct FieldError {
@@ -41,7 +41,7 @@ impl FieldError {
         }
     }
 
-    /// The same error one level down: `c` under `bmil.first_action` is `bmil.first_action.c`.
+    /// The same error one level down: `c` under `bmil.action_strategy` is `bmil.action_strategy.c`.
     pub fn under(self, prefix: &str) -> Self {
         Self {
             field: format!("{prefix}.{}", self.field),

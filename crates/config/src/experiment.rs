@@ -103,10 +103,10 @@ pub struct BmilConfig {
     /// K: traces per demo state.
     #[serde(default = "one")]
     pub traces_per_state: usize,
-    /// How a trace's actions are drawn from B_A (the paper's action selection strategy); the
-    /// key keeps the paper's name, though with `perturb = "every"` it draws every action.
-    pub first_action: ActionStrategy,
-    /// Which actions `first_action` draws: `first` (default, methods.md) or `every` (every
+    /// How a trace's actions are drawn from B_A (the paper's action selection strategy): the
+    /// first action of each trace, or every action with `perturb = "every"`.
+    pub action_strategy: ActionStrategy,
+    /// Which actions `action_strategy` draws: `first` (default, methods.md) or `every` (every
     /// action of the trace, as the reference's sampler does).
     #[serde(default)]
     pub perturb: PerturbSteps,
@@ -331,9 +331,9 @@ impl ExperimentConfig {
                 &b.rollout_length,
                 &b.model,
             )?;
-            b.first_action
+            b.action_strategy
                 .validate()
-                .map_err(|e| e.under("bmil.first_action"))?;
+                .map_err(|e| e.under("bmil.action_strategy"))?;
         }
         if let Some(f) = &self.bmil_fwd {
             validate_mixing(

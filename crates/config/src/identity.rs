@@ -90,7 +90,7 @@ env = "point-umaze"
 episodes = 20
 [bmil]
 demo_ratio = 0.8
-first_action = { kind = "scale", c = 40.0 }
+action_strategy = { kind = "scale", c = 40.0 }
 rollout_length = { start = 1, end = 10, to_epoch = 800 }
 "#;
 
@@ -135,9 +135,9 @@ rollout_length = { start = 1, end = 10, to_epoch = 800 }
         assert_eq!(
             bmil,
             [
+                "bmil.action_strategy.c",
+                "bmil.action_strategy.kind",
                 "bmil.demo_ratio",
-                "bmil.first_action.c",
-                "bmil.first_action.kind",
                 "bmil.rollout_length.end",
                 "bmil.rollout_length.start",
                 "bmil.rollout_length.to_epoch",

@@ -15,7 +15,7 @@
 //!
 //! [method_overrides.bmil] # merged into the configs of one method only
 //! policy.lr = 1e-3
-//! bmil.first_action = { kind = "none" }  # another `kind` replaces the whole table
+//! bmil.action_strategy = { kind = "none" }  # another `kind` replaces the whole table
 //! ```
 //!
 //! Each job's config is `configs/experiments/<method>/<env>.toml` with the overrides merged
@@ -104,7 +104,7 @@ pub struct SweepPlan {
 
 /// Deep-merges `over` into `base` (tables merge key by key; anything else replaces). A table
 /// that names a different `kind` than the base's (a tagged choice such as
-/// `first_action = { kind = "resample", b = 2.0 }` over `{ kind = "scale", c = 40.0 }`)
+/// `action_strategy = { kind = "resample", b = 2.0 }` over `{ kind = "scale", c = 40.0 }`)
 /// replaces it whole: the other kind's fields do not carry over.
 fn merge(base: &mut toml::Table, over: &toml::Table) {
     for (k, v) in over {
@@ -444,16 +444,16 @@ eval.trials_per_group = 3
             let cfg =
                 ExperimentConfig::parse(&p.jobs[0].config_toml, Path::new("job")).expect("config");
             let b = cfg.bmil.expect("bmil section");
-            (b.first_action, b.rollout_length)
+            (b.action_strategy, b.rollout_length)
         };
         use crate::trace::ActionStrategy;
         // the shipped umaze config resamples with b = 2: scale's table replaces it whole
-        let (first, _) = bmil("bmil.first_action = { kind = \"scale\", c = 3.0 }");
+        let (first, _) = bmil("bmil.action_strategy = { kind = \"scale\", c = 3.0 }");
         assert_eq!(first, ActionStrategy::Scale { c: 3.0 });
         // the same kind, or no kind, merges key by key
-        let (first, _) = bmil("bmil.first_action = { kind = \"resample\", b = 1.0 }");
+        let (first, _) = bmil("bmil.action_strategy = { kind = \"resample\", b = 1.0 }");
         assert_eq!(first, ActionStrategy::Resample { b: 1.0 });
-        let (first, length) = bmil("bmil.first_action.b = 0.5\nbmil.rollout_length.end = 5");
+        let (first, length) = bmil("bmil.action_strategy.b = 0.5\nbmil.rollout_length.end = 5");
         assert_eq!(first, ActionStrategy::Resample { b: 0.5 });
         assert_eq!((length.start, length.end), (1, 5));
     }

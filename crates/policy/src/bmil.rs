@@ -121,7 +121,7 @@ impl<'a> Backwards<'a> {
         let spec = TraceSpec {
             k: self.cfg.traces_per_state,
             length,
-            first: &self.cfg.first_action,
+            first: &self.cfg.action_strategy,
             steps: self.cfg.perturb,
             noise: self.cfg.trace_noise,
         };

@@ -87,7 +87,7 @@ fn fetch_bmil_defaults_follow_methods_md() {
         assert_eq!(cfg.demos.episodes, demos, "{env}");
         assert_eq!(b.demo_ratio, 0.5, "{env}");
         assert_eq!(
-            format!("{:?}", b.first_action),
+            format!("{:?}", b.action_strategy),
             format!("Scale {{ c: {c:?} }}"),
             "{env}"
         );
@@ -115,7 +115,7 @@ fn methods_md_defaults() {
             .expect("config");
         let b = c.bmil.expect("bmil section");
         assert_eq!(
-            (b.first_action, b.perturb),
+            (b.action_strategy, b.perturb),
             (
                 funnel_config::ActionStrategy::Resample { b: 2.0 },
                 funnel_config::PerturbSteps::Every
@@ -136,7 +136,7 @@ fn methods_md_defaults() {
     let push = ExperimentConfig::load(&experiments().join("bmil/fetch-push.toml")).expect("config");
     let b = push.bmil.expect("bmil");
     assert_eq!(
-        (b.first_action, b.perturb),
+        (b.action_strategy, b.perturb),
         (
             funnel_config::ActionStrategy::Scale { c: 3.0 },
             funnel_config::PerturbSteps::First
@@ -171,7 +171,7 @@ env = "point-umaze"
 episodes = 20
 [bmil]
 demo_ratio = 0.8
-first_action = { kind = "scale", c = 40.0 }
+action_strategy = { kind = "scale", c = 40.0 }
 rollout_length = { start = 1, end = 10, from_epoch = 100, to_epoch = 800 }
 "#;
 
@@ -192,7 +192,10 @@ fn bad_configs_name_file_and_field() {
             BASE.replace("method = \"bmil\"", "method = \"bc\""),
             "does not use a [bmil] section",
         ),
-        (BASE.replace("c = 40.0", "c = -1.0"), "bmil.first_action.c"),
+        (
+            BASE.replace("c = 40.0", "c = -1.0"),
+            "bmil.action_strategy.c",
+        ),
         (
             BASE.replace("kind = \"scale\"", "kind = \"stretch\""),
             "stretch",

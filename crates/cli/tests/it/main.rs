@@ -1,0 +1,5 @@
+//! The integration tests of this crate, one binary (each module was its own file of tests).
+
+mod cli;
+mod docs;
+mod report;

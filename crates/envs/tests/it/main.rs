@@ -1,0 +1,4 @@
+//! The integration tests of this crate, one binary (each module was its own file of tests).
+
+mod fetch;
+mod point_maze;
