@@ -70,8 +70,11 @@ pub enum DemoError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{path} is not a valid demo file (truncated or not safetensors): {message}")]
-    Corrupt { path: PathBuf, message: String },
+    #[error("{path} is not a valid demo file (truncated or not safetensors): {source}")]
+    Corrupt {
+        path: PathBuf,
+        source: safetensors::SafeTensorError,
+    },
     #[error("demo file {path}: tensor `{name}` is missing")]
     MissingTensor { path: PathBuf, name: String },
     #[error("demo file {path}: tensor `{name}` has dtype {got}, expected {expected}")]
@@ -298,10 +301,8 @@ impl DemoSet {
     pub fn load(path: &Path) -> Result<DemoSet, DemoError> {
         let p = || path.to_path_buf();
         let bytes = std::fs::read(path).map_err(|source| DemoError::Read { path: p(), source })?;
-        let corrupt = |e: safetensors::SafeTensorError| DemoError::Corrupt {
-            path: p(),
-            message: e.to_string(),
-        };
+        let corrupt =
+            |source: safetensors::SafeTensorError| DemoError::Corrupt { path: p(), source };
         let (_, header) = SafeTensors::read_metadata(&bytes).map_err(corrupt)?;
         let st = SafeTensors::deserialize(&bytes).map_err(corrupt)?;
         let info = header.metadata().clone().unwrap_or_default();

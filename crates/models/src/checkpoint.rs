@@ -13,10 +13,32 @@ use crate::tensor::to_vec;
 /// Why a checkpoint could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
-    #[error("cannot write checkpoint {path}: {message}")]
-    Write { path: PathBuf, message: String },
-    #[error("cannot read checkpoint {path}: {message}")]
-    Read { path: PathBuf, message: String },
+    #[error("cannot write checkpoint {path}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot encode checkpoint {path}")]
+    Encode {
+        path: PathBuf,
+        #[source]
+        source: safetensors::SafeTensorError,
+    },
+    #[error("cannot save checkpoint {path}: variable `{name}` appears in two networks")]
+    Duplicate { path: PathBuf, name: String },
+    #[error("cannot read checkpoint {path}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("checkpoint {path} is not a valid safetensors file")]
+    Decode {
+        path: PathBuf,
+        #[source]
+        source: safetensors::SafeTensorError,
+    },
     #[error("checkpoint {path} does not match the network: {message}")]
     Mismatch { path: PathBuf, message: String },
 }
@@ -36,15 +58,22 @@ pub fn save_many(
     path: &Path,
     metadata: &BTreeMap<String, String>,
 ) -> Result<(), CheckpointError> {
-    let werr = |message: String| CheckpointError::Write {
+    let werr = |source| CheckpointError::Write {
         path: path.to_path_buf(),
-        message,
+        source,
+    };
+    let encode = |source| CheckpointError::Encode {
+        path: path.to_path_buf(),
+        source,
     };
     let mut vars: BTreeMap<String, tch::Tensor> = BTreeMap::new();
     for vs in stores {
         for (name, t) in vs.variables() {
             if vars.insert(name.clone(), t).is_some() {
-                return Err(werr(format!("variable `{name}` appears in two networks")));
+                return Err(CheckpointError::Duplicate {
+                    path: path.to_path_buf(),
+                    name,
+                });
             }
         }
     }
@@ -60,14 +89,14 @@ pub fn save_many(
         .iter()
         .map(|(n, s, b)| TensorView::new(Dtype::F32, s.clone(), b).map(|v| (n.clone(), v)))
         .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| werr(e.to_string()))?;
+        .map_err(encode)?;
     let info: HashMap<String, String> = metadata.clone().into_iter().collect();
-    let bytes = safetensors::serialize(views, Some(info)).map_err(|e| werr(e.to_string()))?;
+    let bytes = safetensors::serialize(views, Some(info)).map_err(encode)?;
     let dir = path
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| werr(e.to_string()))?;
+    std::fs::create_dir_all(dir).map_err(werr)?;
     let tmp = dir.join(format!(
         ".{}.{}.tmp",
         path.file_name()
@@ -79,23 +108,26 @@ pub fn save_many(
         .and_then(|()| std::fs::rename(&tmp, path))
         .map_err(|e| {
             let _ = std::fs::remove_file(&tmp);
-            werr(e.to_string())
+            werr(e)
         })
 }
 
 /// The metadata of the checkpoint at `path`, without loading its tensors.
 pub fn metadata(path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
-    let rerr = |message: String| CheckpointError::Read {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read {
         path: path.to_path_buf(),
-        message,
-    };
-    let bytes = std::fs::read(path).map_err(|e| rerr(e.to_string()))?;
-    header_metadata(&bytes).map_err(rerr)
+        source,
+    })?;
+    header_metadata(&bytes, path)
 }
 
-/// The string metadata in the header of the safetensors `bytes`.
-fn header_metadata(bytes: &[u8]) -> Result<BTreeMap<String, String>, String> {
-    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| e.to_string())?;
+/// The string metadata in the header of the safetensors `bytes` (read from `path`).
+fn header_metadata(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
+    let (_, header) =
+        SafeTensors::read_metadata(bytes).map_err(|source| CheckpointError::Decode {
+            path: path.to_path_buf(),
+            source,
+        })?;
     Ok(header
         .metadata()
         .clone()
@@ -107,13 +139,15 @@ fn header_metadata(bytes: &[u8]) -> Result<BTreeMap<String, String>, String> {
 /// Loads a checkpoint into `vs` (every variable must be present with its shape) and returns
 /// its metadata.
 pub fn load(vs: &mut VarStore, path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
-    let rerr = |message: String| CheckpointError::Read {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read {
         path: path.to_path_buf(),
-        message,
-    };
-    let bytes = std::fs::read(path).map_err(|e| rerr(e.to_string()))?;
-    let metadata = header_metadata(&bytes).map_err(rerr)?;
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| rerr(e.to_string()))?;
+        source,
+    })?;
+    let metadata = header_metadata(&bytes, path)?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|source| CheckpointError::Decode {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let mismatch = |message: String| CheckpointError::Mismatch {
         path: path.to_path_buf(),
         message,
