@@ -3,6 +3,7 @@
 //! docs are generated from. The binary is [`main`].
 
 pub mod commands;
+pub mod plan;
 pub mod report;
 
 use std::path::PathBuf;

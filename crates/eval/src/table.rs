@@ -231,7 +231,12 @@ fn summary_grid(rows: &[SummaryRow], markdown: bool) -> String {
 
 /// A table of `header` and `rows`: GitHub markdown, or text with the first `left` columns
 /// aligned left and the others right.
-fn grid<S: AsRef<str>>(header: &[S], rows: &[Vec<String>], left: usize, markdown: bool) -> String {
+pub fn grid<S: AsRef<str>>(
+    header: &[S],
+    rows: &[Vec<String>],
+    left: usize,
+    markdown: bool,
+) -> String {
     use comfy_table::{CellAlignment, ContentArrangement, Table, presets};
     let mut t = Table::new();
     t.load_style(if markdown {

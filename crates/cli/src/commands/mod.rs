@@ -59,7 +59,7 @@ impl Command {
             Command::Eval(a) => a.run(ctx),
             Command::Train(a) => a.run(ctx),
             Command::Traces(a) => a.run(ctx),
-            Command::Sweep(a) => a.run(),
+            Command::Sweep(a) => a.run(ctx),
             Command::Report(a) => a.run(ctx),
         }
     }

@@ -18,13 +18,61 @@ pub struct Args {
 }
 
 impl Args {
-    pub fn run(self) -> Result<()> {
-        run(self.command)
+    pub fn run(self, ctx: &super::Context) -> Result<()> {
+        match self.command {
+            SweepCommand::Plan { file, costs, cores } => plan(ctx, &file, costs.as_deref(), cores),
+            command => run(command),
+        }
     }
+}
+
+/// `funnel sweep plan`: the jobs of a sweep file and their estimated cost, without a
+/// coordinator.
+fn plan(
+    ctx: &super::Context,
+    file: &std::path::Path,
+    costs: Option<&std::path::Path>,
+    cores: Option<usize>,
+) -> Result<()> {
+    let text =
+        std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+    let plan = funnel_config::sweep::plan(&text, &file.display().to_string(), &ctx.configs)?;
+    let measured = match costs {
+        Some(db) => runtime()?.block_on(crate::plan::measured_costs(db))?,
+        None => Default::default(),
+    };
+    let mut groups = std::collections::BTreeMap::new();
+    for j in &plan.jobs {
+        if !groups.contains_key(&j.env) {
+            groups.insert(j.env.clone(), ctx.load(&j.env)?.robust_groups().len());
+        }
+    }
+    let lines = crate::plan::estimate(&plan, &measured, &|env| {
+        groups.get(env).copied().unwrap_or(0)
+    })?;
+    let cores =
+        cores.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from));
+    print!("{}", crate::plan::render(&plan, &lines, cores));
+    if costs.is_none() {
+        println!("(pass --costs <store> to estimate core-hours from its runs)");
+    }
+    Ok(())
 }
 
 #[derive(Debug, Subcommand)]
 pub enum SweepCommand {
+    /// The jobs of a sweep file and their estimated core-hours (from a store's runs), without
+    /// submitting anything.
+    Plan {
+        file: PathBuf,
+        /// A results store whose runs give the cost per epoch and per trial of each method
+        /// on each env.
+        #[arg(long)]
+        costs: Option<PathBuf>,
+        /// Cores to spread the estimate over (default: this machine's).
+        #[arg(long)]
+        cores: Option<usize>,
+    },
     /// Submit a sweep file (configs/sweeps/*.toml); resubmitting the same file resumes it.
     Submit {
         file: PathBuf,
@@ -73,6 +121,7 @@ fn rpc(what: &str, s: tonic::Status) -> anyhow::Error {
 fn run(cmd: SweepCommand) -> Result<()> {
     runtime()?.block_on(async move {
         match cmd {
+            SweepCommand::Plan { .. } => unreachable_plan(),
             SweepCommand::Submit {
                 file,
                 id_only,
@@ -242,4 +291,9 @@ async fn watch(client: &Client, sweep: i64) -> Result<()> {
         }
         tokio::time::sleep(Duration::from_secs(2)).await;
     }
+}
+
+/// `plan` is handled before the runtime starts.
+fn unreachable_plan() -> Result<()> {
+    bail!("`funnel sweep plan` needs no coordinator and runs before one is reached")
 }

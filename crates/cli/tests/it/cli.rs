@@ -362,3 +362,56 @@ fn traces_reports_each_state_dimension() {
         "{t}"
     );
 }
+
+#[test]
+fn sweep_plan_lists_the_jobs_and_estimates_them_from_a_store() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let root = funnel_core::paths::checkout();
+    let sweep = root.join("configs/sweeps/default.toml");
+    let store = root.join("results/table1-point/store.db");
+    let args = |costs: bool| {
+        let mut a = vec![
+            "sweep".to_string(),
+            "plan".into(),
+            sweep.display().to_string(),
+            "--cores".into(),
+            "2".into(),
+        ];
+        if costs {
+            a.extend(["--costs".into(), store.display().to_string()]);
+        }
+        a
+    };
+    let run = |a: Vec<String>| {
+        let refs: Vec<&str> = a.iter().map(String::as_str).collect();
+        funnel(&refs, dir.path())
+    };
+    let out = run(args(true));
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    assert!(t.starts_with("sweep 'default': 6 jobs"), "{t}");
+    let bmil: Vec<&str> = t
+        .lines()
+        .find(|l| l.starts_with("point-umaze") && l.contains("bmil"))
+        .unwrap_or_else(|| panic!("{t}"))
+        .split_whitespace()
+        .collect();
+    // env, method, jobs, epochs (800 x 0.05), trials (100 + 13 cells x 100), core-hours
+    assert_eq!(bmil[..5], ["point-umaze", "bmil", "3", "40", "1400"], "{t}");
+    let hours: f64 = bmil[5].parse().expect("core-hours");
+    assert!(hours > 0.0, "{t}");
+    assert!(t.contains("core-hours, about"), "{t}");
+    // without a store: the jobs, no estimate
+    let out = run(args(false));
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains("no measurement"), "{}", text(&out));
+    // a sweep file that does not plan: refused naming the field, nothing else done
+    std::fs::write(
+        dir.path().join("bad.toml"),
+        "name = \"x\"\nenvs = [\"point-umaze\"]\nmethods = [\"bcc\"]\nseeds = [0]\n",
+    )
+    .expect("write");
+    let out = funnel(&["sweep", "plan", "bad.toml"], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("methods[0]"), "{}", text(&out));
+}
