@@ -51,7 +51,8 @@ pub enum ReportError {
 }
 
 /// Opens a results store read-only: a report never writes to the store it reads (a
-/// committed store stays byte for byte what its sweep left).
+/// committed store stays byte for byte what its sweep left), and a live store's coordinator
+/// may keep writing while it is read.
 pub async fn open_read_only(path: &Path) -> Result<SqlitePool, ReportError> {
     let err = |source| ReportError::Store {
         path: path.to_path_buf(),
@@ -63,10 +64,17 @@ pub async fn open_read_only(path: &Path) -> Result<SqlitePool, ReportError> {
             "no such file",
         ))));
     }
+    // A store with a write-ahead log beside it is live (or was not closed cleanly): its
+    // latest rows may be in the log, so it is read through it. Without one (a committed
+    // store, or one whose coordinator stopped) nothing else writes it, and it is read as
+    // immutable, which writes nothing beside it either.
+    let mut wal = path.as_os_str().to_owned();
+    wal.push("-wal");
+    let live = Path::new(&wal).exists();
     let opts = SqliteConnectOptions::new()
         .filename(path)
         .read_only(true)
-        .immutable(true);
+        .immutable(!live);
     SqlitePoolOptions::new()
         .max_connections(1)
         .connect_with(opts)

@@ -86,3 +86,39 @@ async fn summary_view_matches_the_rust_statistics() {
         "{md}"
     );
 }
+
+/// `just sweep` prints the report while its coordinator still has the store open: the rows
+/// still in the write-ahead log must be in the report.
+#[tokio::test]
+async fn a_live_store_is_reported_with_the_rows_in_its_log() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let db = dir.path().join("live.db");
+    let store = Store::open(&db).await.expect("open");
+    store.submit(&plan(SWEEP), 0).await.expect("submit");
+    while let Some(j) = store.lease("w", "v", &[], 10).await.expect("lease").job {
+        store
+            .report_result(&report(&j.lease_id, "w", 40), 20)
+            .await
+            .expect("report");
+    }
+    let paper = funnel_eval::table::PaperNumbers::new();
+    let text = funnel::report::store_report(&db, None, &paper, false)
+        .await
+        .expect("report of a live store");
+    assert!(text.starts_with("sweep 's' (code "), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("point-umaze") && l.contains("bmil")),
+        "{text}"
+    );
+    store.close().await;
+    // closed: the log is folded into the file, which is then read as immutable
+    let text = funnel::report::store_report(&db, None, &paper, false)
+        .await
+        .expect("report of a closed store");
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("point-umaze") && l.contains(" bc ")),
+        "{text}"
+    );
+}
