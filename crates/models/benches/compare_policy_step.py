@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """One policy gradient step of the 3 x 256 MLP policy (batch 256, tanh + MSE, Adam) in tch
-(funnel) versus PyTorch, measured side by side: rounds alternate between the two, and the
-medians are compared. Also reports each side's achieved GFLOP/s against a 1024^3 matmul.
+(funnel, with its fused Adam and with libtorch's) versus PyTorch, measured side by side:
+rounds alternate between the two, and the medians are compared. Also reports each side's achieved GFLOP/s against a 1024^3 matmul.
 
 Run through `just bench-python` (it makes the venv with PyTorch and builds the tch binary):
     python compare_policy_step.py <path to the policy_step example binary> [rounds] [steps]
@@ -79,12 +79,15 @@ def main() -> int:
     print(f"\npolicy gradient step, MLP {OBS}-256-256-256-{ACT}, batch {BATCH}, Adam "
           f"({rounds} alternating rounds of {steps} steps, median; threads: tch "
           f"{tch_runs[0]['threads']}, pytorch {torch_runs[0]['threads']}, torch {torch.__version__})")
-    for name, us, runs in (("tch (funnel)", t_us, tch_runs), ("pytorch", p_us, torch_runs)):
+    l_us = med(tch_runs, "libtorch_adam_step_us")
+    for name, us, runs in (("tch (funnel)", t_us, tch_runs), ("tch, libtorch Adam", l_us, tch_runs),
+                           ("pytorch", p_us, torch_runs)):
         achieved = flops / (us * 1e-6) / 1e9
         mm = med(runs, "matmul_gflops")
-        print(f"  {name:<13} {us:8.1f} us/step  {1e6 / us:8.0f} steps/s  {achieved:6.1f} GFLOP/s "
+        print(f"  {name:<19} {us:8.1f} us/step  {1e6 / us:8.0f} steps/s  {achieved:6.1f} GFLOP/s "
               f"({100 * achieved / mm:4.1f}% of its 1024^3 matmul, {mm:.1f} GFLOP/s)")
-    print(f"  ratio: pytorch time / tch time = {p_us / t_us:.2f}")
+    print(f"  ratio: pytorch time / tch time = {p_us / t_us:.2f}; "
+          f"libtorch's Adam / funnel's fused Adam = {l_us / t_us:.2f}")
     return 0
 
 

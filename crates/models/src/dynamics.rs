@@ -74,6 +74,12 @@ pub struct FitLog {
     pub train_loss: f64,
     /// Best holdout MSE reached.
     pub holdout_mse: f64,
+    /// Rows of the holdout part (each pass evaluates them once).
+    #[serde(default)]
+    pub holdout_rows: usize,
+    /// Wall-clock seconds of the fit.
+    #[serde(default)]
+    pub seconds: f64,
 }
 
 /// Per-dimension observation bounds used to clamp predicted state means.
@@ -101,8 +107,6 @@ impl StateBounds {
 ///
 /// `train_loss` returns the loss on the given rows; `holdout_mse` the MSE on the given rows
 /// (of the `n` rows; with `cfg.repeat` copies a row can appear in both parts and in a batch).
-/// `opt` is [`Adam`], which keeps no subnormal parameters (they slow every matmul several
-/// times over).
 pub fn fit_to_convergence(
     n: usize,
     cfg: &ModelTrainConfig,
@@ -129,8 +133,10 @@ pub fn fit_to_convergence(
     let n_hold = ((copies as f64 * cfg.holdout_ratio).round() as usize).clamp(1, copies - 1);
     let (hold, train) = idx.split_at(n_hold);
     let mut train = train.to_vec();
+    let started = std::time::Instant::now();
     let mut log = FitLog {
         holdout_mse: f64::INFINITY,
+        holdout_rows: n_hold,
         ..Default::default()
     };
     let mut since = 0;
@@ -179,6 +185,7 @@ pub fn fit_to_convergence(
             }
         }
     }
+    log.seconds = started.elapsed().as_secs_f64();
     Ok(log)
 }
 

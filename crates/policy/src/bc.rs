@@ -54,10 +54,10 @@ impl Trainer for Bc {
 
     fn restore(
         &self,
-        input: &TrainInput,
+        shape: &crate::PolicyShape,
         path: &std::path::Path,
     ) -> Result<Box<dyn crate::Policy>, TrainError> {
-        crate::restore_policy(self.name(), &self.policy, input, path)
+        crate::restore_policy(self.name(), &self.policy, shape, path)
     }
 }
 
@@ -65,7 +65,7 @@ impl Trainer for Bc {
 /// and the prior of VINS).
 pub(crate) fn clone_demos(
     net: &PolicyNet,
-    opt: &mut tch::nn::Optimizer,
+    opt: &mut funnel_models::adam::Adam,
     demos: &DemoTensors,
     cfg: &PolicyConfig,
     seed_value: u64,

@@ -88,9 +88,9 @@ impl Trainer for BmilForward {
 
     fn restore(
         &self,
-        input: &TrainInput,
+        shape: &crate::PolicyShape,
         path: &std::path::Path,
     ) -> Result<Box<dyn crate::Policy>, TrainError> {
-        crate::restore_policy(self.name(), &self.policy, input, path)
+        crate::restore_policy(self.name(), &self.policy, shape, path)
     }
 }

@@ -43,6 +43,39 @@ impl DemoTensors {
     }
 }
 
+/// One training batch, gathered in place every step: the buffers are allocated once per
+/// epoch, and the rows of a step are copied into them by index (demo rows first, then model
+/// rows), as concatenating the gathered parts would lay them out.
+pub struct BatchBuffers {
+    pub obs: Tensor,
+    pub act: Tensor,
+}
+
+impl BatchBuffers {
+    /// Buffers of `batch` rows as wide as `obs` and `act`.
+    pub fn new(batch: usize, obs: &Tensor, act: &Tensor) -> Self {
+        let rows =
+            |t: &Tensor| Tensor::zeros([batch as i64, t.size()[1]], (Kind::Float, t.device()));
+        Self {
+            obs: rows(obs),
+            act: rows(act),
+        }
+    }
+
+    /// Copies rows `idx` of `obs` and `act` into the buffers from row `at` on.
+    pub fn gather(&mut self, at: usize, obs: &Tensor, act: &Tensor, idx: &[usize]) {
+        if idx.is_empty() {
+            return;
+        }
+        let index: Vec<i64> = idx.iter().map(|&i| i as i64).collect();
+        let index = Tensor::from_slice(&index);
+        let (at, n) = (at as i64, idx.len() as i64);
+        for (buf, src) in [(&self.obs, obs), (&self.act, act)] {
+            let _ = src.index_select_out(&buf.narrow(0, at, n), 0, &index);
+        }
+    }
+}
+
 /// How many of a batch of `batch` come from the demos: `round(p_d * batch)`.
 pub fn demo_count(batch: usize, p_d: f64) -> usize {
     ((p_d * batch as f64).round() as usize).min(batch)
@@ -72,6 +105,37 @@ pub fn mixed_indices(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Gathering in place lays the rows out as the concatenation of the gathered parts.
+    #[test]
+    fn gathered_batches_are_the_selected_rows() {
+        let demo = Tensor::arange(12, (Kind::Float, tch::Device::Cpu)).view([6, 2]);
+        let model = Tensor::arange(20, (Kind::Float, tch::Device::Cpu)).view([5, 4]) * -1.0;
+        let demo_act = demo.narrow(1, 0, 1) * 10.0;
+        let model_act = model.narrow(1, 0, 1) * 10.0;
+        let mut b = BatchBuffers::new(4, &demo, &demo_act);
+        let model_obs = model.narrow(1, 0, 2).contiguous();
+        for _ in 0..2 {
+            b.gather(0, &demo, &demo_act, &[5, 0, 5]);
+            b.gather(3, &model_obs, &model_act.contiguous(), &[2]);
+            let expect = Tensor::cat(
+                &[
+                    demo.index_select(0, &Tensor::from_slice(&[5i64, 0, 5])),
+                    model_obs.index_select(0, &Tensor::from_slice(&[2i64])),
+                ],
+                0,
+            );
+            assert!(
+                b.obs.equal(&expect),
+                "{:?}",
+                Vec::<f32>::try_from(b.obs.flatten(0, -1))
+            );
+            assert_eq!(
+                Vec::<f32>::try_from(b.act.flatten(0, -1)).expect("act"),
+                vec![100.0, 0.0, 100.0, -80.0]
+            );
+        }
+    }
 
     #[test]
     fn mix_respects_the_demo_ratio() {

@@ -43,6 +43,26 @@ pub struct TrainInput<'a> {
     pub seed: u64,
 }
 
+impl TrainInput<'_> {
+    /// The shape and seed a checkpoint of this run is restored with.
+    pub fn shape(&self) -> PolicyShape {
+        PolicyShape {
+            obs_dim: self.demos.meta.obs_dim,
+            act_dim: self.demos.meta.act_dim,
+            seed: self.seed,
+        }
+    }
+}
+
+/// What restoring a checkpoint needs besides the config: the observation and action widths
+/// and the run seed (VINS's acting noise stream comes from it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PolicyShape {
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub seed: u64,
+}
+
 /// One epoch of training, as reported to the progress callback and kept in the log.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct EpochLog {
@@ -56,6 +76,9 @@ pub struct EpochLog {
     /// Trace length and number of model samples this epoch.
     pub trace_length: Option<usize>,
     pub model_samples: Option<usize>,
+    /// Seconds spent generating the model samples (the model's fit is in `model`).
+    #[serde(default)]
+    pub trace_seconds: Option<f64>,
     pub seconds: f64,
 }
 
@@ -189,7 +212,7 @@ pub trait Trainer {
     /// noise stream.
     fn restore(
         &self,
-        input: &TrainInput,
+        shape: &PolicyShape,
         path: &std::path::Path,
     ) -> Result<Box<dyn Policy>, TrainError>;
 }
@@ -213,7 +236,7 @@ pub(crate) fn elapsed(t: Instant) -> f64 {
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn policy_epoch(
     net: &funnel_models::policy::PolicyNet,
-    opt: &mut tch::nn::Optimizer,
+    opt: &mut funnel_models::adam::Adam,
     demos: &data::DemoTensors,
     model: Option<&funnel_rollout_gen::Traces>,
     p_d: f64,
@@ -221,17 +244,17 @@ pub(crate) fn policy_epoch(
     rng: &mut funnel_core::seed::Rng,
     epoch: usize,
 ) -> Result<f64, TrainError> {
-    use funnel_models::tensor::{rows, scalar};
+    use funnel_models::tensor::scalar;
     let n_model = model.map_or(0, |m| m.len());
+    let mut batch = data::BatchBuffers::new(cfg.batch_size, &demos.obs, &demos.act);
     let mut total = 0.0;
     for step in 0..cfg.steps_per_epoch {
         let (di, mi) = data::mixed_indices(cfg.batch_size, p_d, demos.n, n_model, rng);
-        let (mut obs, mut act) = (rows(&demos.obs, &di), rows(&demos.act, &di));
-        if let (Some(m), false) = (model, mi.is_empty()) {
-            obs = tch::Tensor::cat(&[obs, rows(&m.obs, &mi)], 0);
-            act = tch::Tensor::cat(&[act, rows(&m.act, &mi)], 0);
+        batch.gather(0, &demos.obs, &demos.act, &di);
+        if let Some(m) = model {
+            batch.gather(di.len(), &m.obs, &m.act, &mi);
         }
-        let loss = net.loss(&obs, &act);
+        let loss = net.loss(&batch.obs, &batch.act);
         let value = scalar(&loss);
         if !value.is_finite() {
             return Err(TrainError::Diverged { value, epoch, step });
@@ -271,6 +294,7 @@ pub(crate) fn model_based_loop(
         let t = Instant::now();
         let length = mixing.rollout_length.at(epoch);
         let (fit, traces) = model_step(length, &policy.net)?;
+        let trace_seconds = (elapsed(t) - fit.seconds).max(0.0);
         let loss = policy_epoch(
             &policy.net,
             &mut opt,
@@ -289,6 +313,7 @@ pub(crate) fn model_based_loop(
             model: Some(fit),
             trace_length: Some(length),
             model_samples: Some(traces.len()),
+            trace_seconds: Some(trace_seconds),
             seconds: elapsed(t),
         };
         progress(&e);
@@ -304,13 +329,13 @@ pub(crate) fn model_based_loop(
 pub(crate) fn restore_policy(
     name: &str,
     cfg: &funnel_config::PolicyConfig,
-    input: &TrainInput,
+    shape: &PolicyShape,
     path: &std::path::Path,
 ) -> Result<Box<dyn Policy>, TrainError> {
-    let m = &input.demos.meta;
     // the initial weights are overwritten by the checkpoint's
     let mut rng = funnel_core::seed::rng(0);
-    let mut policy = TorchPolicy::new(name, m.obs_dim, m.act_dim, &cfg.hidden, cfg.head, &mut rng);
+    let (obs, act) = (shape.obs_dim, shape.act_dim);
+    let mut policy = TorchPolicy::new(name, obs, act, &cfg.hidden, cfg.head, &mut rng);
     policy.load(path)?;
     Ok(Box::new(policy))
 }
@@ -320,11 +345,75 @@ pub(crate) fn new_policy(
     name: &str,
     cfg: &funnel_config::PolicyConfig,
     input: &TrainInput,
-) -> Result<(TorchPolicy, tch::nn::Optimizer), TrainError> {
-    use tch::nn::OptimizerConfig;
+) -> Result<(TorchPolicy, funnel_models::adam::Adam), TrainError> {
     let m = &input.demos.meta;
     let mut rng = funnel_core::seed::rng(funnel_core::seed::derive(input.seed, "policy-init"));
     let policy = TorchPolicy::new(name, m.obs_dim, m.act_dim, &cfg.hidden, cfg.head, &mut rng);
-    let opt = tch::nn::Adam::default().build(&policy.vs, cfg.lr)?;
+    let opt = funnel_models::adam::Adam::new(&policy.vs, cfg.lr, 0.0);
     Ok((policy, opt))
+}
+
+/// A policy a job saved (its `policy.safetensors`), ready to act as it did at the end of its
+/// run, with the config and metadata the job wrote beside its parameters.
+pub struct SavedPolicy {
+    pub policy: Box<dyn Policy>,
+    /// The resolved experiment config that trained it.
+    pub config: ExperimentConfig,
+    /// Its widths (from the metadata) and run seed.
+    pub shape: PolicyShape,
+    /// Every metadata entry of the checkpoint (env, method, hashes, code version, shape).
+    pub meta: std::collections::BTreeMap<String, String>,
+}
+
+/// Opens the checkpoint at `path` with the trainer of the method its config names.
+///
+/// The checkpoint must carry the metadata a job writes: `config` (the resolved TOML), `seed`,
+/// `obs_dim` and `act_dim`; the config must agree with `method` and `env` of the metadata.
+pub fn load_saved(path: &std::path::Path) -> Result<SavedPolicy, TrainError> {
+    let meta = funnel_models::checkpoint::metadata(path)?;
+    let bad = |key: &str, problem: String| TrainError::CheckpointMetadata {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+        problem,
+    };
+    let get = |key: &str| {
+        meta.get(key).ok_or_else(|| {
+            bad(
+                key,
+                "is missing (not a checkpoint a funnel job wrote, or one written before checkpoints carried their config)"
+                    .to_string(),
+            )
+        })
+    };
+    let number = |key: &str| -> Result<u64, TrainError> {
+        let text = get(key)?;
+        text.parse()
+            .map_err(|_| bad(key, format!("is `{text}`, not a whole number")))
+    };
+    let config = ExperimentConfig::parse(get("config")?, path)
+        .map_err(|e| bad("config", funnel_core::error_chain(&e)))?;
+    for (key, value) in [
+        ("method", config.method.as_str()),
+        ("env", config.env.as_str()),
+    ] {
+        let saved = get(key)?;
+        if saved != value {
+            return Err(bad(
+                key,
+                format!("is `{saved}` but its config says `{value}`"),
+            ));
+        }
+    }
+    let shape = PolicyShape {
+        obs_dim: number("obs_dim")? as usize,
+        act_dim: number("act_dim")? as usize,
+        seed: number("seed")?,
+    };
+    let policy = trainer(&config).restore(&shape, path)?;
+    Ok(SavedPolicy {
+        policy,
+        config,
+        shape,
+        meta,
+    })
 }

@@ -24,15 +24,18 @@ use funnel_envs::{ActError, Actor, Batch};
 use funnel_models::checkpoint::{self, CheckpointError};
 use funnel_models::policy::PolicyNet;
 use funnel_models::random::{init_var_store, normal, uniform};
-use funnel_models::tensor::{flush_subnormals, matrix, rows, scalar, to_vec};
+use funnel_models::tensor::{matrix, rows, scalar, to_vec};
 use funnel_models::vins::{DeltaNet, Normalizer, ValueNet};
 use rand::seq::SliceRandom;
 
-use tch::nn::{self, OptimizerConfig, VarStore};
+use funnel_models::adam::Adam;
+use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
 use crate::data::DemoTensors;
-use crate::{EpochLog, Policy, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed};
+use crate::{
+    EpochLog, Policy, PolicyShape, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed,
+};
 use funnel_config::{ExperimentConfig, PolicyConfig, VinsConfig};
 
 pub struct Vins {
@@ -199,8 +202,7 @@ fn paired_variables(target: &VarStore, source: &VarStore) -> Vec<(Tensor, Tensor
 fn soft_update(pairs: &mut [(Tensor, Tensor)], tau: f64) {
     tch::no_grad(|| {
         for (t, s) in pairs.iter_mut() {
-            let mixed = &*t * (1.0 - tau) + &*s * tau;
-            t.copy_(&mixed);
+            let _ = t.lerp_(&*s, tau);
         }
     });
 }
@@ -222,8 +224,8 @@ impl Trainer for Vins {
         })
     }
 
-    fn restore(&self, input: &TrainInput, path: &Path) -> Result<Box<dyn Policy>, TrainError> {
-        Ok(Box::new(self.restore_vins(input, path)?))
+    fn restore(&self, shape: &PolicyShape, path: &Path) -> Result<Box<dyn Policy>, TrainError> {
+        Ok(Box::new(self.restore_vins(shape, path)?))
     }
 }
 
@@ -235,13 +237,12 @@ impl Vins {
 
     /// The VINS policy that a `fit` of this config saved at `path`: the three networks, the
     /// normalisers (from the checkpoint's metadata) and the acting noise stream of the seed.
-    pub fn restore_vins(&self, input: &TrainInput, path: &Path) -> Result<VinsPolicy, TrainError> {
-        let m = &input.demos.meta;
+    pub fn restore_vins(&self, shape: &PolicyShape, path: &Path) -> Result<VinsPolicy, TrainError> {
+        let m = shape;
         let obs_dim = m.obs_dim as i64;
-        let mut nets = self.networks(input);
+        let mut nets = self.networks(shape);
         checkpoint::load(&mut nets.value_vs, path)?;
         checkpoint::load(&mut nets.bc_vs, path)?;
-        // (checkpoints written before VINS flushed subnormal weights hold some: flushed below)
         let meta = checkpoint::load(&mut nets.delta_vs, path)?;
         let stat = |name: &str| -> Result<Tensor, TrainError> {
             let key = format!("vins_{name}");
@@ -271,13 +272,13 @@ impl Vins {
             std: stat("delta_std")?,
             clip: None,
         };
-        Ok(self.acting_policy(input, nets, [obs_norm, delta_norm]))
+        Ok(self.acting_policy(shape, nets, [obs_norm, delta_norm]))
     }
 
     /// The value net, BC prior and dynamics net of this config, freshly built, each in its own
     /// var store (so that each optimizer touches only its own network).
-    fn networks(&self, input: &TrainInput) -> Networks {
-        let m = &input.demos.meta;
+    fn networks(&self, shape: &PolicyShape) -> Networks {
+        let m = shape;
         let (obs_dim, act_dim) = (m.obs_dim as i64, m.act_dim as i64);
         let value_vs = VarStore::new(Device::Cpu);
         let value = ValueNet::new(
@@ -311,19 +312,15 @@ impl Vins {
     }
 
     /// The acting policy from trained or restored networks (value, BC prior, dynamics) and
-    /// normalisers (observations, deltas): subnormal weights set to 0 (acting scores 500
-    /// candidates per step through these nets), the seed's acting noise stream.
+    /// normalisers (observations, deltas), the seed's acting noise stream.
     fn acting_policy(
         &self,
-        input: &TrainInput,
+        shape: &PolicyShape,
         nets: Networks,
         [obs_norm, delta_norm]: [Normalizer; 2],
     ) -> VinsPolicy {
         let stores = [nets.value_vs, nets.bc_vs, nets.delta_vs];
-        for vs in &stores {
-            flush_subnormals(vs);
-        }
-        let m = &input.demos.meta;
+        let m = shape;
         VinsPolicy {
             stores,
             bc: nets.bc,
@@ -335,7 +332,7 @@ impl Vins {
             alpha: self.vins.alpha,
             obs_dim: m.obs_dim,
             act_dim: m.act_dim,
-            rng: seed::rng(seed::derive(input.seed, "vins-act")),
+            rng: seed::rng(seed::derive(shape.seed, "vins-act")),
         }
     }
 
@@ -372,7 +369,7 @@ impl Vins {
         let mask = Tensor::from_slice(&mask).view([1, obs_dim]);
         let mask_norm = scalar(&mask.norm()).max(1e-6);
 
-        let nets = self.networks(input);
+        let nets = self.networks(&input.shape());
         let mut init = seed::rng(seed::derive(input.seed, "vins-init"));
         for vs in [&nets.value_vs, &nets.bc_vs, &nets.delta_vs] {
             init_var_store(vs, &mut init);
@@ -384,7 +381,7 @@ impl Vins {
         let mut rng = seed::rng(seed::derive(input.seed, "vins-value"));
 
         // 1. the value function with negative sampling and interpolation
-        let mut vopt = nn::Adam::default().build(&nets.value_vs, v.value_lr)?;
+        let mut vopt = Adam::new(&nets.value_vs, v.value_lr, 0.0);
         let mut polyak = paired_variables(&target_vs, &nets.value_vs);
         let mut order: Vec<usize> = (0..n * v.repeat.max(1)).map(|i| i % n).collect();
         let t0 = Instant::now();
@@ -438,7 +435,7 @@ impl Vins {
         );
 
         // 2. the BC prior: the same policy steps as BC and BMIL
-        let mut popt = nn::Adam::default().build(&nets.bc_vs, self.policy.lr)?;
+        let mut popt = Adam::new(&nets.bc_vs, self.policy.lr, 0.0);
         crate::bc::clone_demos(
             &nets.bc,
             &mut popt,
@@ -453,11 +450,7 @@ impl Vins {
         let deltas = &demos.next_obs - &demos.obs;
         let delta_norm = Normalizer::fit(&deltas, None);
         let target_delta = delta_norm.transform(&deltas);
-        let mut mopt = nn::Adam {
-            wd: v.model_weight_decay,
-            ..Default::default()
-        }
-        .build(&nets.delta_vs, v.model_lr)?;
+        let mut mopt = Adam::new(&nets.delta_vs, v.model_lr, v.model_weight_decay);
         let mut mrng = seed::rng(seed::derive(input.seed, "vins-model"));
         let t0 = Instant::now();
         let (mut msum, mut msteps) = (0.0, 0);
@@ -493,7 +486,7 @@ impl Vins {
             elapsed(t0),
         );
 
-        let policy = self.acting_policy(input, nets, [obs_norm, delta_norm]);
+        let policy = self.acting_policy(&input.shape(), nets, [obs_norm, delta_norm]);
         Ok((policy, log))
     }
 }

@@ -328,6 +328,7 @@ impl Identity {
             ("act_dim", demos.meta.act_dim.to_string()),
             ("head", format!("{:?}", cfg.policy.head).to_lowercase()),
             ("hidden", format!("{:?}", cfg.policy.hidden)),
+            ("config", config_toml.clone()),
         ]
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
@@ -374,7 +375,7 @@ fn train_or_restore(
                 this: this.to_string(),
             }));
         }
-        let policy = trainer.restore(input, &ckpt)?;
+        let policy = trainer.restore(&input.shape(), &ckpt)?;
         let log = read_log(&log_path).map_err(resume_err)?;
         Ok(Policy {
             policy,

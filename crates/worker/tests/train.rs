@@ -507,7 +507,7 @@ fn every_method_restores_the_policy_it_saved_bit_for_bit() {
         let t = trainer(&c);
         let mut trained = t.fit(&input, &mut |_| {}).expect("train").policy;
         trained.save(&path, &Default::default()).expect("save");
-        let mut restored = t.restore(&input, &path).expect("restore");
+        let mut restored = t.restore(&input.shape(), &path).expect("restore");
         // twice: VINS's candidate noise stream continues identically too
         for _ in 0..2 {
             let (a, b) = (

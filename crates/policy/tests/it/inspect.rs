@@ -87,9 +87,13 @@ fn report_spreads_are_those_of_the_demos_and_the_traces() {
     assert_eq!(r.trace_obs.len(), r.traces * d);
     assert_eq!(r.trace_act.len(), r.traces * demos.meta.act_dim);
     assert!(r.trace_act.iter().all(|a| (-1.0..=1.0).contains(a)));
-    // the same seed, the same report
+    // the same seed, the same report (but for the seconds each fit took)
     let again = backward_model_report(&input, &bmil, 2, 3, &mut |_, _| {}).expect("report");
-    assert_eq!(again, r);
+    let untimed = |mut r: funnel_policy::inspect::TraceReport| {
+        r.fits.iter_mut().for_each(|f| f.seconds = 0.0);
+        r
+    };
+    assert_eq!(untimed(again), untimed(r));
     for (fits, length) in [(0, 3), (2, 0)] {
         let e = backward_model_report(&input, &bmil, fits, length, &mut |_, _| {})
             .expect_err("nothing to report");
