@@ -247,6 +247,12 @@ impl PointMazeWorld {
         self.shared.model.clone()
     }
 
+    /// The MJCF the model was compiled from (for benchmarks that load it elsewhere).
+    pub fn mjcf(&self) -> String {
+        let s = &self.shared;
+        mjcf(&s.spec.id, &s.task, &s.agent)
+    }
+
     fn noisy_start(&self, xy: [f64; 2], rng: &mut Rng) -> StartState {
         let q = self.noise.qpos_noise;
         let u = |rng: &mut Rng| {

@@ -11,18 +11,25 @@ use tracing::info;
 
 use super::Context;
 
-/// Evaluate an actor: in-distribution success over S_0 and robustness over S_R.
+/// Evaluate an actor (an expert, or a trained policy's checkpoint): in-distribution success
+/// over S_0 and robustness over S_R.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Env id (a file stem of configs/envs/).
-    #[arg(long)]
-    env: String,
+    /// Env id (a file stem of configs/envs/); with --policy, the checkpoint's env by default.
+    #[arg(long, required_unless_present = "policy")]
+    env: Option<String>,
     /// The actor: `expert` (the env's default expert) or an expert's name.
-    #[arg(long, default_value = "expert")]
+    #[arg(long, default_value = "expert", conflicts_with = "policy")]
     actor: String,
-    /// Run seed; start states come from derive(seed, "eval").
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// A trained policy instead of an expert: the policy.safetensors of any method's run
+    /// (`funnel train` or a sweep worker). Its env, config and shape are checked against the
+    /// env as it is configured now.
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// Run seed; start states come from derive(seed, "eval"). With --policy, the
+    /// checkpoint's run seed by default (the starts its job was evaluated on).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Trials per S_R group (default: the env's, 100 per maze cell, 10,000 for Fetch).
     #[arg(long)]
     trials: Option<usize>,
@@ -37,16 +44,29 @@ pub struct Args {
 
 impl Args {
     pub fn run(self, ctx: &Context) -> Result<()> {
+        let (world, mut actor, run_seed) = match &self.policy {
+            None => {
+                let env = self
+                    .env
+                    .as_deref()
+                    .context("--env is required without --policy")?;
+                let world = ctx.load(env)?;
+                let actor = funnel_experts::make_expert(&world, &self.actor)?;
+                (world, actor, self.seed.unwrap_or(0))
+            }
+            Some(path) => {
+                let (world, saved) = open_policy(ctx, path, self.env.as_deref())?;
+                let seed = self.seed.unwrap_or(saved.shape.seed);
+                let actor: Box<dyn funnel_envs::Actor> = saved.policy;
+                (world, actor, seed)
+            }
+        };
+        let env = world.spec().id.clone();
+        let env = env.as_str();
         let out = self.out.clone().unwrap_or_else(|| {
-            PathBuf::from(format!(
-                "runs/eval/{}-{}-seed{}",
-                self.env, self.actor, self.seed
-            ))
+            PathBuf::from(format!("runs/eval/{env}-{}-seed{run_seed}", actor.name()))
         });
-        let (env, actor_name, run_seed) = (self.env.as_str(), self.actor.as_str(), self.seed);
         let (trials, in_dist, out) = (self.trials, self.in_dist_trials, out.as_path());
-
-        let world = ctx.load(env)?;
         let defaults = world.eval_trials();
         let trials = trials.unwrap_or(defaults.per_group);
         let in_dist = in_dist.unwrap_or(defaults.in_distribution);
@@ -54,7 +74,6 @@ impl Args {
             trials > 0 && in_dist > 0,
             "--trials and --in-dist-trials must be at least 1"
         );
-        let mut actor = funnel_experts::make_expert(&world, actor_name)?;
         let cfg = EvalConfig {
             seed: seed::derive(run_seed, "eval"),
             trials_per_group: trials,
@@ -85,4 +104,50 @@ impl Args {
         }
         Ok(())
     }
+}
+
+/// The policy saved at `path`, checked against the env it names (or `env`, which must be the
+/// same) as that env is configured now.
+fn open_policy(
+    ctx: &Context,
+    path: &std::path::Path,
+    env: Option<&str>,
+) -> Result<(
+    std::sync::Arc<dyn funnel_envs::World>,
+    funnel_policy::SavedPolicy,
+)> {
+    anyhow::ensure!(path.is_file(), "--policy {}: no such file", path.display());
+    let saved = funnel_policy::load_saved(path)
+        .with_context(|| format!("loading the policy {}", path.display()))?;
+    let trained_on = saved.config.env.as_str();
+    if let Some(env) = env {
+        anyhow::ensure!(
+            env == trained_on,
+            "--policy {} was trained on {trained_on}, not on --env {env}",
+            path.display()
+        );
+    }
+    let world = ctx.load(trained_on)?;
+    let spec = world.spec();
+    let saved_hash = saved
+        .meta
+        .get("env_config_hash")
+        .map_or("(none)", String::as_str);
+    anyhow::ensure!(
+        saved_hash == spec.config_hash,
+        "--policy {} was trained on {trained_on} as configured then (env config hash {saved_hash}); {} now hashes to {}: the env changed since, evaluate with the configs it was trained with (--configs)",
+        path.display(),
+        funnel_config::envs::config_path(trained_on, &ctx.configs).display(),
+        spec.config_hash
+    );
+    let (obs, act) = (saved.shape.obs_dim, saved.shape.act_dim);
+    anyhow::ensure!(
+        (obs, act) == (spec.obs_dim, spec.act_dim),
+        "--policy {} maps {obs} observations to {act} actions; {trained_on} has {} and {}",
+        path.display(),
+        spec.obs_dim,
+        spec.act_dim
+    );
+    info!(policy = %path.display(), method = %saved.config.method, env = trained_on, seed = saved.shape.seed, trained_by = saved.meta.get("code_version").map_or("unknown", String::as_str), "evaluating a saved policy");
+    Ok((world, saved))
 }

@@ -300,6 +300,52 @@ fn train_then_report() {
     assert!(again["train"]["resumed_from"].is_string(), "{again}");
     assert_eq!(again["policy"]["robustness"], first["policy"]["robustness"]);
     assert_eq!(again["policy"]["env_steps"], first["policy"]["env_steps"]);
+
+    // the checkpoint evaluates on its own: its env and run seed from its metadata, the same
+    // starts as its job, the same counts
+    let out = funnel(
+        &[
+            "eval",
+            "--policy",
+            "run/policy.safetensors",
+            "--trials",
+            "2",
+            "--in-dist-trials",
+            "3",
+            "--out",
+            "again",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("again/report.json")).expect("report"),
+    )
+    .expect("json");
+    for key in ["robustness", "in_distribution", "env_steps"] {
+        assert_eq!(report[key], first["policy"][key], "{key}");
+    }
+    assert!(dir.path().join("again/heatmap.png").is_file());
+    // on another env, or a file that is no checkpoint: refused, saying why
+    let out = funnel(
+        &[
+            "eval",
+            "--policy",
+            "run/policy.safetensors",
+            "--env",
+            "point-room5x11",
+        ],
+        dir.path(),
+    );
+    assert!(!out.status.success());
+    assert!(
+        text(&out).contains("was trained on point-umaze, not on --env point-room5x11"),
+        "{}",
+        text(&out)
+    );
+    let out = funnel(&["eval", "--policy", "run/result.json"], dir.path());
+    assert!(!out.status.success());
+    assert!(text(&out).contains("run/result.json"), "{}", text(&out));
 }
 
 #[test]
