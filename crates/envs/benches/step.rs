@@ -107,6 +107,7 @@ fn ratio() {
 criterion_group!(benches, bench);
 
 fn main() {
+    funnel_core::numerics::init();
     benches();
     Criterion::default().configure_from_args().final_summary();
     ratio();

@@ -9,6 +9,7 @@ use std::time::Instant;
 use funnel_envs::load_world;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    funnel_core::numerics::init();
     let args: Vec<String> = std::env::args().collect();
     let (Some(id), Some(steps)) = (args.get(1), args.get(2)) else {
         return Err("usage: fetch_steps <env id> <steps>".into());

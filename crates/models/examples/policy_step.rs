@@ -16,6 +16,7 @@ use tch::nn::{self, OptimizerConfig};
 use tch::{Device, Tensor};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
+    funnel_core::numerics::init();
     let args: Vec<usize> = std::env::args()
         .skip(1)
         .map(|a| a.parse())

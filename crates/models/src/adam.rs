@@ -1,12 +1,15 @@
 //! Adam (Kingma & Ba) with L2 weight decay, as `torch.optim.Adam` computes it, fused: one
 //! pass over each parameter's memory per step instead of libtorch's eight or so kernels.
 //!
-//! Every network of funnel trains with it. A policy step of the 3 x 256 MLP at batch 256 is
-//! about 2 ms of matmuls; libtorch's per-tensor Adam added about 70 small kernels to it (add,
-//! lerp, mul, addcmul, sqrt, div, add, sub for each of its eight tensors, and a zeroing of
-//! each gradient), each a dispatch and a pass over memory. Here the moments are plain `f32`
-//! buffers, and one loop per parameter reads the gradient, updates both moments and the
-//! parameter, and zeroes the gradient for the next backward pass.
+//! Every network of funnel trains with it. libtorch's per-tensor Adam runs add, lerp, mul,
+//! addcmul, sqrt, div, add and sub over each tensor and a zeroing of each gradient, each a
+//! dispatch and a pass over memory; on the dynamics models, whose steps are small, that was a
+//! large part of a step. Here the moments are plain `f32` buffers, and one loop per
+//! parameter (split over the rayon pool for large ones) reads the gradient, updates both
+//! moments and the parameter, and zeroes the gradient for the next backward pass. Gradients
+//! are zeroed, not unset: a parameter a loss does not reach is stepped with a zero gradient
+//! (its moments decay), where libtorch's own `zero_grad` would skip it; every loss of funnel
+//! reaches every parameter.
 //!
 //! Per parameter `p` with gradient `g` at step `t` (the optional clip scales every `g` by
 //! `min(1, max_norm / (||g||_2 + 1e-6))`, the norm over all parameters, as
@@ -17,6 +20,7 @@
 //! p = p - lr / (1 - beta1^t) * m / (sqrt(v) / sqrt(1 - beta2^t) + eps)
 //! ```
 
+use rayon::prelude::*;
 use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
@@ -170,6 +174,19 @@ fn fused_step(p: &mut Tensor, g: &mut Tensor, m: &mut [f32], v: &mut [f32], c: &
             std::slice::from_raw_parts_mut(gp, n),
         )
     };
+    // large tensors are split over the rayon pool (each element's update is independent, so
+    // the result is the same for any number of threads)
+    p.par_chunks_mut(CHUNK)
+        .zip(g.par_chunks_mut(CHUNK))
+        .zip(m.par_chunks_mut(CHUNK))
+        .zip(v.par_chunks_mut(CHUNK))
+        .for_each(|(((p, g), m), v)| update(p, g, m, v, c));
+}
+
+/// Elements per task when a step is split over threads.
+const CHUNK: usize = 16 * 1024;
+
+fn update(p: &mut [f32], g: &mut [f32], m: &mut [f32], v: &mut [f32], c: &Coefficients) {
     for (((p, g), m), v) in p.iter_mut().zip(g.iter_mut()).zip(m).zip(v) {
         let grad = *g * c.grad_scale + c.weight_decay * *p;
         *m += (grad - *m) * (1.0 - c.beta1);
