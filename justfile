@@ -97,13 +97,15 @@ bench-python: setup
 
 # Training cost per method (BC, BMIL, BMIL-fwd, VINS): time per policy and model step, achieved
 # GFLOP/s against a 1024^3 sgemm measured in the same run, on one thread.
-bench-train env="point-umaze" budget="0.02": setup
+# `just bench-train [--env point-umaze] [--budget 0.02] [--methods bc,bmil] [--markdown]`
+bench-train *args: setup
     cargo build --release -p funnel-worker --example bench_train
-    ./target/release/examples/bench_train --env {{env}} --budget {{budget}}
+    ./target/release/examples/bench_train {{args}}
 
 # Evaluation env steps/s with a policy in the loop against the Python loop of the same point
 # maze (MuJoCo bindings, gymnasium vector env of 16, torch MLP), side by side (makes .venv-bench).
-bench-eval env="point-umaze" rounds="5" episodes="256": setup
+# `just bench-eval [rounds] [episodes] [--env=point-umaze] [--markdown]`
+bench-eval *args: setup
     #!/usr/bin/env bash
     set -euo pipefail
     if [ ! -x .venv-bench/bin/python ] || ! .venv-bench/bin/python -c "import torch, numpy, mujoco, gymnasium" 2>/dev/null; then
@@ -111,7 +113,7 @@ bench-eval env="point-umaze" rounds="5" episodes="256": setup
         .venv-bench/bin/pip install --quiet --disable-pip-version-check torch==2.13.0 numpy mujoco==3.17.0 gymnasium==1.4.0
     fi
     cargo build --release -p funnel-worker --example bench_eval
-    .venv-bench/bin/python crates/worker/benches/compare_eval.py target/release/examples/bench_eval {{rounds}} {{episodes}} --env={{env}}
+    .venv-bench/bin/python crates/worker/benches/compare_eval.py target/release/examples/bench_eval {{args}}
 
 # Fetch env steps/s against the gymnasium-robotics Python env, side by side (makes .venv-fetch
 # with mujoco + gymnasium-robotics; also used by scripts/record_fetch_parity.py).

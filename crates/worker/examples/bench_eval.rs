@@ -122,12 +122,8 @@ fn forward_seconds(policy: &mut TorchPolicy, rows: usize) -> Result<f64> {
 
 fn main() -> Result<()> {
     let args = Args::parse();
-    funnel_core::numerics::init();
-    funnel_models::set_torch_threads(1);
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build_global()
-        .context("rayon pool")?;
+    // the floating-point mode, logging, one thread for torch and rayon: as a job runs
+    funnel_worker::cli::start(Some(1))?;
     let world = funnel_envs::load_world(&args.env, Path::new("configs"))?;
     let maze = world
         .as_any()

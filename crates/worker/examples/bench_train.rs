@@ -17,7 +17,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Parser;
 use funnel_config::{ExperimentConfig, Method, ModelTrainConfig};
 use funnel_policy::{TrainInput, TrainLog, trainer};
@@ -195,12 +195,8 @@ struct Measured {
 
 fn main() -> Result<()> {
     let args = Args::parse();
-    funnel_core::numerics::init();
-    funnel_models::set_torch_threads(1);
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build_global()
-        .context("rayon pool")?;
+    // the floating-point mode, logging, one thread for torch and rayon: as a job runs
+    funnel_worker::cli::start(Some(1))?;
     let names: Vec<&str> = args.methods.split(',').map(str::trim).collect();
     let methods = funnel_config::method::parse_all(&names)?;
     let configs = Path::new("configs");
