@@ -105,12 +105,12 @@ fn physics_seconds(world: &PointMazeWorld, starts: &[StartState]) -> f64 {
 }
 
 /// Seconds per observation row of one policy call on a batch of `rows`.
-fn forward_seconds(policy: &mut TorchPolicy, rows: usize) -> Result<f64> {
+fn forward_seconds(policy: &mut TorchPolicy, rows: usize, cols: usize) -> Result<f64> {
     use funnel_envs::Actor;
     let obs = funnel_envs::Batch {
         rows,
-        cols: 7,
-        data: vec![0.1; rows * 7],
+        cols,
+        data: vec![0.1; rows * cols],
     };
     let calls = 400;
     let t = Instant::now();
@@ -155,7 +155,7 @@ fn main() -> Result<()> {
     let steps: usize = results.iter().map(|r| r.steps).sum();
     let (physics, forward) = (
         physics_seconds(maze, &starts),
-        forward_seconds(&mut policy, starts.len())?,
+        forward_seconds(&mut policy, starts.len(), spec.obs_dim)?,
     );
     println!(
         "{}",
