@@ -202,9 +202,10 @@ async fn a_worker_stopped_with_sigterm_gives_its_job_back() {
     let dir = tempfile::tempdir().expect("tmp");
     let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
     let c = client(&coord.url());
-    // long enough (40 BMIL epochs) to be seen training: a heartbeat reports progress every
-    // lease/3 = 5 s
-    let s = submit(&c, &sweep_with_budget("term", &["bmil"], &[0], 15, 0.05)).await;
+    // long enough (16 BMIL epochs, over a minute in a debug build) to be seen training: a
+    // heartbeat reports progress every lease/3 = 5 s; short enough for the next worker to
+    // train it again well within the limit below on a loaded host
+    let s = submit(&c, &sweep_with_budget("term", &["bmil"], &[0], 15, 0.02)).await;
     let work = dir.path().join("work");
     let mut a = Worker::start(&coord.url(), "leaving", &work, false);
     wait_for(
