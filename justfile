@@ -88,9 +88,9 @@ bench: setup
 bench-python: setup
     #!/usr/bin/env bash
     set -euo pipefail
-    if [ ! -x .venv-bench/bin/python ] || ! .venv-bench/bin/python -c "import torch, numpy, mujoco, gymnasium" 2>/dev/null; then
+    if [ ! -x .venv-bench/bin/python ] || ! .venv-bench/bin/python -c "import torch, numpy, mujoco, gymnasium, imageio, packaging" 2>/dev/null; then
         python3 -m venv .venv-bench
-        .venv-bench/bin/pip install --quiet --disable-pip-version-check torch==2.13.0 numpy mujoco==3.17.0 gymnasium==1.4.0
+        .venv-bench/bin/pip install --quiet --disable-pip-version-check torch==2.13.0 numpy mujoco==3.17.0 gymnasium==1.4.0 imageio packaging
     fi
     cargo build --release -p funnel-models --example policy_step
     .venv-bench/bin/python crates/models/benches/compare_policy_step.py target/release/examples/policy_step 5 2000
@@ -108,9 +108,9 @@ bench-train *args: setup
 bench-eval *args: setup
     #!/usr/bin/env bash
     set -euo pipefail
-    if [ ! -x .venv-bench/bin/python ] || ! .venv-bench/bin/python -c "import torch, numpy, mujoco, gymnasium" 2>/dev/null; then
+    if [ ! -x .venv-bench/bin/python ] || ! .venv-bench/bin/python -c "import torch, numpy, mujoco, gymnasium, imageio, packaging" 2>/dev/null; then
         python3 -m venv .venv-bench
-        .venv-bench/bin/pip install --quiet --disable-pip-version-check torch==2.13.0 numpy mujoco==3.17.0 gymnasium==1.4.0
+        .venv-bench/bin/pip install --quiet --disable-pip-version-check torch==2.13.0 numpy mujoco==3.17.0 gymnasium==1.4.0 imageio packaging
     fi
     cargo build --release -p funnel-worker --example bench_eval
     .venv-bench/bin/python crates/worker/benches/compare_eval.py target/release/examples/bench_eval {{args}}

@@ -6,10 +6,13 @@ Everything comes from PyPI wheels (no system packages, no other hosts):
   nvidia-cuda-runtime/-cupti  -> .deps/libtorch/lib             (libtorch_cpu links them)
   mujoco 3.17.0               -> .deps/mujoco/{lib,include}
   gymnasium-robotics 1.4.2    -> .deps/assets/gymnasium_robotics (Fetch/Adroit MJCF + meshes)
+  gymnasium 1.4.0             -> .deps/assets/gymnasium/envs/mujoco/assets (locomotion MJCF)
 
-Idempotent: when `.deps/.complete` matches the manifest below and every file it lists
-exists, the script does nothing and exits at once. Each part is unpacked into a temporary
-directory and renamed into place, so an interrupted run never leaves a half-written part.
+Idempotent: each part (libtorch, mujoco, assets) carries a stamp of the wheels it was made
+from; a part whose stamp matches and whose files exist is left alone, so the script does
+nothing when everything is in place, and a new wheel only rebuilds its own part. Each part is
+unpacked into a temporary directory and renamed into place, so an interrupted run never
+leaves a half-written part.
 """
 from __future__ import annotations
 
@@ -25,7 +28,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 DEPS = ROOT / ".deps"
-STAMP = DEPS / ".complete"
 
 WHEELS = {
     "torch": "torch==2.13.0",
@@ -33,13 +35,24 @@ WHEELS = {
     "cupti": "nvidia-cuda-cupti==13.0.85",
     "mujoco": "mujoco==3.17.0",
     "gymrob": "gymnasium-robotics==1.4.2",
+    "gym": "gymnasium==1.4.0",
 }
+
+# part of .deps -> the wheels it is made from
+PARTS = {
+    "libtorch": ["torch", "cudart", "cupti"],
+    "mujoco": ["mujoco"],
+    "assets": ["gymrob", "gym"],
+}
+PART_STAMP = ".part-stamp"
 
 TORCH_LIBS = ["libc10.so", "libtorch_cpu.so", "libgomp.so.1", "libtorch_global_deps.so"]
 
 
-def manifest() -> str:
-    text = json.dumps({"wheels": WHEELS, "torch_libs": TORCH_LIBS, "layout": 2}, sort_keys=True)
+def part_manifest(part: str) -> str:
+    wheels = {k: WHEELS[k] for k in PARTS[part]}
+    extra = TORCH_LIBS if part == "libtorch" else []
+    text = json.dumps({"wheels": wheels, "extra": extra, "layout": 3}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -55,13 +68,18 @@ REQUIRED = [
     "mujoco/lib/libmujoco.so.3.17.0",
     "mujoco/include/mujoco/mujoco.h",
     "assets/gymnasium_robotics/envs/assets/fetch/push.xml",
+    "assets/gymnasium/envs/mujoco/assets/hopper.xml",
+    "assets/gymnasium/envs/mujoco/assets/walker2d.xml",
+    "assets/gymnasium/envs/mujoco/assets/half_cheetah.xml",
+    "assets/gymnasium/envs/mujoco/assets/ant.xml",
 ]
 
 
-def done() -> bool:
-    if not STAMP.is_file() or STAMP.read_text().strip() != manifest():
+def part_ok(part: str) -> bool:
+    stamp = DEPS / part / PART_STAMP
+    if not stamp.is_file() or stamp.read_text().strip() != part_manifest(part):
         return False
-    return all((DEPS / p).exists() for p in REQUIRED)
+    return all((DEPS / p).exists() for p in REQUIRED if p.startswith(part + "/"))
 
 
 def log(msg: str) -> None:
@@ -78,17 +96,17 @@ def find_wheels(wheel_dir: Path) -> dict[str, Path]:
     return found
 
 
-def download(wheel_dir: Path) -> dict[str, Path]:
+def download(wheel_dir: Path, keys: list[str]) -> dict[str, Path]:
     wheel_dir.mkdir(parents=True, exist_ok=True)
     found = find_wheels(wheel_dir)
-    missing = [req for key, req in WHEELS.items() if key not in found]
+    missing = [WHEELS[key] for key in keys if key not in found]
     if missing:
         log("downloading wheels: " + ", ".join(missing))
         cmd = [sys.executable, "-m", "pip", "download", "--no-deps", "--quiet",
                "--disable-pip-version-check", "-d", str(wheel_dir), *missing]
         subprocess.run(cmd, check=True)
         found = find_wheels(wheel_dir)
-    missing = [req for key, req in WHEELS.items() if key not in found]
+    missing = [WHEELS[key] for key in keys if key not in found]
     if missing:
         raise SystemExit(f"[setup] error: no wheel for {', '.join(missing)} in {wheel_dir} after pip download")
     return found
@@ -116,12 +134,13 @@ def extract(whl: Path, pick, dest_root: Path) -> int:
 
 
 def install_part(name: str, build) -> None:
-    """Build one part of .deps in a temp dir next to it and rename it into place."""
+    """Build one part of .deps in a temp dir next to it, stamp it and rename it into place."""
     final = DEPS / name
     tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=DEPS))
     os.chmod(tmp, 0o755)
     try:
         build(tmp)
+        (tmp / PART_STAMP).write_text(part_manifest(name) + "\n")
         if final.exists():
             shutil.rmtree(final)
         tmp.rename(final)
@@ -177,29 +196,33 @@ def build_assets(w: dict[str, Path]):
             return None
         log("unpacking gymnasium-robotics assets")
         extract(w["gymrob"], pick, out)
+
+        def pick_gym(m: str):
+            if m.startswith("gymnasium/envs/mujoco/assets/") and m.endswith(".xml"):
+                return m
+            return None
+        log("unpacking gymnasium's MuJoCo assets")
+        extract(w["gym"], pick_gym, out)
     return build
 
 
 def main() -> int:
-    if done():
+    todo = [part for part in PARTS if not part_ok(part)]
+    if not todo:
         return 0
     DEPS.mkdir(exist_ok=True)
-    if STAMP.exists():
-        STAMP.unlink()
+    (DEPS / ".complete").unlink(missing_ok=True)  # the stamp of an older layout
     wheel_dir = DEPS / "wheels"
-    w = download(wheel_dir)
-    install_part("libtorch", build_libtorch(w))
-    install_part("mujoco", build_mujoco(w))
-    install_part("assets", build_assets(w))
+    w = download(wheel_dir, [k for part in todo for k in PARTS[part]])
+    builders = {"libtorch": build_libtorch, "mujoco": build_mujoco, "assets": build_assets}
+    for part in todo:
+        install_part(part, builders[part](w))
     missing = [p for p in REQUIRED if not (DEPS / p).exists()]
     if missing:
         log("error: after unpacking these are still missing: " + ", ".join(missing))
         return 1
     shutil.rmtree(wheel_dir, ignore_errors=True)
-    tmp = STAMP.with_suffix(".tmp")
-    tmp.write_text(manifest() + "\n")
-    tmp.rename(STAMP)
-    log(f"done: {DEPS}")
+    log(f"done: {DEPS} ({', '.join(todo)})")
     return 0
 
 

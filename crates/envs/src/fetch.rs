@@ -633,9 +633,12 @@ impl crate::Env for FetchEnv {
             self.data.forward();
         }
         self.t += 1;
+        let success = self.success();
         Step {
             obs: self.observe(),
-            success: self.success(),
+            reward: if success { 0.0 } else { -1.0 },
+            success,
+            terminated: false,
             done: self.t >= s.spec.horizon,
         }
     }

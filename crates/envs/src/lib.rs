@@ -16,6 +16,7 @@
 
 pub mod build;
 pub mod fetch;
+pub mod locomotion;
 pub mod maze;
 pub mod point_maze;
 pub mod registry;

@@ -403,7 +403,9 @@ impl Env for PointMazeEnv {
         let success = self.success();
         Step {
             obs: self.observe(),
+            reward: f64::from(u8::from(success)),
             success,
+            terminated: success,
             done: success || self.t >= self.shared.spec.horizon,
         }
     }

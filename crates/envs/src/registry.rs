@@ -16,6 +16,7 @@ type Builder = fn(&BuildContext) -> Result<Arc<dyn World>, EnvError>;
 pub const KINDS: &[(&str, Builder)] = &[
     ("point-maze", crate::point_maze::build),
     ("fetch", crate::fetch::build),
+    ("locomotion", crate::locomotion::build),
 ];
 
 #[derive(Deserialize)]

@@ -71,10 +71,24 @@ pub(crate) fn clip_action(a: f32) -> f64 {
 pub struct Step {
     /// Observation after the step.
     pub obs: Vec<f32>,
+    /// The env's own reward for the step (locomotion: gymnasium v5's; point mazes: 1 on
+    /// reaching the goal, else 0; Fetch: gymnasium-robotics' sparse 0 at the goal, else -1).
+    /// Tasks that shape it differently wrap the env (`funnel-rl`).
+    pub reward: f64,
     /// Whether the state after the step is in the goal.
     pub success: bool,
-    /// Whether the episode is over (horizon reached, or first-hit success).
+    /// Whether the episode ended inside the task (a first-hit goal, a fall): the value of the
+    /// state after it is 0. Not set when only the horizon ran out.
+    pub terminated: bool,
+    /// Whether the episode is over: `terminated`, or the horizon reached (truncated).
     pub done: bool,
+}
+
+impl Step {
+    /// The horizon ran out without the task ending (the value of `obs` is not 0).
+    pub fn truncated(&self) -> bool {
+        self.done && !self.terminated
+    }
 }
 
 /// A group of S_R starts that is reported on its own (a maze cell, or all Fetch starts).
