@@ -6,6 +6,7 @@
 //!   settings they hold.
 //! * [`sweep`]: sweep files expanded into jobs with resolved configs ([`sweep::plan`]).
 //! * [`envs`]: env ids (the file stems of `configs/envs/`).
+//! * [`rl`]: `configs/rl/<name>.toml` ([`rl::RlConfig`]): one reinforcement-learning run.
 //! * [`identity`]: a config's identity, the hash of its canonical form (defaults left out).
 //!
 //! Invariant: serde and file reading only. This crate links neither libtorch nor MuJoCo, so
@@ -18,6 +19,7 @@ pub mod experiment;
 pub mod identity;
 pub mod method;
 pub mod model;
+pub mod rl;
 pub mod schedule;
 pub mod sweep;
 pub mod trace;

@@ -46,6 +46,8 @@ pub struct EpisodeResult {
     pub reached: bool,
     /// Steps taken.
     pub steps: usize,
+    /// The sum of the env's rewards.
+    pub ret: f64,
     /// Transitions, when recording.
     pub trace: Option<Trace>,
 }
@@ -101,6 +103,7 @@ pub fn run_episodes(
                         success: first_hit && at_goal,
                         reached: at_goal,
                         steps: 0,
+                        ret: 0.0,
                         trace: opts.record.then(Trace::default),
                     },
                 }
@@ -146,6 +149,7 @@ pub fn run_episodes(
                         trace.next_obs.extend_from_slice(&step.obs);
                     }
                     slot.result.steps += 1;
+                    slot.result.ret += step.reward;
                     slot.obs = step.obs;
                     slot.done = step.done || (opts.stop_at_success && step.success);
                     slot.result.reached |= step.success;

@@ -452,3 +452,107 @@ fn text_anchor(centre: bool) -> plotters::style::text_anchor::Pos {
 fn text_anchor_left() -> plotters::style::text_anchor::Pos {
     text_anchor(false)
 }
+
+/// One line of a learning curve: `(x, y)` points, e.g. (env steps, mean episode return).
+pub struct Curve<'a> {
+    pub label: &'a str,
+    pub points: &'a [(f64, f64)],
+}
+
+/// Writes a learning curve (return against env steps) to `path` (PNG).
+pub fn learning_curve(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    curves: &[Curve],
+    path: &Path,
+) -> Result<(), PlotError> {
+    let all: Vec<(f64, f64)> = curves
+        .iter()
+        .flat_map(|c| c.points.iter().copied())
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
+    if all.is_empty() {
+        return Err(PlotError::Draw {
+            path: path.to_path_buf(),
+            message: "no finite points to draw".into(),
+        });
+    }
+    write_png(path, |tmp| {
+        draw_curves(title, x_label, y_label, curves, &all, tmp)
+    })
+}
+
+fn draw_curves(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    curves: &[Curve],
+    all: &[(f64, f64)],
+    file: &Path,
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<_>| x.to_string();
+    let root = BitMapBackend::new(file, (800, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(e)?;
+    let (x0, x1) = all
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
+    let (y0, y1) = all
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let pad = ((y1 - y0) * 0.05).max(1e-6);
+    let text = font_available();
+    let mut builder = ChartBuilder::on(&root);
+    builder.margin(20);
+    if text {
+        builder
+            .caption(title, (FONT, 20.0).into_font())
+            .x_label_area_size(45)
+            .y_label_area_size(70);
+    }
+    let mut chart = builder
+        .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))
+        .map_err(|x| x.to_string())?;
+    if text {
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .label_style((FONT, 14.0).into_font())
+            .draw()
+            .map_err(|x| x.to_string())?;
+    }
+    let palette = [
+        RGBColor(31, 119, 180),
+        RGBColor(214, 39, 40),
+        RGBColor(44, 160, 44),
+        RGBColor(148, 103, 189),
+    ];
+    for (i, c) in curves.iter().enumerate() {
+        let color = palette[i % palette.len()];
+        let series = chart
+            .draw_series(LineSeries::new(
+                c.points
+                    .iter()
+                    .copied()
+                    .filter(|(x, y)| x.is_finite() && y.is_finite()),
+                color.stroke_width(2),
+            ))
+            .map_err(|x| x.to_string())?;
+        if text {
+            series
+                .label(c.label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        }
+    }
+    if text && curves.len() > 1 {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font((FONT, 14.0).into_font())
+            .draw()
+            .map_err(|x| x.to_string())?;
+    }
+    root.present().map_err(e)
+}

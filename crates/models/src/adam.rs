@@ -38,6 +38,19 @@ pub struct Adam {
     weight_decay: f64,
 }
 
+/// What [`Adam::state`] returns: enough to continue the same run of steps.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AdamState {
+    pub step: i32,
+    pub m: Vec<Vec<f32>>,
+    pub v: Vec<Vec<f32>>,
+}
+
+/// An [`AdamState`] of other variables than the optimiser's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the optimiser state belongs to other variables (shapes differ)")]
+pub struct AdamStateMismatch;
+
 /// The step's constants, in the precision of the update.
 struct Coefficients {
     beta1: f32,
@@ -106,6 +119,41 @@ impl Adam {
     /// Steps taken so far.
     pub fn steps(&self) -> i32 {
         self.step
+    }
+
+    /// The same optimiser with another epsilon (PPO uses 1e-5).
+    pub fn with_eps(mut self, eps: f64) -> Self {
+        self.eps = eps;
+        self
+    }
+
+    /// Sets the learning rate for the following steps (schedules).
+    pub fn set_lr(&mut self, lr: f64) {
+        self.lr = lr;
+    }
+
+    /// The step count and both moments of every parameter, in the var store's order (to
+    /// save with a checkpoint that training resumes from).
+    pub fn state(&self) -> AdamState {
+        AdamState {
+            step: self.step,
+            m: self.m.clone(),
+            v: self.v.clone(),
+        }
+    }
+
+    /// Restores a [`state`](Self::state) taken from an optimiser over the same variables.
+    pub fn restore(&mut self, state: AdamState) -> Result<(), AdamStateMismatch> {
+        let fits = |x: &[Vec<f32>]| {
+            x.len() == self.m.len() && x.iter().zip(&self.m).all(|(a, b)| a.len() == b.len())
+        };
+        if !fits(&state.m) || !fits(&state.v) {
+            return Err(AdamStateMismatch);
+        }
+        self.step = state.step;
+        self.m = state.m;
+        self.v = state.v;
+        Ok(())
     }
 
     fn update(&mut self, grad_scale: f64) {

@@ -60,3 +60,16 @@ pub fn init_var_store(vs: &VarStore, rng: &mut Rng) {
         }
     });
 }
+
+/// A `[rows, cols]` matrix with orthonormal rows or columns, times `gain`, as
+/// `torch.nn.init.orthogonal_` makes it (the Q of a QR decomposition of a standard normal
+/// matrix, its signs fixed by R's diagonal), drawn from `rng`.
+pub fn orthogonal(rng: &mut Rng, rows: i64, cols: i64, gain: f64) -> Tensor {
+    let tall = rows >= cols;
+    let (r, c) = if tall { (rows, cols) } else { (cols, rows) };
+    let a = normal(rng, &[r, c]).to_kind(tch::Kind::Double);
+    let (q, upper) = Tensor::linalg_qr(&a, "reduced");
+    let q = q * upper.diagonal(0, 0, 1).sign().unsqueeze(0);
+    let q = if tall { q } else { q.tr() };
+    (q * gain).to_kind(tch::Kind::Float).contiguous()
+}

@@ -11,6 +11,7 @@ pub mod envs;
 pub mod eval;
 pub mod inspect_demos;
 pub mod report;
+pub mod rl;
 pub mod sweep;
 pub mod traces;
 pub mod train;
@@ -48,6 +49,8 @@ pub enum Command {
     Sweep(sweep::Args),
     /// Summary tables from a results store, a study, or result.json / report.json files.
     Report(report::Args),
+    /// Reinforcement learning on an env's reward: `funnel rl train`, `funnel rl eval`.
+    Rl(rl::Args),
 }
 
 impl Command {
@@ -61,6 +64,7 @@ impl Command {
             Command::Traces(a) => a.run(ctx),
             Command::Sweep(a) => a.run(ctx),
             Command::Report(a) => a.run(ctx),
+            Command::Rl(a) => a.run(ctx),
         }
     }
 }

@@ -1,0 +1,218 @@
+//! `funnel rl train`: one reinforcement-learning run from `configs/rl/<name>.toml`, with a
+//! progress bar, resumable; `funnel rl eval`: a trained policy's deterministic episodes.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, Result};
+use funnel_config::rl::RlConfig;
+use funnel_rl::run::{self, RunOptions};
+
+use super::Context;
+
+/// Reinforcement learning: train a policy on an env's reward, or evaluate one.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    command: RlCommand,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum RlCommand {
+    /// Train from an RL config into a directory (run again to resume or to see the result).
+    Train(TrainArgs),
+    /// Run a trained policy's mean action for some episodes and print their returns.
+    Eval(EvalArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct TrainArgs {
+    /// RL config (configs/rl/<name>.toml).
+    #[arg(long)]
+    config: PathBuf,
+    /// Run seed: drives initialisation, actions, minibatches, starts and the final episodes.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output directory (default: runs/rl/<config name>-seed<seed>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Env steps of the run instead of the config's `total_steps` (a short run).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Threads for stepping envs and for torch (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Write the resume state every this many updates.
+    #[arg(long, default_value_t = 10)]
+    checkpoint_every: usize,
+}
+
+#[derive(Debug, clap::Args)]
+struct EvalArgs {
+    /// A policy.safetensors written by `funnel rl train`.
+    #[arg(long)]
+    policy: PathBuf,
+    /// Episodes from S_0.
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Seed of the episodes' starts.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+impl Args {
+    pub fn run(self, ctx: &Context) -> Result<()> {
+        match self.command {
+            RlCommand::Train(a) => a.run(ctx),
+            RlCommand::Eval(a) => a.run(ctx),
+        }
+    }
+}
+
+impl TrainArgs {
+    fn run(self, ctx: &Context) -> Result<()> {
+        let mut config = RlConfig::load(&self.config)?;
+        if let Some(steps) = self.steps {
+            anyhow::ensure!(steps > 0, "--steps must be at least 1");
+            config.total_steps = steps;
+        }
+        anyhow::ensure!(
+            self.checkpoint_every > 0,
+            "--checkpoint-every must be at least 1"
+        );
+        if let Some(t) = self.threads {
+            anyhow::ensure!(t > 0, "--threads must be at least 1");
+            funnel_models::set_torch_threads(t);
+        }
+        let stem = self
+            .config
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "rl".into());
+        let out = self
+            .out
+            .unwrap_or_else(|| PathBuf::from(format!("runs/rl/{stem}-seed{}", self.seed)));
+        let world = ctx.load(&config.env)?;
+        let total = config.total_steps;
+        let opts = RunOptions {
+            config,
+            seed: self.seed,
+            out: out.clone(),
+            checkpoint_every: self.checkpoint_every,
+        };
+        let bar = funnel_worker::progress::bar(total, "env steps");
+        let mut last_return = None;
+        let mut on_update = |p: &run::Progress| {
+            bar.set_length(p.total_steps);
+            bar.set_position(p.log.steps);
+            if p.log.return_mean.is_some() {
+                last_return = p.log.return_mean;
+            }
+            let ret = last_return.map_or_else(|| "-".to_string(), |r| format!("{r:.1}"));
+            bar.set_message(format!(
+                "update {}/{} return {ret}",
+                p.log.update, p.num_updates
+            ));
+            if bar.is_hidden() && (p.log.update.is_multiple_of(10) || p.log.update == p.num_updates)
+            {
+                tracing::info!(
+                    update = p.log.update,
+                    updates = p.num_updates,
+                    steps = p.log.steps,
+                    episodes = p.log.episodes,
+                    return_mean = ret,
+                    seconds = format!("{:.2}", p.log.seconds),
+                    "training"
+                );
+            }
+            std::ops::ControlFlow::Continue(())
+        };
+        let outcome = run::train(world, &opts, &mut on_update)
+            .with_context(|| format!("training into {}", out.display()))?;
+        bar.finish_and_clear();
+        let log = &outcome.log;
+        if outcome.already_done {
+            println!(
+                "{} already holds this run (config {}, seed {}); nothing trained",
+                out.display(),
+                log.config_hash,
+                log.seed
+            );
+        } else if outcome.resumed_from > 0 {
+            println!("resumed after update {}", outcome.resumed_from);
+        }
+        let points: Vec<(f64, f64)> = log
+            .curve
+            .iter()
+            .filter_map(|l| l.return_mean.map(|r| (l.steps as f64, r)))
+            .collect();
+        if !points.is_empty() {
+            funnel_eval::plot::learning_curve(
+                &format!("{} on {} (seed {})", log.algorithm, log.env, log.seed),
+                "env steps",
+                "mean episode return",
+                &[funnel_eval::plot::Curve {
+                    label: "training episodes",
+                    points: &points,
+                }],
+                &out.join("curve.png"),
+            )?;
+        }
+        let command: Vec<String> = std::env::args().collect();
+        funnel_core::fs::write_atomic(
+            &out.join("command.txt"),
+            (command.join(" ") + "\n").as_bytes(),
+        )
+        .with_context(|| format!("writing {}", out.join("command.txt").display()))?;
+        println!(
+            "{} on {} (seed {}): {} env steps in {} updates, {:.0} s ({:.0} steps/s)",
+            log.algorithm,
+            log.env,
+            log.seed,
+            log.steps,
+            log.updates,
+            log.seconds,
+            log.steps_per_second
+        );
+        print_eval(&log.eval);
+        println!(
+            "  wrote {}/{{policy.safetensors, curve.csv, curve.png, train_log.json, command.txt}}",
+            out.display()
+        );
+        Ok(())
+    }
+}
+
+fn print_eval(e: &run::EvalSummary) {
+    println!(
+        "  mean action, {} episodes from S_0: return {:.1} +- {:.1} (min {:.1}, max {:.1}), length {:.0}, ended healthy / at the goal {:.0}%",
+        e.episodes,
+        e.return_mean,
+        e.return_std,
+        e.return_min,
+        e.return_max,
+        e.length_mean,
+        100.0 * e.success_rate
+    );
+}
+
+impl EvalArgs {
+    fn run(self, ctx: &Context) -> Result<()> {
+        anyhow::ensure!(self.episodes > 0, "--episodes must be at least 1");
+        let mut policy = load(&self.policy)?;
+        let env = policy.meta.get("env").cloned().unwrap_or_default();
+        let world = ctx.load(&env)?;
+        policy.check_env(world.spec(), &self.policy)?;
+        let e = run::evaluate(world.as_ref(), &mut policy, self.episodes, self.seed)?;
+        println!(
+            "{} on {env} ({}):",
+            policy.meta.get("algorithm").map_or("rl", String::as_str),
+            self.policy.display()
+        );
+        print_eval(&e);
+        Ok(())
+    }
+}
+
+fn load(path: &Path) -> Result<funnel_rl::policy::RlPolicy> {
+    funnel_rl::policy::load(path).with_context(|| format!("opening {}", path.display()))
+}

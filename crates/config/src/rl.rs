@@ -1,0 +1,313 @@
+//! `configs/rl/<name>.toml`: one reinforcement-learning run (`funnel rl train`).
+//!
+//! ```toml
+//! env = "hopper"
+//! algorithm = "ppo"
+//! total_steps = 1_000_000
+//! [ppo]          # every field optional: CleanRL's ppo_continuous_action.py defaults
+//! update_epochs = 10
+//! ```
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::{ConfigError, FieldError};
+
+/// The RL algorithms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algorithm {
+    Ppo,
+}
+
+impl std::fmt::Display for Algorithm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Algorithm::Ppo => "ppo",
+        })
+    }
+}
+
+/// One RL run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RlConfig {
+    /// The env id (`configs/envs/<env>.toml`); its reward and termination are the task.
+    pub env: String,
+    pub algorithm: Algorithm,
+    /// Env steps over all parallel envs.
+    pub total_steps: u64,
+    /// Episodes with the deterministic policy after training, for the final score.
+    #[serde(default = "default_eval_episodes")]
+    pub eval_episodes: usize,
+    #[serde(default)]
+    pub ppo: Option<PpoConfig>,
+}
+
+fn default_eval_episodes() -> usize {
+    10
+}
+
+/// PPO (clipped surrogate, GAE, value net). Defaults: CleanRL's `ppo_continuous_action.py`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoConfig {
+    /// Envs stepped in parallel; a rollout is `num_steps` steps of each.
+    pub num_envs: usize,
+    pub num_steps: usize,
+    pub learning_rate: f64,
+    /// Decay the learning rate linearly to 0 over the run.
+    pub anneal_lr: bool,
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    pub num_minibatches: usize,
+    pub update_epochs: usize,
+    /// Normalise the advantages of each minibatch.
+    pub norm_adv: bool,
+    pub clip_coef: f64,
+    /// Clip the value loss around the rollout's values too.
+    pub clip_vloss: bool,
+    pub ent_coef: f64,
+    pub vf_coef: f64,
+    pub max_grad_norm: f64,
+    /// Stop an update's epochs early once the approximate KL passes this.
+    pub target_kl: Option<f64>,
+    /// Hidden widths of the policy mean and of the value net (tanh).
+    pub hidden: Vec<usize>,
+    pub adam_eps: f64,
+    /// Running mean/std observation normalisation (the normaliser is saved with the policy).
+    pub normalize_obs: bool,
+    /// Normalised observations are clipped to +-this.
+    pub obs_clip: f64,
+    /// Scale rewards by the running std of the discounted return.
+    pub normalize_reward: bool,
+    /// Scaled rewards are clipped to +-this.
+    pub reward_clip: f64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            num_envs: 1,
+            num_steps: 2048,
+            learning_rate: 3e-4,
+            anneal_lr: true,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            num_minibatches: 32,
+            update_epochs: 10,
+            norm_adv: true,
+            clip_coef: 0.2,
+            clip_vloss: true,
+            ent_coef: 0.0,
+            vf_coef: 0.5,
+            max_grad_norm: 0.5,
+            target_kl: None,
+            hidden: vec![64, 64],
+            adam_eps: 1e-5,
+            normalize_obs: true,
+            obs_clip: 10.0,
+            normalize_reward: true,
+            reward_clip: 10.0,
+        }
+    }
+}
+
+impl PpoConfig {
+    /// Samples per update (`num_envs * num_steps`).
+    pub fn batch_size(&self) -> usize {
+        self.num_envs * self.num_steps
+    }
+
+    pub fn validate(&self) -> Result<(), FieldError> {
+        for (field, v) in [
+            ("num_envs", self.num_envs),
+            ("num_steps", self.num_steps),
+            ("num_minibatches", self.num_minibatches),
+            ("update_epochs", self.update_epochs),
+        ] {
+            if v == 0 {
+                return Err(FieldError::new(field, "must be at least 1"));
+            }
+        }
+        if self.num_minibatches > self.batch_size() {
+            return Err(FieldError::new(
+                "num_minibatches",
+                format!(
+                    "{} minibatches of a batch of {} samples",
+                    self.num_minibatches,
+                    self.batch_size()
+                ),
+            ));
+        }
+        for (field, v) in [
+            ("learning_rate", self.learning_rate),
+            ("clip_coef", self.clip_coef),
+            ("max_grad_norm", self.max_grad_norm),
+            ("adam_eps", self.adam_eps),
+            ("obs_clip", self.obs_clip),
+            ("reward_clip", self.reward_clip),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(FieldError::new(field, format!("must be positive, got {v}")));
+            }
+        }
+        for (field, v) in [("gamma", self.gamma), ("gae_lambda", self.gae_lambda)] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(FieldError::new(
+                    field,
+                    format!("must be in [0, 1], got {v}"),
+                ));
+            }
+        }
+        for (field, v) in [("ent_coef", self.ent_coef), ("vf_coef", self.vf_coef)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(FieldError::new(field, format!("must be >= 0, got {v}")));
+            }
+        }
+        if let Some(kl) = self.target_kl
+            && !(kl.is_finite() && kl > 0.0)
+        {
+            return Err(FieldError::new(
+                "target_kl",
+                format!("must be positive, got {kl}"),
+            ));
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return Err(FieldError::new(
+                "hidden",
+                "must list at least one positive width",
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl RlConfig {
+    /// Reads, parses and validates `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates config text (`path` is used in messages). A run of PPO without a
+    /// `[ppo]` section gets every default.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let mut cfg: Self = toml::from_str(text).map_err(|source| ConfigError::Parse {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        if cfg.algorithm == Algorithm::Ppo && cfg.ppo.is_none() {
+            cfg.ppo = Some(PpoConfig::default());
+        }
+        cfg.validate().map_err(|source| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(cfg)
+    }
+
+    pub fn validate(&self) -> Result<(), FieldError> {
+        if self.env.is_empty() {
+            return Err(FieldError::new("env", "must name an env"));
+        }
+        if self.total_steps == 0 {
+            return Err(FieldError::new("total_steps", "must be at least 1"));
+        }
+        if self.eval_episodes == 0 {
+            return Err(FieldError::new("eval_episodes", "must be at least 1"));
+        }
+        match self.algorithm {
+            Algorithm::Ppo => self
+                .ppo
+                .as_ref()
+                .ok_or_else(|| FieldError::new("ppo", "algorithm 'ppo' needs a [ppo] section"))?
+                .validate()
+                .map_err(|e| e.under("ppo")),
+        }
+    }
+
+    /// The PPO settings (present whenever `algorithm = "ppo"` after [`RlConfig::parse`]).
+    pub fn ppo(&self) -> Option<&PpoConfig> {
+        self.ppo.as_ref()
+    }
+
+    /// The resolved config as TOML, every field written out (saved with checkpoints).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// The identity of the resolved config (hash of its full TOML).
+    pub fn hash(&self) -> String {
+        funnel_core::hash::short_hash(self.to_toml().as_bytes())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<RlConfig, String> {
+        RlConfig::parse(text, Path::new("x.toml")).map_err(|e| match e {
+            ConfigError::Invalid { source, .. } => source.to_string(),
+            other => format!("{other}: {:?}", std::error::Error::source(&other)),
+        })
+    }
+
+    #[test]
+    fn ppo_defaults_are_cleanrls() {
+        let c =
+            parse("env = \"hopper\"\nalgorithm = \"ppo\"\ntotal_steps = 1000\n").expect("valid");
+        let p = c.ppo().expect("valid");
+        assert_eq!(
+            (p.num_steps, p.num_minibatches, p.update_epochs),
+            (2048, 32, 10)
+        );
+        assert_eq!(
+            (p.learning_rate, p.clip_coef, p.gae_lambda),
+            (3e-4, 0.2, 0.95)
+        );
+        assert_eq!(p.hidden, vec![64, 64]);
+        assert_eq!(c.eval_episodes, 10);
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let base = "env = \"hopper\"\nalgorithm = \"ppo\"\ntotal_steps = 1000\n";
+        for (extra, field) in [
+            ("[ppo]\nnum_steps = 0\n", "ppo.num_steps"),
+            ("[ppo]\ngamma = 1.5\n", "ppo.gamma"),
+            (
+                "[ppo]\nnum_steps = 4\nnum_minibatches = 8\n",
+                "ppo.num_minibatches",
+            ),
+            ("[ppo]\nhidden = []\n", "ppo.hidden"),
+        ] {
+            let e = parse(&format!("{base}{extra}")).expect_err("refused");
+            assert!(e.contains(&format!("`{field}`")), "{extra}: {e}");
+        }
+        let e =
+            parse("env = \"hopper\"\nalgorithm = \"ppo\"\ntotal_steps = 0\n").expect_err("refused");
+        assert!(e.contains("`total_steps`"), "{e}");
+        let e = parse(&format!("{base}[ppo]\nlr = 1.0\n")).expect_err("refused");
+        assert!(e.contains("lr"), "{e}");
+    }
+
+    #[test]
+    fn the_hash_follows_the_resolved_config() {
+        let a =
+            parse("env = \"hopper\"\nalgorithm = \"ppo\"\ntotal_steps = 1000\n").expect("valid");
+        let b = parse(
+            "env = \"hopper\"\nalgorithm = \"ppo\"\ntotal_steps = 1000\n[ppo]\nupdate_epochs = 10\n",
+        )
+        .expect("valid");
+        let c =
+            parse("env = \"hopper\"\nalgorithm = \"ppo\"\ntotal_steps = 2000\n").expect("valid");
+        assert_eq!(a.hash(), b.hash());
+        assert_ne!(a.hash(), c.hash());
+    }
+}

@@ -1,0 +1,392 @@
+//! PPO with a clipped surrogate (Schulman et al. 2017), read as CleanRL's
+//! `ppo_continuous_action.py` computes it, one update at a time:
+//!
+//! ```text
+//! lr = lr0 * (1 - (k - 1) / updates)                     (anneal_lr)
+//! rollout: num_steps steps of every env; a ~ N(mean(s), exp(log_std)); obs normalised by
+//!   running statistics, rewards scaled by the running std of the discounted return;
+//!   a truncated episode's reward gets + gamma V(final obs) (its value is not 0)
+//! GAE(gamma, lambda) advantages; returns = advantages + values
+//! update_epochs x num_minibatches: ratio = exp(log pi(a|s) - log pi_old(a|s)),
+//!   loss = max(-A ratio, -A clip(ratio, 1 +- eps)) + vf_coef * 0.5 max((V - R)^2,
+//!   (V_old + clip(V - V_old, +-eps) - R)^2) - ent_coef * entropy; Adam (eps 1e-5) with the
+//!   gradient's global norm clipped to max_grad_norm; stop early past target_kl
+//! ```
+//! Every random draw comes from streams derived from the run seed and the update number
+//! (actions, minibatch order) or the env and episode number (starts), so a run is repeated
+//! exactly by the same seed and config.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use funnel_config::rl::PpoConfig;
+use funnel_core::seed::{self, Rng};
+use funnel_envs::World;
+use funnel_models::adam::Adam;
+use rand::Rng as _;
+use rand::seq::SliceRandom;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+use tch::{Kind, Tensor};
+
+use crate::agent::{ActorCritic, HALF_LN_2PI};
+use crate::normalize::{ObsNormalizer, RewardScaler};
+use crate::vec_env::{Episode, VecEnv};
+
+/// One line of the learning curve: what an update saw and did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UpdateLog {
+    /// 1-based.
+    pub update: usize,
+    /// Env steps so far (all envs).
+    pub steps: u64,
+    /// Episodes that ended during this update's rollout.
+    pub episodes: usize,
+    /// Their mean raw return (`None` when no episode ended).
+    pub return_mean: Option<f64>,
+    pub return_min: Option<f64>,
+    pub return_max: Option<f64>,
+    pub length_mean: Option<f64>,
+    pub lr: f64,
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    pub approx_kl: f64,
+    pub clip_fraction: f64,
+    /// Seconds of this update (rollout and optimisation).
+    pub seconds: f64,
+    /// Of which the rollout (acting and env steps).
+    pub rollout_seconds: f64,
+}
+
+/// Everything a PPO run carries from one update to the next.
+pub struct Ppo {
+    pub cfg: PpoConfig,
+    pub seed: u64,
+    pub total_steps: u64,
+    pub ac: ActorCritic,
+    pub opt: Adam,
+    pub obs_norm: ObsNormalizer,
+    pub rewards: RewardScaler,
+    /// Updates done.
+    pub update: usize,
+    pub steps: u64,
+    pub curve: Vec<UpdateLog>,
+    envs: VecEnv,
+    /// The envs' current observations, normalised (`None` until the first rollout: the
+    /// statistics a resumed run restores must see them first).
+    obs: Option<Vec<f32>>,
+}
+
+impl Ppo {
+    /// A fresh run on `world`.
+    pub fn new(world: Arc<dyn World>, cfg: &PpoConfig, total_steps: u64, seed: u64) -> Self {
+        let spec = world.spec().clone();
+        let mut init = seed::rng(seed::derive(seed, "ppo-init"));
+        let ac = ActorCritic::new(spec.obs_dim, spec.act_dim, &cfg.hidden, &mut init);
+        Self::assemble(world, cfg, total_steps, seed, ac, "starts", 0)
+    }
+
+    /// A run continued after `update` updates with these networks (the caller restores the
+    /// optimiser, normalisers and counters). The episodes that were running when the state
+    /// was saved are not: every env starts a new episode, from starts of their own stream.
+    pub fn resumed(
+        world: Arc<dyn World>,
+        cfg: &PpoConfig,
+        total_steps: u64,
+        seed: u64,
+        ac: ActorCritic,
+        update: usize,
+    ) -> Self {
+        Self::assemble(
+            world,
+            cfg,
+            total_steps,
+            seed,
+            ac,
+            &format!("starts-after-{update}"),
+            update,
+        )
+    }
+
+    fn assemble(
+        world: Arc<dyn World>,
+        cfg: &PpoConfig,
+        total_steps: u64,
+        seed: u64,
+        ac: ActorCritic,
+        starts: &str,
+        update: usize,
+    ) -> Self {
+        let spec = world.spec().clone();
+        let opt = Adam::new(&ac.vs, cfg.learning_rate, 0.0).with_eps(cfg.adam_eps);
+        let envs = VecEnv::new(world, cfg.num_envs, seed, starts);
+        Self {
+            obs_norm: ObsNormalizer::new(spec.obs_dim, cfg.obs_clip, cfg.normalize_obs),
+            rewards: RewardScaler::new(
+                cfg.num_envs,
+                cfg.gamma,
+                cfg.reward_clip,
+                cfg.normalize_reward,
+            ),
+            cfg: cfg.clone(),
+            seed,
+            total_steps,
+            ac,
+            opt,
+            update,
+            steps: update as u64 * cfg.batch_size() as u64,
+            curve: Vec::new(),
+            envs,
+            obs: None,
+        }
+    }
+
+    /// Updates of the whole run: enough for `total_steps` env steps.
+    pub fn num_updates(&self) -> usize {
+        self.total_steps.div_ceil(self.cfg.batch_size() as u64) as usize
+    }
+
+    pub fn finished(&self) -> bool {
+        self.update >= self.num_updates()
+    }
+
+    /// The normalised observations of the envs as they are now (the statistics see them).
+    fn fresh_observations(&mut self) -> Vec<f32> {
+        let mut obs = self.envs.observations();
+        self.obs_norm.observe(&obs, self.envs.len());
+        self.obs_norm.apply(&mut obs);
+        obs
+    }
+
+    /// One rollout and one optimisation: the next update of the run.
+    pub fn train_update(&mut self) -> UpdateLog {
+        let t0 = Instant::now();
+        let k = self.update + 1;
+        let cfg = self.cfg.clone();
+        let lr = if cfg.anneal_lr {
+            cfg.learning_rate * (1.0 - (k - 1) as f64 / self.num_updates() as f64)
+        } else {
+            cfg.learning_rate
+        };
+        self.opt.set_lr(lr);
+        let (batch, episodes) = self.rollout(k);
+        let rollout_seconds = t0.elapsed().as_secs_f64();
+        let stats = self.optimise(&batch, k);
+        self.update = k;
+        self.steps += batch.rows as u64;
+        let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
+        let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        let lengths: Vec<f64> = episodes.iter().map(|e| e.length as f64).collect();
+        let log = UpdateLog {
+            update: k,
+            steps: self.steps,
+            episodes: episodes.len(),
+            return_mean: mean(&returns),
+            return_min: returns.iter().copied().reduce(f64::min),
+            return_max: returns.iter().copied().reduce(f64::max),
+            length_mean: mean(&lengths),
+            lr,
+            policy_loss: stats[0],
+            value_loss: stats[1],
+            entropy: stats[2],
+            approx_kl: stats[3],
+            clip_fraction: stats[4],
+            seconds: t0.elapsed().as_secs_f64(),
+            rollout_seconds,
+        };
+        self.curve.push(log.clone());
+        log
+    }
+
+    fn rollout(&mut self, k: usize) -> (Batch, Vec<Episode>) {
+        let cfg = self.cfg.clone();
+        let (n, t_max) = (self.envs.len(), cfg.num_steps);
+        let (od, ad) = (self.envs.obs_dim(), self.envs.act_dim());
+        let mut rng = seed::rng(seed::derive_indexed(self.seed, "ppo-actions", k as u64));
+        let std: Vec<f32> = self.ac.log_std_values().iter().map(|l| l.exp()).collect();
+        let log_std_sum: f64 = self.ac.log_std_values().iter().map(|&l| f64::from(l)).sum();
+        let mut b = Batch::with_capacity(n * t_max, od, ad);
+        let mut dones = Vec::with_capacity(n * t_max);
+        let mut episodes = Vec::new();
+        let mut obs = match self.obs.take() {
+            Some(obs) => obs,
+            None => self.fresh_observations(),
+        };
+        for _ in 0..t_max {
+            let (mean, values) = self.ac.act_and_value(&obs, n);
+            let mut actions = mean.clone();
+            let mut log_probs = vec![0f32; n];
+            for (i, row) in actions.chunks_exact_mut(ad).enumerate() {
+                let mut lp = -log_std_sum - ad as f64 * HALF_LN_2PI;
+                for (a, s) in row.iter_mut().zip(&std) {
+                    let z: f32 = rng.sample(StandardNormal);
+                    *a += s * z;
+                    lp -= 0.5 * f64::from(z) * f64::from(z);
+                }
+                log_probs[i] = lp as f32;
+            }
+            let step = self.envs.step(&actions);
+            let mut rewards: Vec<f32> = (0..n)
+                .map(|i| self.rewards.scale(i, step.rewards[i], step.terminated[i]) as f32)
+                .collect();
+            for (i, fin) in step.final_obs.iter().enumerate() {
+                if let Some(fin) = fin {
+                    let mut f = fin.clone();
+                    self.obs_norm.observe(&f, 1);
+                    self.obs_norm.apply(&mut f);
+                    let v = self.ac.values(&f, 1)[0];
+                    rewards[i] += (cfg.gamma as f32) * v;
+                }
+            }
+            b.obs.extend_from_slice(&obs);
+            b.actions.extend_from_slice(&actions);
+            b.log_probs.extend_from_slice(&log_probs);
+            b.values.extend_from_slice(&values);
+            b.rewards.extend_from_slice(&rewards);
+            dones.extend((0..n).map(|i| step.terminated[i] || step.truncated[i]));
+            episodes.extend(step.episodes);
+            obs = self.fresh_observations();
+        }
+        let next_values = self.ac.values(&obs, n);
+        self.obs = Some(obs);
+        // GAE over each env's sequence (row t * n + i is env i at step t)
+        let (gamma, lambda) = (cfg.gamma as f32, cfg.gae_lambda as f32);
+        b.advantages = vec![0f32; n * t_max];
+        for (i, &bootstrap) in next_values.iter().enumerate() {
+            let mut last = 0f32;
+            for t in (0..t_max).rev() {
+                let r = t * n + i;
+                let not_done = if dones[r] { 0.0 } else { 1.0 };
+                let next_v = if t + 1 == t_max {
+                    bootstrap
+                } else {
+                    b.values[r + n]
+                };
+                let delta = b.rewards[r] + gamma * next_v * not_done - b.values[r];
+                last = delta + gamma * lambda * not_done * last;
+                b.advantages[r] = last;
+            }
+        }
+        b.returns = b
+            .advantages
+            .iter()
+            .zip(&b.values)
+            .map(|(a, v)| a + v)
+            .collect();
+        b.rows = n * t_max;
+        (b, episodes)
+    }
+
+    /// The epochs of minibatch steps; returns the mean policy loss, value loss, entropy,
+    /// approximate KL and clip fraction over the minibatches.
+    fn optimise(&mut self, b: &Batch, k: usize) -> [f64; 5] {
+        let cfg = &self.cfg;
+        let mut rng: Rng = seed::rng(seed::derive_indexed(self.seed, "ppo-minibatches", k as u64));
+        let rows = b.rows;
+        let m = |v: &[f32], cols: usize| funnel_models::tensor::matrix(v, rows, cols);
+        let obs = m(&b.obs, b.obs_dim);
+        let actions = m(&b.actions, b.act_dim);
+        let log_probs = Tensor::from_slice(&b.log_probs);
+        let advantages = Tensor::from_slice(&b.advantages);
+        let returns = Tensor::from_slice(&b.returns);
+        let values = Tensor::from_slice(&b.values);
+        let minibatch = rows / cfg.num_minibatches;
+        let clip = cfg.clip_coef;
+        let mut order: Vec<i64> = (0..rows as i64).collect();
+        let mut sums = [0f64; 5];
+        let mut count = 0usize;
+        for _ in 0..cfg.update_epochs {
+            order.shuffle(&mut rng);
+            let mut kl_sum = 0.0;
+            let mut kl_n = 0usize;
+            for chunk in order.chunks(minibatch.max(1)) {
+                let idx = Tensor::from_slice(chunk);
+                let mb_obs = obs.index_select(0, &idx);
+                let mb_actions = actions.index_select(0, &idx);
+                let mean = self.ac.mean(&mb_obs);
+                let new_value = self.ac.value(&mb_obs);
+                let (new_log_prob, entropy) = self.ac.log_prob_entropy(&mean, &mb_actions);
+                let log_ratio = new_log_prob - log_probs.index_select(0, &idx);
+                let ratio = log_ratio.exp();
+                let (approx_kl, clip_fraction) = tch::no_grad(|| {
+                    let kl = ((&ratio - 1.0) - &log_ratio).mean(Kind::Float);
+                    let cf = (&ratio - 1.0)
+                        .abs()
+                        .gt(clip)
+                        .to_kind(Kind::Float)
+                        .mean(Kind::Float);
+                    (
+                        f64::try_from(kl).unwrap_or(0.0),
+                        f64::try_from(cf).unwrap_or(0.0),
+                    )
+                });
+                let mut adv = advantages.index_select(0, &idx);
+                if cfg.norm_adv && chunk.len() > 1 {
+                    adv = (&adv - adv.mean(Kind::Float)) / (adv.std(true) + 1e-8);
+                }
+                let pg1 = -&adv * &ratio;
+                let pg2 = -&adv * ratio.clamp(1.0 - clip, 1.0 + clip);
+                let pg_loss = pg1.maximum(&pg2).mean(Kind::Float);
+                let mb_returns = returns.index_select(0, &idx);
+                let v_unclipped = (&new_value - &mb_returns).square();
+                let v_loss = if cfg.clip_vloss {
+                    let old = values.index_select(0, &idx);
+                    let v_clipped = &old + (&new_value - &old).clamp(-clip, clip);
+                    let v_clipped = (v_clipped - &mb_returns).square();
+                    v_unclipped.maximum(&v_clipped).mean(Kind::Float) * 0.5
+                } else {
+                    v_unclipped.mean(Kind::Float) * 0.5
+                };
+                let entropy = entropy.mean(Kind::Float);
+                let loss = &pg_loss - &entropy * cfg.ent_coef + &v_loss * cfg.vf_coef;
+                self.opt.backward_step_clip_norm(&loss, cfg.max_grad_norm);
+                for (s, t) in sums.iter_mut().zip([&pg_loss, &v_loss, &entropy]) {
+                    *s += f64::try_from(t.detach()).unwrap_or(f64::NAN);
+                }
+                sums[3] += approx_kl;
+                sums[4] += clip_fraction;
+                kl_sum += approx_kl;
+                kl_n += 1;
+                count += 1;
+            }
+            if let Some(target) = cfg.target_kl
+                && kl_sum / kl_n.max(1) as f64 > target
+            {
+                break;
+            }
+        }
+        sums.map(|s| s / count.max(1) as f64)
+    }
+}
+
+/// A rollout's samples, row `t * num_envs + i` for env `i` at step `t`.
+struct Batch {
+    rows: usize,
+    obs_dim: usize,
+    act_dim: usize,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    log_probs: Vec<f32>,
+    values: Vec<f32>,
+    rewards: Vec<f32>,
+    advantages: Vec<f32>,
+    returns: Vec<f32>,
+}
+
+impl Batch {
+    fn with_capacity(rows: usize, obs_dim: usize, act_dim: usize) -> Self {
+        Self {
+            rows: 0,
+            obs_dim,
+            act_dim,
+            obs: Vec::with_capacity(rows * obs_dim),
+            actions: Vec::with_capacity(rows * act_dim),
+            log_probs: Vec::with_capacity(rows),
+            values: Vec::with_capacity(rows),
+            rewards: Vec::with_capacity(rows),
+            advantages: Vec::new(),
+            returns: Vec::new(),
+        }
+    }
+}

@@ -1,0 +1,165 @@
+//! PPO on the real Hopper (MuJoCo), with tiny budgets: it learns, it repeats itself, it stops
+//! and resumes, its checkpoint acts as it trained, and a directory of another run is refused.
+
+use std::ops::ControlFlow;
+use std::path::Path;
+use std::sync::Arc;
+
+use funnel_config::rl::RlConfig;
+use funnel_envs::{Actor, Batch, World};
+use funnel_rl::RlError;
+use funnel_rl::run::{self, RunOptions};
+
+fn hopper() -> Arc<dyn World> {
+    funnel_envs::load_shipped("hopper").expect("hopper")
+}
+
+/// PPO with short rollouts: `updates` updates of 1024 steps.
+fn config(updates: u64) -> RlConfig {
+    let text = format!(
+        "env = \"hopper\"\nalgorithm = \"ppo\"\ntotal_steps = {}\neval_episodes = 2\n[ppo]\nnum_steps = 1024\nnum_minibatches = 16\n",
+        1024 * updates
+    );
+    RlConfig::parse(&text, Path::new("test.toml")).expect("config")
+}
+
+fn options(config: RlConfig, seed: u64, out: &Path) -> RunOptions {
+    RunOptions {
+        config,
+        seed,
+        out: out.to_path_buf(),
+        checkpoint_every: 1,
+    }
+}
+
+fn go(_: &run::Progress) -> ControlFlow<()> {
+    ControlFlow::Continue(())
+}
+
+#[test]
+fn ppo_learns_to_hop_and_repeats_itself() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let a = run::train(
+        hopper(),
+        &options(config(8), 3, &dir.path().join("a")),
+        &mut go,
+    )
+    .expect("run a");
+    let curve = &a.log.curve;
+    assert_eq!(curve.len(), 8);
+    let first = curve[0]
+        .return_mean
+        .expect("episodes end in the first update");
+    let last = curve[7]
+        .return_mean
+        .expect("episodes end in the last update");
+    // a random Hopper falls at once (returns ~15); after 8k steps it stays up for longer
+    println!(
+        "return {first:.1} -> {last:.1}, eval {:.1}",
+        a.log.eval.return_mean
+    );
+    assert!(last > 2.0 * first, "return {first:.1} -> {last:.1}");
+    assert!(a.log.eval.return_mean > first, "{:?}", a.log.eval);
+    let b = run::train(
+        hopper(),
+        &options(config(8), 3, &dir.path().join("b")),
+        &mut go,
+    )
+    .expect("run b");
+    for (x, y) in a.log.curve.iter().zip(&b.log.curve) {
+        assert_eq!(
+            (x.return_mean, x.policy_loss, x.value_loss),
+            (y.return_mean, y.policy_loss, y.value_loss),
+            "update {}",
+            x.update
+        );
+    }
+    assert_eq!(a.log.eval, b.log.eval);
+    let c = run::train(
+        hopper(),
+        &options(config(8), 4, &dir.path().join("c")),
+        &mut go,
+    )
+    .expect("run c");
+    assert_ne!(a.log.curve[0].return_mean, c.log.curve[0].return_mean);
+}
+
+#[test]
+fn a_stopped_run_resumes_and_a_finished_one_is_only_reported() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("run");
+    let opts = options(config(4), 1, &out);
+    let mut stop_at_2 = |p: &run::Progress| {
+        if p.log.update == 2 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    };
+    match run::train(hopper(), &opts, &mut stop_at_2) {
+        Err(RlError::Stopped { update: 2, .. }) => {}
+        other => panic!("expected a stop after update 2, got {other:?}"),
+    }
+    assert!(out.join(run::STATE_FILE).is_file());
+    assert!(!out.join(run::POLICY_FILE).exists());
+    let resumed = run::train(hopper(), &opts, &mut go).expect("resumed");
+    assert_eq!(resumed.resumed_from, 2);
+    assert_eq!(resumed.log.updates, 4);
+    assert_eq!(resumed.log.resumed_at_updates, vec![2]);
+    assert!(
+        !out.join(run::STATE_FILE).exists(),
+        "the state is removed when done"
+    );
+    // the updates before the stop are those of an uninterrupted run
+    let whole = run::train(
+        hopper(),
+        &options(config(4), 1, &dir.path().join("w")),
+        &mut go,
+    )
+    .expect("whole");
+    assert_eq!(
+        resumed.log.curve[..2],
+        whole.log.curve[..2]
+            .iter()
+            .map(|l| {
+                let mut l = l.clone();
+                l.seconds = resumed.log.curve[l.update - 1].seconds;
+                l.rollout_seconds = resumed.log.curve[l.update - 1].rollout_seconds;
+                l
+            })
+            .collect::<Vec<_>>()[..]
+    );
+    let again = run::train(hopper(), &opts, &mut go).expect("again");
+    assert!(again.already_done);
+    assert_eq!(again.log.eval, resumed.log.eval);
+    // another seed into the same directory is refused
+    match run::train(hopper(), &options(config(4), 2, &out), &mut go) {
+        Err(RlError::OtherRun { .. }) => {}
+        other => panic!("expected OtherRun, got {other:?}"),
+    }
+}
+
+#[test]
+fn the_checkpoint_acts_as_the_trained_policy() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("run");
+    let r = run::train(hopper(), &options(config(2), 5, &out), &mut go).expect("run");
+    let mut p = funnel_rl::policy::load(&out.join(run::POLICY_FILE)).expect("load");
+    let w = hopper();
+    p.check_env(w.spec(), &out).expect("its env");
+    assert_eq!(p.meta["seed"], "5");
+    assert_eq!(p.meta["config_hash"], r.log.config_hash);
+    let again = run::evaluate(w.as_ref(), &mut p, 2, 5).expect("eval");
+    assert_eq!(again, r.log.eval);
+    let obs = Batch::zeros(3, w.spec().obs_dim);
+    let a = p.act(&obs).expect("act");
+    assert_eq!((a.rows, a.cols), (3, 3));
+    for (x, y) in a.row(0).iter().zip(a.row(2)) {
+        assert!((x - y).abs() < 1e-6, "{:?} vs {:?}", a.row(0), a.row(2));
+    }
+    let wrong = Batch::zeros(1, 4);
+    assert!(p.act(&wrong).is_err());
+    let fetch = funnel_envs::load_shipped("point-umaze").expect("maze");
+    let e = p.check_env(fetch.spec(), &out).expect_err("another env");
+    assert!(e.to_string().contains("hopper"), "{e}");
+}
