@@ -115,6 +115,18 @@ bench-eval *args: setup
     cargo build --release -p funnel-worker --example bench_eval
     .venv-bench/bin/python crates/worker/benches/compare_eval.py target/release/examples/bench_eval {{args}}
 
+# funnel's PPO against Stable-Baselines3's on Hopper for the same env steps (default 100k;
+# `just bench-rl --steps 1000000` for the full run), one thread each (makes .venv-bench).
+bench-rl *args: setup
+    #!/usr/bin/env bash
+    set -euo pipefail
+    if [ ! -x .venv-bench/bin/python ] || ! .venv-bench/bin/python -c "import torch, numpy, mujoco, gymnasium, imageio, packaging, stable_baselines3" 2>/dev/null; then
+        python3 -m venv .venv-bench
+        .venv-bench/bin/pip install --quiet --disable-pip-version-check torch==2.13.0 numpy mujoco==3.17.0 gymnasium==1.4.0 imageio packaging stable-baselines3==2.9.2
+    fi
+    cargo build --release -p funnel
+    .venv-bench/bin/python crates/rl/benches/compare_ppo.py target/release/funnel {{args}}
+
 # Fetch env steps/s against the gymnasium-robotics Python env, side by side (makes .venv-fetch
 # with mujoco + gymnasium-robotics; also used by scripts/record_fetch_parity.py).
 bench-fetch: setup

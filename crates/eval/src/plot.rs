@@ -514,8 +514,19 @@ fn draw_curves(
         .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))
         .map_err(|x| x.to_string())?;
     if text {
+        let thousands = |x: &f64| {
+            if x.abs() >= 1e6 {
+                format!("{:.1}M", x / 1e6)
+            } else if x.abs() >= 1e3 {
+                format!("{:.0}k", x / 1e3)
+            } else {
+                format!("{x:.0}")
+            }
+        };
         chart
             .configure_mesh()
+            .x_label_formatter(&thousands)
+            .y_label_formatter(&|y| format!("{y:.0}"))
             .x_desc(x_label)
             .y_desc(y_label)
             .label_style((FONT, 14.0).into_font())

@@ -6,6 +6,7 @@
 //! * [`prob`]: the probabilistic net (mean + soft-bounded log-variance) and its loss.
 //! * [`dynamics`]: the backwards model B = B_A * B_S and the forwards model, trained to
 //!   convergence with holdout early stopping.
+//! * [`dense`]: a copy of an MLP for acting, forward passes in plain Rust.
 //! * [`checkpoint`]: var stores saved as safetensors with metadata, loadable from Python.
 //! * [`vins`]: the value net, dynamics net and normaliser of the VINS baseline.
 //! * [`random`]: seeded initialisation and noise (never libtorch's global generator).
@@ -14,6 +15,7 @@
 
 pub mod adam;
 pub mod checkpoint;
+pub mod dense;
 pub mod dynamics;
 pub mod policy;
 pub mod prob;

@@ -22,7 +22,9 @@ use std::time::Instant;
 use funnel_config::rl::PpoConfig;
 use funnel_core::seed::{self, Rng};
 use funnel_envs::World;
+use funnel_models::Activation;
 use funnel_models::adam::Adam;
+use funnel_models::dense::DenseNet;
 use rand::Rng as _;
 use rand::seq::SliceRandom;
 use rand_distr::StandardNormal;
@@ -73,6 +75,9 @@ pub struct Ppo {
     pub steps: u64,
     pub curve: Vec<UpdateLog>,
     envs: VecEnv,
+    /// Copies of the actor's mean and the critic for the rollouts (refreshed before each).
+    actor: DenseNet,
+    critic: DenseNet,
     /// The envs' current observations, normalised (`None` until the first rollout: the
     /// statistics a resumed run restores must see them first).
     obs: Option<Vec<f32>>,
@@ -120,6 +125,11 @@ impl Ppo {
     ) -> Self {
         let spec = world.spec().clone();
         let opt = Adam::new(&ac.vs, cfg.learning_rate, 0.0).with_eps(cfg.adam_eps);
+        let dense = |prefix| {
+            DenseNet::from_var_store(&ac.vs, prefix, Activation::Tanh)
+                .expect("the actor-critic's own MLPs")
+        };
+        let (actor, critic) = (dense("actor"), dense("critic"));
         let envs = VecEnv::new(world, cfg.num_envs, seed, starts);
         Self {
             obs_norm: ObsNormalizer::new(spec.obs_dim, cfg.obs_clip, cfg.normalize_obs),
@@ -138,6 +148,8 @@ impl Ppo {
             steps: update as u64 * cfg.batch_size() as u64,
             curve: Vec::new(),
             envs,
+            actor,
+            critic,
             obs: None,
         }
     }
@@ -204,6 +216,10 @@ impl Ppo {
         let (n, t_max) = (self.envs.len(), cfg.num_steps);
         let (od, ad) = (self.envs.obs_dim(), self.envs.act_dim());
         let mut rng = seed::rng(seed::derive_indexed(self.seed, "ppo-actions", k as u64));
+        for net in [&mut self.actor, &mut self.critic] {
+            net.refresh(&self.ac.vs)
+                .expect("the actor-critic's own MLPs");
+        }
         let std: Vec<f32> = self.ac.log_std_values().iter().map(|l| l.exp()).collect();
         let log_std_sum: f64 = self.ac.log_std_values().iter().map(|&l| f64::from(l)).sum();
         let mut b = Batch::with_capacity(n * t_max, od, ad);
@@ -214,7 +230,7 @@ impl Ppo {
             None => self.fresh_observations(),
         };
         for _ in 0..t_max {
-            let (mean, values) = self.ac.act_and_value(&obs, n);
+            let (mean, values) = (self.actor.forward(&obs, n), self.critic.forward(&obs, n));
             let mut actions = mean.clone();
             let mut log_probs = vec![0f32; n];
             for (i, row) in actions.chunks_exact_mut(ad).enumerate() {
@@ -235,7 +251,7 @@ impl Ppo {
                     let mut f = fin.clone();
                     self.obs_norm.observe(&f, 1);
                     self.obs_norm.apply(&mut f);
-                    let v = self.ac.values(&f, 1)[0];
+                    let v = self.critic.forward(&f, 1)[0];
                     rewards[i] += (cfg.gamma as f32) * v;
                 }
             }
@@ -248,7 +264,7 @@ impl Ppo {
             episodes.extend(step.episodes);
             obs = self.fresh_observations();
         }
-        let next_values = self.ac.values(&obs, n);
+        let next_values = self.critic.forward(&obs, n);
         self.obs = Some(obs);
         // GAE over each env's sequence (row t * n + i is env i at step t)
         let (gamma, lambda) = (cfg.gamma as f32, cfg.gae_lambda as f32);

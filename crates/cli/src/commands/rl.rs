@@ -38,9 +38,6 @@ struct TrainArgs {
     /// Env steps of the run instead of the config's `total_steps` (a short run).
     #[arg(long)]
     steps: Option<u64>,
-    /// Threads for stepping envs and for torch (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
     /// Write the resume state every this many updates.
     #[arg(long, default_value_t = 10)]
     checkpoint_every: usize,
@@ -79,10 +76,6 @@ impl TrainArgs {
             self.checkpoint_every > 0,
             "--checkpoint-every must be at least 1"
         );
-        if let Some(t) = self.threads {
-            anyhow::ensure!(t > 0, "--threads must be at least 1");
-            funnel_models::set_torch_threads(t);
-        }
         let stem = self
             .config
             .file_stem()
@@ -157,7 +150,10 @@ impl TrainArgs {
                 &out.join("curve.png"),
             )?;
         }
-        let command: Vec<String> = std::env::args().collect();
+        // the command as typed, with the binary's name for its path
+        let command: Vec<String> = std::iter::once("funnel".to_string())
+            .chain(std::env::args().skip(1))
+            .collect();
         funnel_core::fs::write_atomic(
             &out.join("command.txt"),
             (command.join(" ") + "\n").as_bytes(),

@@ -461,3 +461,88 @@ fn sweep_plan_lists_the_jobs_and_estimates_them_from_a_store() {
     assert!(!out.status.success());
     assert!(text(&out).contains("methods[0]"), "{}", text(&out));
 }
+
+#[test]
+fn rl_train_writes_its_run_reports_it_again_and_evaluates_the_policy() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::write(
+        dir.path().join("tiny.toml"),
+        "env = \"hopper\"\nalgorithm = \"ppo\"\ntotal_steps = 256\neval_episodes = 2\n[ppo]\nnum_steps = 128\nnum_minibatches = 4\nupdate_epochs = 2\n",
+    )
+    .expect("config");
+    let args = [
+        "--threads",
+        "1",
+        "rl",
+        "train",
+        "--config",
+        "tiny.toml",
+        "--seed",
+        "3",
+        "--out",
+        "r",
+    ];
+    let out = funnel(&args, dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    assert!(
+        t.contains("ppo on hopper (seed 3): 256 env steps in 2 updates"),
+        "{t}"
+    );
+    for f in [
+        "policy.safetensors",
+        "curve.csv",
+        "curve.png",
+        "train_log.json",
+        "command.txt",
+    ] {
+        assert!(dir.path().join("r").join(f).is_file(), "{f} missing: {t}");
+    }
+    assert!(!dir.path().join("r/state.safetensors").exists());
+    let csv = std::fs::read_to_string(dir.path().join("r/curve.csv")).expect("csv");
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    let again = funnel(&args, dir.path());
+    assert!(again.status.success(), "{}", text(&again));
+    assert!(
+        text(&again).contains("already holds this run"),
+        "{}",
+        text(&again)
+    );
+    let eval = funnel(
+        &[
+            "rl",
+            "eval",
+            "--policy",
+            "r/policy.safetensors",
+            "--episodes",
+            "2",
+            "--seed",
+            "3",
+        ],
+        dir.path(),
+    );
+    assert!(eval.status.success(), "{}", text(&eval));
+    // the same starts (seed 3) as the run's own final episodes: the same returns
+    let line = |s: &str| {
+        s.lines()
+            .find(|l| l.contains("mean action"))
+            .map(str::to_string)
+            .unwrap_or_default()
+    };
+    assert_eq!(line(&text(&eval)), line(&t));
+    let bad = funnel(
+        &[
+            "rl",
+            "train",
+            "--config",
+            "tiny.toml",
+            "--seed",
+            "4",
+            "--out",
+            "r",
+        ],
+        dir.path(),
+    );
+    assert!(!bad.status.success());
+    assert!(text(&bad).contains("holds another run"), "{}", text(&bad));
+}
