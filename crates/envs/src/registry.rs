@@ -24,6 +24,62 @@ struct KindOnly {
     kind: String,
 }
 
+/// Longest `extends` chain followed (a longer one is taken for a cycle).
+const MAX_EXTENDS: usize = 8;
+
+/// The text of the env config at `path`. A file with `extends = "<id>"` is a variant: the
+/// parent's fields (its own chain resolved first) with this file's on top, tables merged key
+/// by key, written out again as one TOML document. A file without it is used as it is.
+fn resolved_text(path: &Path, configs_dir: &Path, depth: usize) -> Result<String, EnvError> {
+    let text = std::fs::read_to_string(path).map_err(|source| EnvError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut child: toml::Table = parse_toml(path, &text)?;
+    let Some(parent) = child.remove("extends") else {
+        return Ok(text);
+    };
+    let invalid = |message: String| EnvError::Invalid {
+        path: path.to_path_buf(),
+        field: "extends".into(),
+        message,
+    };
+    let parent = parent
+        .as_str()
+        .ok_or_else(|| invalid("must be the id of another env".into()))?
+        .to_string();
+    if depth >= MAX_EXTENDS {
+        return Err(invalid(format!(
+            "more than {MAX_EXTENDS} files deep: a cycle?"
+        )));
+    }
+    let parent_path = config_path(&parent, configs_dir);
+    if !parent_path.is_file() {
+        return Err(invalid(format!(
+            "no env '{parent}' ({} does not exist)",
+            parent_path.display()
+        )));
+    }
+    let mut merged: toml::Table = parse_toml(
+        &parent_path,
+        &resolved_text(&parent_path, configs_dir, depth + 1)?,
+    )?;
+    merge(&mut merged, child);
+    toml::to_string(&merged).map_err(|e| invalid(format!("cannot write the merged config: {e}")))
+}
+
+/// `over`'s keys replace `base`'s; tables present in both are merged the same way.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
 pub use funnel_config::envs::{available_envs, config_path};
 
 /// Loads env `id` from the configs of this checkout (or `$FUNNEL_CONFIGS`).
@@ -46,10 +102,7 @@ pub fn load_world(id: &str, configs_dir: &Path) -> Result<Arc<dyn World>, EnvErr
             },
         });
     }
-    let text = std::fs::read_to_string(&path).map_err(|source| EnvError::Io {
-        path: path.clone(),
-        source,
-    })?;
+    let text = resolved_text(&path, configs_dir, 0)?;
     let kind = parse_toml::<KindOnly>(&path, &text)?.kind;
     let builder = KINDS
         .iter()

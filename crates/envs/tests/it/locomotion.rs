@@ -212,3 +212,35 @@ fn bad_configs_name_the_field() {
     let err = funnel_core::error_chain(&load_world("bad", dir.path()).err().expect("rejected"));
     assert!(err.contains("forward_weight"), "{err}");
 }
+
+#[test]
+fn a_variant_extends_its_parent_and_only_changes_what_it_says() {
+    let base = funnel_envs::load_shipped("hopper").expect("hopper");
+    let heavy = funnel_envs::load_shipped("hopper-gravity1.5").expect("variant");
+    let (b, h) = (base.spec(), heavy.spec());
+    assert_eq!(
+        (b.obs_dim, b.act_dim, b.horizon),
+        (h.obs_dim, h.act_dim, h.horizon)
+    );
+    assert_ne!(b.config_hash, h.config_hash);
+    let gravity = |w: &Arc<dyn World>| {
+        w.as_any()
+            .downcast_ref::<funnel_envs::locomotion::LocomotionWorld>()
+            .expect("locomotion")
+            .model()
+            .opt()
+            .gravity[2]
+    };
+    assert!((gravity(&heavy) - 1.5 * gravity(&base)).abs() < 1e-12);
+    let dir = tempfile::tempdir().expect("tmp");
+    configs_with(dir.path(), "a", "extends = \"b\"\n");
+    configs_with(dir.path(), "b", "extends = \"a\"\n");
+    configs_with(dir.path(), "c", "extends = \"nothing\"\n");
+    for (id, want) in [("a", "a cycle"), ("c", "no env 'nothing'")] {
+        let e = load_world(id, dir.path())
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(e.contains("`extends`") && e.contains(want), "{id}: {e}");
+    }
+}
