@@ -32,6 +32,11 @@ test-slow threads=num_cpus(): setup
 train method="bmil" env="point-umaze" seed="0" budget="1.0": build
     ./target/release/funnel train --config configs/experiments/{{method}}/{{env}}.toml --seed {{seed}} --budget {{budget}}
 
+# Resumable: run it again after a stop; `out` defaults to runs/rl/<config>-seed<seed>.
+# Train an RL policy from configs/rl/<config>.toml: `just rl-train hopper-ppo 0`.
+rl-train config="hopper-ppo" seed="0" out="": build
+    ./target/release/funnel --threads 1 rl train --config configs/rl/{{config}}.toml --seed {{seed}} {{ if out != "" { "--out " + out } else { "" } }}
+
 # The main job: a coordinator on loopback over runs/funnel.db, one worker per core, the sweep
 # submitted and watched, then the summary table. Stops everything it started. Rerunning the
 # same sweep file resumes it (finished jobs are not run again).
@@ -115,8 +120,8 @@ bench-eval *args: setup
     cargo build --release -p funnel-worker --example bench_eval
     .venv-bench/bin/python crates/worker/benches/compare_eval.py target/release/examples/bench_eval {{args}}
 
-# funnel's PPO against Stable-Baselines3's on Hopper for the same env steps (default 100k;
-# `just bench-rl --steps 1000000` for the full run), one thread each (makes .venv-bench).
+# Default 100k steps (`just bench-rl --steps 1000000` for the full run); makes .venv-bench.
+# funnel's PPO against Stable-Baselines3's on Hopper for the same env steps, one thread each.
 bench-rl *args: setup
     #!/usr/bin/env bash
     set -euo pipefail

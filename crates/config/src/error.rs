@@ -25,6 +25,14 @@ pub enum ConfigError {
     },
 }
 
+/// The text of a config file.
+pub(crate) fn read(path: &std::path::Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
 /// A field with a value it may not have: `field` is its dotted path (`bmil.action_strategy.c`).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("field `{field}`: {message}")]

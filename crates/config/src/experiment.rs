@@ -196,11 +196,7 @@ pub fn config_path(method: Method, env: &str, configs_dir: &Path) -> PathBuf {
 impl ExperimentConfig {
     /// Reads, parses and validates a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&text, path)
+        Self::parse(&crate::error::read(path)?, path)
     }
 
     /// Parses and validates config text (`path` is used in messages).

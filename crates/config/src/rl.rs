@@ -187,11 +187,7 @@ impl PpoConfig {
 impl RlConfig {
     /// Reads, parses and validates `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&text, path)
+        Self::parse(&crate::error::read(path)?, path)
     }
 
     /// Parses and validates config text (`path` is used in messages). A run of PPO without a

@@ -22,6 +22,15 @@ pub fn configs_dir() -> PathBuf {
     }
 }
 
+/// The `experts/` directory (experts funnel trained itself, committed with the command that
+/// made each): `$FUNNEL_EXPERTS`, else `<checkout>/experts`.
+pub fn experts_dir() -> PathBuf {
+    match std::env::var_os("FUNNEL_EXPERTS") {
+        Some(dir) => PathBuf::from(dir),
+        None => checkout().join("experts"),
+    }
+}
+
 /// The `.deps/` directory that setup fills: `$FUNNEL_DEPS_DIR`, else `<checkout>/.deps`.
 pub fn deps_dir() -> PathBuf {
     match std::env::var_os("FUNNEL_DEPS_DIR") {

@@ -8,6 +8,8 @@ use funnel_envs::fetch::FetchWorld;
 use funnel_envs::{StartState, SuccessRule, World, load_world};
 use serde_json::Value;
 
+use super::floats;
+
 const TASKS: [&str; 2] = ["fetch-push", "fetch-pick-and-place"];
 /// Observation components 0..9 are positions (grip, object, object - grip).
 const POSITIONS: usize = 9;
@@ -26,17 +28,7 @@ fn fetch(w: &Arc<dyn World>) -> &FetchWorld {
 }
 
 fn recorded() -> Value {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fetch_parity.json");
-    let text = std::fs::read_to_string(path).expect("recorded parity data");
-    serde_json::from_str(&text).expect("parity json")
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .expect("array")
-        .iter()
-        .map(|x| x.as_f64().expect("number"))
-        .collect()
+    super::recorded("fetch_parity.json")
 }
 
 fn start_of(case: &Value) -> StartState {

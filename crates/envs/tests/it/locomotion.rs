@@ -8,6 +8,8 @@ use funnel_core::seed;
 use funnel_envs::{StartState, SuccessRule, World, load_world};
 use serde_json::Value;
 
+use super::floats;
+
 const ROBOTS: [(&str, usize, usize); 4] = [
     ("hopper", 11, 3),
     ("walker2d", 17, 6),
@@ -19,20 +21,7 @@ const OBS_TOL: f64 = 1e-5;
 const REWARD_TOL: f64 = 1e-9;
 
 fn recorded() -> Value {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/locomotion_parity.json"
-    );
-    let text = std::fs::read_to_string(path).expect("recorded parity data");
-    serde_json::from_str(&text).expect("parity json")
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .expect("array")
-        .iter()
-        .map(|x| x.as_f64().expect("number"))
-        .collect()
+    super::recorded("locomotion_parity.json")
 }
 
 fn shipped_text(id: &str) -> String {
