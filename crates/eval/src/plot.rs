@@ -459,7 +459,8 @@ pub struct Curve<'a> {
     pub points: &'a [(f64, f64)],
 }
 
-/// Writes a learning curve (return against env steps) to `path` (PNG).
+/// Writes a learning curve (return against env steps) to `path` (PNG); with several curves
+/// the first is drawn thin and light (raw values under a smoothed one).
 pub fn learning_curve(
     title: &str,
     x_label: &str,
@@ -534,20 +535,21 @@ fn draw_curves(
             .map_err(|x| x.to_string())?;
     }
     let palette = [
-        RGBColor(31, 119, 180),
+        RGBColor(160, 190, 220),
         RGBColor(214, 39, 40),
         RGBColor(44, 160, 44),
         RGBColor(148, 103, 189),
     ];
     for (i, c) in curves.iter().enumerate() {
         let color = palette[i % palette.len()];
+        let width = if i == 0 && curves.len() > 1 { 1 } else { 2 };
         let series = chart
             .draw_series(LineSeries::new(
                 c.points
                     .iter()
                     .copied()
                     .filter(|(x, y)| x.is_finite() && y.is_finite()),
-                color.stroke_width(2),
+                color.stroke_width(width),
             ))
             .map_err(|x| x.to_string())?;
         if text {

@@ -139,26 +139,47 @@ impl TrainArgs {
             .filter_map(|l| l.return_mean.map(|r| (l.steps as f64, r)))
             .collect();
         if !points.is_empty() {
+            // the mean over the episodes of the last 10 updates, weighted by their counts
+            let smooth: Vec<(f64, f64)> = (0..log.curve.len())
+                .filter_map(|i| {
+                    let window = &log.curve[i.saturating_sub(9)..=i];
+                    let n: usize = window.iter().map(|l| l.episodes).sum();
+                    let sum: f64 = window
+                        .iter()
+                        .filter_map(|l| l.return_mean.map(|r| r * l.episodes as f64))
+                        .sum();
+                    (n > 0).then(|| (log.curve[i].steps as f64, sum / n as f64))
+                })
+                .collect();
             funnel_eval::plot::learning_curve(
                 &format!("{} on {} (seed {})", log.algorithm, log.env, log.seed),
                 "env steps",
                 "mean episode return",
-                &[funnel_eval::plot::Curve {
-                    label: "training episodes",
-                    points: &points,
-                }],
+                &[
+                    funnel_eval::plot::Curve {
+                        label: "episodes of each update",
+                        points: &points,
+                    },
+                    funnel_eval::plot::Curve {
+                        label: "episodes of the last 10 updates",
+                        points: &smooth,
+                    },
+                ],
                 &out.join("curve.png"),
             )?;
         }
-        // the command as typed, with the binary's name for its path
-        let command: Vec<String> = std::iter::once("funnel".to_string())
-            .chain(std::env::args().skip(1))
-            .collect();
-        funnel_core::fs::write_atomic(
-            &out.join("command.txt"),
-            (command.join(" ") + "\n").as_bytes(),
-        )
-        .with_context(|| format!("writing {}", out.join("command.txt").display()))?;
+        if !outcome.already_done {
+            // the command as typed, with the binary's name for its path (a resumed run: the
+            // command that finished it, the same as the one that started it)
+            let command: Vec<String> = std::iter::once("funnel".to_string())
+                .chain(std::env::args().skip(1))
+                .collect();
+            funnel_core::fs::write_atomic(
+                &out.join("command.txt"),
+                (command.join(" ") + "\n").as_bytes(),
+            )
+            .with_context(|| format!("writing {}", out.join("command.txt").display()))?;
+        }
         println!(
             "{} on {} (seed {}): {} env steps in {} updates, {:.0} s ({:.0} steps/s)",
             log.algorithm,
