@@ -124,25 +124,6 @@ impl ActorCritic {
         (log_prob, entropy)
     }
 
-    /// Means and values of `rows` observations (no gradient), as flat vectors.
-    pub fn act_and_value(&self, obs: &[f32], rows: usize) -> (Vec<f32>, Vec<f32>) {
-        let x = funnel_models::tensor::matrix(obs, rows, self.obs_dim);
-        tch::no_grad(|| {
-            let m = self.mean(&x);
-            let v = self.value(&x);
-            (
-                funnel_models::tensor::to_vec(&m),
-                funnel_models::tensor::to_vec(&v),
-            )
-        })
-    }
-
-    /// Values of `rows` observations (no gradient).
-    pub fn values(&self, obs: &[f32], rows: usize) -> Vec<f32> {
-        let x = funnel_models::tensor::matrix(obs, rows, self.obs_dim);
-        tch::no_grad(|| funnel_models::tensor::to_vec(&self.value(&x)))
-    }
-
     /// Mean actions of `rows` observations (no gradient).
     pub fn means(&self, obs: &[f32], rows: usize) -> Vec<f32> {
         let x = funnel_models::tensor::matrix(obs, rows, self.obs_dim);

@@ -349,17 +349,16 @@ fn save_state(
         .collect();
     let moments = adam_store(&adam, &shapes);
     let mut meta = meta.clone();
-    let json = |v: &dyn erased::Json| v.to_json();
     meta.insert("update".into(), run.update.to_string());
     meta.insert("adam_step".into(), adam.step.to_string());
-    meta.insert("obs_norm".into(), json(&run.obs_norm));
-    meta.insert("rewards".into(), json(&run.rewards));
-    meta.insert("curve".into(), json(&run.curve));
-    meta.insert("resumed_at".into(), json(&resumed_at.to_vec()));
+    meta.insert("obs_norm".into(), to_json(&run.obs_norm));
+    meta.insert("rewards".into(), to_json(&run.rewards));
+    meta.insert("curve".into(), to_json(&run.curve));
+    meta.insert("resumed_at".into(), to_json(&resumed_at.to_vec()));
     meta.insert("seconds".into(), seconds.to_string());
     meta.insert("obs_dim".into(), run.ac.obs_dim.to_string());
     meta.insert("act_dim".into(), run.ac.act_dim.to_string());
-    meta.insert("hidden".into(), json(&run.ac.hidden));
+    meta.insert("hidden".into(), to_json(&run.ac.hidden));
     funnel_models::checkpoint::save_many(&[&run.ac.vs, &moments], path, &meta).map_err(|source| {
         RlError::Save {
             path: path.to_path_buf(),
@@ -464,15 +463,7 @@ fn json_field<T: serde::de::DeserializeOwned>(
     serde_json::from_str(text).map_err(|e| bad(format!("`{key}`: {e}")))
 }
 
-mod erased {
-    /// Anything written into a checkpoint's metadata as JSON.
-    pub trait Json {
-        fn to_json(&self) -> String;
-    }
-
-    impl<T: serde::Serialize> Json for T {
-        fn to_json(&self) -> String {
-            serde_json::to_string(self).unwrap_or_default()
-        }
-    }
+/// A metadata value as JSON.
+fn to_json<T: Serialize>(value: &T) -> String {
+    serde_json::to_string(value).unwrap_or_default()
 }
