@@ -132,6 +132,12 @@ bench-rl *args: setup
     cargo build --release -p funnel
     .venv-bench/bin/python crates/rl/benches/compare_ppo.py target/release/funnel {{args}}
 
+# SAC's gradient steps/s and GFLOP/s against a 1024^3 sgemm measured in the same run.
+# `just bench-sac [--env hopper] [--updates 5] [--threads 1]`
+bench-sac *args: setup
+    cargo build --release -p funnel-rl --example bench_sac
+    ./target/release/examples/bench_sac {{args}}
+
 # Fetch env steps/s against the gymnasium-robotics Python env, side by side (makes .venv-fetch
 # with mujoco + gymnasium-robotics; also used by scripts/record_fetch_parity.py).
 bench-fetch: setup

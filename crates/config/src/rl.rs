@@ -19,12 +19,14 @@ use crate::{ConfigError, FieldError};
 #[serde(rename_all = "kebab-case")]
 pub enum Algorithm {
     Ppo,
+    Sac,
 }
 
 impl std::fmt::Display for Algorithm {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
             Algorithm::Ppo => "ppo",
+            Algorithm::Sac => "sac",
         })
     }
 }
@@ -43,6 +45,8 @@ pub struct RlConfig {
     pub eval_episodes: usize,
     #[serde(default)]
     pub ppo: Option<PpoConfig>,
+    #[serde(default)]
+    pub sac: Option<SacConfig>,
 }
 
 fn default_eval_episodes() -> usize {
@@ -184,6 +188,130 @@ impl PpoConfig {
     }
 }
 
+/// SAC (twin Q, target nets, automatic entropy temperature, replay buffer). Defaults:
+/// CleanRL's `sac_continuous_action.py`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    /// Envs stepped in parallel; every step of all of them is followed by one gradient step.
+    pub num_envs: usize,
+    pub buffer_size: usize,
+    pub gamma: f64,
+    /// Polyak factor of the target nets.
+    pub tau: f64,
+    pub batch_size: usize,
+    /// Env steps of uniformly random actions before learning starts.
+    pub learning_starts: u64,
+    pub policy_lr: f64,
+    pub q_lr: f64,
+    /// The actor (and temperature) take this many steps every this many Q steps.
+    pub policy_frequency: u64,
+    /// Target nets are updated every this many Q steps.
+    pub target_network_frequency: u64,
+    /// Tune the entropy temperature towards an entropy of -act_dim (`target_entropy`).
+    pub autotune: bool,
+    /// The temperature when it is not tuned.
+    pub alpha: f64,
+    /// Where the tuned temperature starts (CleanRL: 1, log alpha = 0).
+    pub initial_alpha: f64,
+    /// Adam's learning rate for log alpha (CleanRL uses `q_lr`).
+    pub alpha_lr: f64,
+    /// Env steps (all envs) per line of the learning curve; the run saves its state every
+    /// `checkpoint_every` of these.
+    pub steps_per_update: u64,
+    /// Hidden widths of the actor and of each Q net (ReLU).
+    pub hidden: Vec<usize>,
+    /// Bounds of the actor's log std (squashed by tanh into them).
+    pub log_std_min: f64,
+    pub log_std_max: f64,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self {
+            num_envs: 1,
+            buffer_size: 1_000_000,
+            gamma: 0.99,
+            tau: 0.005,
+            batch_size: 256,
+            learning_starts: 5_000,
+            policy_lr: 3e-4,
+            q_lr: 1e-3,
+            policy_frequency: 2,
+            target_network_frequency: 1,
+            autotune: true,
+            alpha: 0.2,
+            initial_alpha: 1.0,
+            alpha_lr: 1e-3,
+            steps_per_update: 1_000,
+            hidden: vec![256, 256],
+            log_std_min: -5.0,
+            log_std_max: 2.0,
+        }
+    }
+}
+
+impl SacConfig {
+    pub fn validate(&self) -> Result<(), FieldError> {
+        for (field, v) in [
+            ("num_envs", self.num_envs),
+            ("buffer_size", self.buffer_size),
+            ("batch_size", self.batch_size),
+        ] {
+            if v == 0 {
+                return Err(FieldError::new(field, "must be at least 1"));
+            }
+        }
+        for (field, v) in [
+            ("policy_frequency", self.policy_frequency),
+            ("target_network_frequency", self.target_network_frequency),
+            ("steps_per_update", self.steps_per_update),
+        ] {
+            if v == 0 {
+                return Err(FieldError::new(field, "must be at least 1"));
+            }
+        }
+        for (field, v) in [
+            ("policy_lr", self.policy_lr),
+            ("q_lr", self.q_lr),
+            ("alpha", self.alpha),
+            ("initial_alpha", self.initial_alpha),
+            ("alpha_lr", self.alpha_lr),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(FieldError::new(field, format!("must be positive, got {v}")));
+            }
+        }
+        for (field, v) in [("gamma", self.gamma), ("tau", self.tau)] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(FieldError::new(
+                    field,
+                    format!("must be in [0, 1], got {v}"),
+                ));
+            }
+        }
+        if !(self.log_std_min.is_finite()
+            && self.log_std_max.is_finite()
+            && self.log_std_min < self.log_std_max)
+        {
+            return Err(FieldError::new(
+                "log_std_max",
+                format!(
+                    "log_std_min ({}) must be below log_std_max ({})",
+                    self.log_std_min, self.log_std_max
+                ),
+            ));
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return Err(FieldError::new(
+                "hidden",
+                "must list at least one positive width",
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl RlConfig {
     /// Reads, parses and validates `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
@@ -199,6 +327,9 @@ impl RlConfig {
         })?;
         if cfg.algorithm == Algorithm::Ppo && cfg.ppo.is_none() {
             cfg.ppo = Some(PpoConfig::default());
+        }
+        if cfg.algorithm == Algorithm::Sac && cfg.sac.is_none() {
+            cfg.sac = Some(SacConfig::default());
         }
         cfg.validate().map_err(|source| ConfigError::Invalid {
             path: path.to_path_buf(),
@@ -217,6 +348,20 @@ impl RlConfig {
         if self.eval_episodes == 0 {
             return Err(FieldError::new("eval_episodes", "must be at least 1"));
         }
+        for (section, present, owner) in [
+            ("ppo", self.ppo.is_some(), Algorithm::Ppo),
+            ("sac", self.sac.is_some(), Algorithm::Sac),
+        ] {
+            if present && self.algorithm != owner {
+                return Err(FieldError::new(
+                    section,
+                    format!(
+                        "algorithm '{}' does not use a [{section}] section; remove it",
+                        self.algorithm
+                    ),
+                ));
+            }
+        }
         match self.algorithm {
             Algorithm::Ppo => self
                 .ppo
@@ -224,12 +369,23 @@ impl RlConfig {
                 .ok_or_else(|| FieldError::new("ppo", "algorithm 'ppo' needs a [ppo] section"))?
                 .validate()
                 .map_err(|e| e.under("ppo")),
+            Algorithm::Sac => self
+                .sac
+                .as_ref()
+                .ok_or_else(|| FieldError::new("sac", "algorithm 'sac' needs a [sac] section"))?
+                .validate()
+                .map_err(|e| e.under("sac")),
         }
     }
 
     /// The PPO settings (present whenever `algorithm = "ppo"` after [`RlConfig::parse`]).
     pub fn ppo(&self) -> Option<&PpoConfig> {
         self.ppo.as_ref()
+    }
+
+    /// The SAC settings (present whenever `algorithm = "sac"` after [`RlConfig::parse`]).
+    pub fn sac(&self) -> Option<&SacConfig> {
+        self.sac.as_ref()
     }
 
     /// The resolved config as TOML, every field written out (saved with checkpoints).
@@ -291,6 +447,24 @@ mod tests {
         assert!(e.contains("`total_steps`"), "{e}");
         let e = parse(&format!("{base}[ppo]\nlr = 1.0\n")).expect_err("refused");
         assert!(e.contains("lr"), "{e}");
+    }
+
+    #[test]
+    fn sac_defaults_are_cleanrls_and_sections_belong_to_their_algorithm() {
+        let c = parse("env = \"ant\"\nalgorithm = \"sac\"\ntotal_steps = 1000\n").expect("valid");
+        let s = c.sac().expect("defaults");
+        assert_eq!(
+            (s.batch_size, s.learning_starts, s.policy_frequency),
+            (256, 5000, 2)
+        );
+        assert_eq!((s.q_lr, s.policy_lr, s.tau), (1e-3, 3e-4, 0.005));
+        assert!(c.ppo().is_none());
+        let e = parse("env = \"ant\"\nalgorithm = \"sac\"\ntotal_steps = 1000\n[ppo]\n")
+            .expect_err("refused");
+        assert!(e.contains("`ppo`"), "{e}");
+        let e = parse("env = \"ant\"\nalgorithm = \"sac\"\ntotal_steps = 1000\n[sac]\ntau = 2.0\n")
+            .expect_err("refused");
+        assert!(e.contains("`sac.tau`"), "{e}");
     }
 
     #[test]

@@ -10,6 +10,7 @@
 //! * [`checkpoint`]: var stores saved as safetensors with metadata, loadable from Python.
 //! * [`vins`]: the value net, dynamics net and normaliser of the VINS baseline.
 //! * [`random`]: seeded initialisation and noise (never libtorch's global generator).
+//! * [`speed`]: the matmul rate benchmarks set their rates against.
 //!
 //! Invariant: this crate never steps an environment.
 
@@ -20,6 +21,7 @@ pub mod dynamics;
 pub mod policy;
 pub mod prob;
 pub mod random;
+pub mod speed;
 pub mod tensor;
 pub mod vins;
 

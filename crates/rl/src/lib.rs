@@ -1,8 +1,10 @@
-//! Reinforcement learning of funnel: PPO on the native envs, the experts of the imitation
-//! tasks that need a learned controller (locomotion, later the mazes' and Ant's).
+//! Reinforcement learning of funnel: PPO and SAC on the native envs, the experts of the
+//! imitation tasks that need a learned controller (locomotion, later the mazes' and Ant's).
 //!
 //! * [`ppo`]: one update at a time ([`ppo::Ppo::train_update`]), CleanRL's
 //!   `ppo_continuous_action.py` read as a recipe.
+//! * [`sac`]: twin Q, Polyak targets, tuned temperature, replay buffer
+//!   ([`sac::Sac::train_update`]), CleanRL's `sac_continuous_action.py`.
 //! * [`agent`]: the Gaussian actor-critic; [`policy`]: a trained policy as an
 //!   [`funnel_envs::Actor`] and its checkpoint.
 //! * [`vec_env`]: many episodes stepped together (rayon), restarted when they end.
@@ -17,6 +19,7 @@ pub mod normalize;
 pub mod policy;
 pub mod ppo;
 pub mod run;
+pub mod sac;
 pub mod vec_env;
 
 use std::path::PathBuf;

@@ -1,6 +1,6 @@
-//! A trained RL policy as an [`Actor`] and its checkpoint: the actor-critic's variables as
-//! safetensors, with the observation normaliser (frozen), the env, the resolved config and
-//! the seed in the metadata.
+//! A trained RL policy as an [`Actor`] and its checkpoint: the actor's variables as
+//! safetensors (PPO: the whole actor-critic), with the observation normaliser (frozen; SAC
+//! has none), the env, the resolved config and the seed in the metadata.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -13,19 +13,45 @@ use rand_distr::StandardNormal;
 use crate::RlError;
 use crate::agent::ActorCritic;
 use crate::normalize::ObsNormalizer;
+use crate::sac::SacActor;
 
 /// How a policy acts.
 #[derive(Debug)]
 pub enum ActMode {
-    /// The Gaussian's mean (evaluation, deterministic demos).
+    /// The Gaussian's mean (evaluation, deterministic demos); SAC: tanh of it.
     Mean,
-    /// A draw from the Gaussian with its learned std (varied demos).
+    /// A draw from the policy with its learned std (varied demos).
     Sample(Box<Rng>),
 }
 
-/// A trained PPO policy: normalise, then the mean (or a draw) of its Gaussian.
+/// The network of a trained policy.
+#[derive(Debug)]
+pub enum PolicyNet {
+    /// PPO's diagonal Gaussian (state-independent std), actions unbounded.
+    Gaussian(ActorCritic),
+    /// SAC's tanh-squashed Gaussian.
+    Squashed(SacActor),
+}
+
+impl PolicyNet {
+    pub fn obs_dim(&self) -> usize {
+        match self {
+            PolicyNet::Gaussian(ac) => ac.obs_dim,
+            PolicyNet::Squashed(a) => a.obs_dim,
+        }
+    }
+
+    pub fn act_dim(&self) -> usize {
+        match self {
+            PolicyNet::Gaussian(ac) => ac.act_dim,
+            PolicyNet::Squashed(a) => a.act_dim,
+        }
+    }
+}
+
+/// A trained policy: normalise, then the mean (or a draw) of its distribution.
 pub struct RlPolicy {
-    pub ac: ActorCritic,
+    pub net: PolicyNet,
     pub obs_norm: ObsNormalizer,
     pub mode: ActMode,
     pub meta: BTreeMap<String, String>,
@@ -62,10 +88,11 @@ impl RlPolicy {
                 spec.id, spec.config_hash
             )));
         }
-        if (self.ac.obs_dim, self.ac.act_dim) != (spec.obs_dim, spec.act_dim) {
+        let (od, ad) = (self.net.obs_dim(), self.net.act_dim());
+        if (od, ad) != (spec.obs_dim, spec.act_dim) {
             return Err(mismatch(format!(
-                "widths {}/{} differ from the env's {}/{}",
-                self.ac.obs_dim, self.ac.act_dim, spec.obs_dim, spec.act_dim
+                "widths {od}/{ad} differ from the env's {}/{}",
+                spec.obs_dim, spec.act_dim
             )));
         }
         Ok(())
@@ -74,32 +101,40 @@ impl RlPolicy {
 
 impl Actor for RlPolicy {
     fn name(&self) -> &str {
-        "ppo"
+        match self.net {
+            PolicyNet::Gaussian(_) => "ppo",
+            PolicyNet::Squashed(_) => "sac",
+        }
     }
 
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
-        if obs.cols != self.ac.obs_dim {
-            return Err(format!(
-                "observations of width {}, the policy takes {}",
-                obs.cols, self.ac.obs_dim
-            )
-            .into());
+        let (od, ad) = (self.net.obs_dim(), self.net.act_dim());
+        if obs.cols != od {
+            return Err(
+                format!("observations of width {}, the policy takes {od}", obs.cols).into(),
+            );
         }
         let mut x = obs.data.clone();
         self.obs_norm.apply(&mut x);
-        let mut actions = self.ac.means(&x, obs.rows);
-        if let ActMode::Sample(rng) = &mut self.mode {
-            let std: Vec<f32> = self.ac.log_std_values().iter().map(|l| l.exp()).collect();
-            for row in actions.chunks_exact_mut(self.ac.act_dim) {
-                for (a, s) in row.iter_mut().zip(&std) {
-                    let z: f32 = rng.sample(StandardNormal);
-                    *a += s * z;
+        let actions = match (&self.net, &mut self.mode) {
+            (PolicyNet::Gaussian(ac), ActMode::Mean) => ac.means(&x, obs.rows),
+            (PolicyNet::Gaussian(ac), ActMode::Sample(rng)) => {
+                let mut actions = ac.means(&x, obs.rows);
+                let std: Vec<f32> = ac.log_std_values().iter().map(|l| l.exp()).collect();
+                for row in actions.chunks_exact_mut(ad) {
+                    for (a, s) in row.iter_mut().zip(&std) {
+                        let z: f32 = rng.sample(StandardNormal);
+                        *a += s * z;
+                    }
                 }
+                actions
             }
-        }
+            (PolicyNet::Squashed(a), ActMode::Mean) => a.means(&x, obs.rows),
+            (PolicyNet::Squashed(a), ActMode::Sample(rng)) => a.draws(&x, obs.rows, rng),
+        };
         Ok(Batch {
             rows: obs.rows,
-            cols: self.ac.act_dim,
+            cols: ad,
             data: actions,
         })
     }
@@ -108,8 +143,8 @@ impl Actor for RlPolicy {
 /// Metadata keys every policy checkpoint has.
 const REQUIRED: [&str; 5] = ["algorithm", "env", "obs_dim", "act_dim", "hidden"];
 
-/// Writes the policy checkpoint: the networks and `meta` plus the normaliser and shapes.
-pub fn save(
+/// Writes a PPO policy checkpoint: the networks and `meta` plus the normaliser and shapes.
+pub fn save_gaussian(
     ac: &ActorCritic,
     obs_norm: &ObsNormalizer,
     meta: &BTreeMap<String, String>,
@@ -127,6 +162,27 @@ pub fn save(
         serde_json::to_string(obs_norm).unwrap_or_default(),
     );
     funnel_models::checkpoint::save(&ac.vs, path, &meta).map_err(|source| RlError::Save {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Writes a SAC policy checkpoint: the actor and `meta` plus its shapes and log-std bounds.
+pub fn save_squashed(
+    actor: &SacActor,
+    meta: &BTreeMap<String, String>,
+    path: &Path,
+) -> Result<(), RlError> {
+    let mut meta = meta.clone();
+    meta.insert("obs_dim".into(), actor.obs_dim.to_string());
+    meta.insert("act_dim".into(), actor.act_dim.to_string());
+    meta.insert(
+        "hidden".into(),
+        serde_json::to_string(&actor.hidden).unwrap_or_default(),
+    );
+    meta.insert("log_std_min".into(), actor.log_std_min.to_string());
+    meta.insert("log_std_max".into(), actor.log_std_max.to_string());
+    funnel_models::checkpoint::save(&actor.vs, path, &meta).map_err(|source| RlError::Save {
         path: path.to_path_buf(),
         source,
     })
@@ -155,23 +211,48 @@ pub fn load(path: &Path) -> Result<RlPolicy, RlError> {
     let (obs_dim, act_dim) = (number("obs_dim")?, number("act_dim")?);
     let hidden: Vec<usize> = serde_json::from_str(&meta["hidden"])
         .map_err(|e| bad(format!("`hidden` = '{}': {e}", meta["hidden"])))?;
-    let obs_norm: ObsNormalizer = match meta.get("obs_norm") {
-        Some(text) => serde_json::from_str(text).map_err(|e| bad(format!("`obs_norm`: {e}")))?,
-        None => ObsNormalizer::new(obs_dim, 10.0, false),
-    };
-    if obs_norm.stats.dim() != obs_dim {
-        return Err(bad(format!(
-            "the normaliser has {} components, the observation {obs_dim}",
-            obs_norm.stats.dim()
-        )));
-    }
-    let mut ac = ActorCritic::shaped(obs_dim, act_dim, &hidden);
-    funnel_models::checkpoint::load(&mut ac.vs, path).map_err(|source| RlError::Load {
+    let load_err = |source| RlError::Load {
         path: path.to_path_buf(),
         source,
-    })?;
+    };
+    let (net, obs_norm) = match meta["algorithm"].as_str() {
+        "ppo" => {
+            let obs_norm: ObsNormalizer = match meta.get("obs_norm") {
+                Some(text) => {
+                    serde_json::from_str(text).map_err(|e| bad(format!("`obs_norm`: {e}")))?
+                }
+                None => ObsNormalizer::new(obs_dim, 10.0, false),
+            };
+            if obs_norm.stats.dim() != obs_dim {
+                return Err(bad(format!(
+                    "the normaliser has {} components, the observation {obs_dim}",
+                    obs_norm.stats.dim()
+                )));
+            }
+            let mut ac = ActorCritic::shaped(obs_dim, act_dim, &hidden);
+            funnel_models::checkpoint::load(&mut ac.vs, path).map_err(load_err)?;
+            (PolicyNet::Gaussian(ac), obs_norm)
+        }
+        "sac" => {
+            let bound = |key: &str| {
+                let text = meta
+                    .get(key)
+                    .ok_or_else(|| bad(format!("no `{key}` in its metadata")))?;
+                text.parse::<f64>()
+                    .map_err(|_| bad(format!("`{key}` = '{text}' is not a number")))
+            };
+            let bounds = (bound("log_std_min")?, bound("log_std_max")?);
+            let mut actor = SacActor::shaped(obs_dim, act_dim, &hidden, bounds);
+            funnel_models::checkpoint::load(&mut actor.vs, path).map_err(load_err)?;
+            (
+                PolicyNet::Squashed(actor),
+                ObsNormalizer::new(obs_dim, 10.0, false),
+            )
+        }
+        other => return Err(bad(format!("`algorithm` = '{other}' is not ppo or sac"))),
+    };
     Ok(RlPolicy {
-        ac,
+        net,
         obs_norm,
         mode: ActMode::Mean,
         meta,

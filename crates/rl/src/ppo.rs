@@ -16,10 +16,12 @@
 //! (actions, minibatch order) or the env and episode number (starts), so a run is repeated
 //! exactly by the same seed and config.
 
+use std::collections::BTreeMap;
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use funnel_config::rl::PpoConfig;
+use funnel_config::rl::{PpoConfig, RlConfig};
 use funnel_core::seed::{self, Rng};
 use funnel_envs::World;
 use funnel_models::Activation;
@@ -28,38 +30,13 @@ use funnel_models::dense::DenseNet;
 use rand::Rng as _;
 use rand::seq::SliceRandom;
 use rand_distr::StandardNormal;
-use serde::{Deserialize, Serialize};
 use tch::{Kind, Tensor};
 
+use crate::RlError;
 use crate::agent::{ActorCritic, HALF_LN_2PI};
 use crate::normalize::{ObsNormalizer, RewardScaler};
+use crate::run::{self, Learner, UpdateLog};
 use crate::vec_env::{Episode, VecEnv};
-
-/// One line of the learning curve: what an update saw and did.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct UpdateLog {
-    /// 1-based.
-    pub update: usize,
-    /// Env steps so far (all envs).
-    pub steps: u64,
-    /// Episodes that ended during this update's rollout.
-    pub episodes: usize,
-    /// Their mean raw return (`None` when no episode ended).
-    pub return_mean: Option<f64>,
-    pub return_min: Option<f64>,
-    pub return_max: Option<f64>,
-    pub length_mean: Option<f64>,
-    pub lr: f64,
-    pub policy_loss: f64,
-    pub value_loss: f64,
-    pub entropy: f64,
-    pub approx_kl: f64,
-    pub clip_fraction: f64,
-    /// Seconds of this update (rollout and optimisation).
-    pub seconds: f64,
-    /// Of which the rollout (acting and env steps).
-    pub rollout_seconds: f64,
-}
 
 /// Everything a PPO run carries from one update to the next.
 pub struct Ppo {
@@ -73,7 +50,6 @@ pub struct Ppo {
     /// Updates done.
     pub update: usize,
     pub steps: u64,
-    pub curve: Vec<UpdateLog>,
     envs: VecEnv,
     /// Copies of the actor's mean and the critic for the rollouts (refreshed before each).
     actor: DenseNet,
@@ -146,7 +122,6 @@ impl Ppo {
             opt,
             update,
             steps: update as u64 * cfg.batch_size() as u64,
-            curve: Vec::new(),
             envs,
             actor,
             critic,
@@ -187,28 +162,27 @@ impl Ppo {
         let stats = self.optimise(&batch, k);
         self.update = k;
         self.steps += batch.rows as u64;
-        let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
-        let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
-        let lengths: Vec<f64> = episodes.iter().map(|e| e.length as f64).collect();
-        let log = UpdateLog {
-            update: k,
-            steps: self.steps,
-            episodes: episodes.len(),
-            return_mean: mean(&returns),
-            return_min: returns.iter().copied().reduce(f64::min),
-            return_max: returns.iter().copied().reduce(f64::max),
-            length_mean: mean(&lengths),
-            lr,
-            policy_loss: stats[0],
-            value_loss: stats[1],
-            entropy: stats[2],
-            approx_kl: stats[3],
-            clip_fraction: stats[4],
-            seconds: t0.elapsed().as_secs_f64(),
+        let names = [
+            "policy_loss",
+            "value_loss",
+            "entropy",
+            "approx_kl",
+            "clip_fraction",
+        ];
+        let mut stats: BTreeMap<String, f64> = names
+            .iter()
+            .zip(stats)
+            .map(|(k, v)| (k.to_string(), v))
+            .collect();
+        stats.insert("lr".into(), lr);
+        UpdateLog::new(
+            k,
+            self.steps,
+            &episodes,
+            stats,
+            t0.elapsed(),
             rollout_seconds,
-        };
-        self.curve.push(log.clone());
-        log
+        )
     }
 
     fn rollout(&mut self, k: usize) -> (Batch, Vec<Episode>) {
@@ -373,6 +347,74 @@ impl Ppo {
             }
         }
         sums.map(|s| s / count.max(1) as f64)
+    }
+}
+
+impl Ppo {
+    /// The run saved in `path` (its metadata `meta`, checked to be this run's) after
+    /// `update` updates.
+    pub(crate) fn from_state(
+        world: Arc<dyn World>,
+        cfg: &RlConfig,
+        seed: u64,
+        update: usize,
+        meta: &BTreeMap<String, String>,
+        path: &Path,
+    ) -> Result<Self, RlError> {
+        let ppo = cfg
+            .ppo()
+            .ok_or_else(|| RlError::Config("no [ppo] section".into()))?;
+        let spec = world.spec().clone();
+        let mut ac = ActorCritic::shaped(spec.obs_dim, spec.act_dim, &ppo.hidden);
+        funnel_models::checkpoint::load(&mut ac.vs, path).map_err(|source| RlError::Load {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let adam = run::load_adam("adam", &run::shapes(&ac.vs), meta, path)?;
+        let mut run = Self::resumed(world, ppo, cfg.total_steps, seed, ac, update);
+        run.opt.restore(adam).map_err(|e| RlError::Checkpoint {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        run.obs_norm = run::json_field(meta, "obs_norm", path)?;
+        run.rewards = run::json_field(meta, "rewards", path)?;
+        Ok(run)
+    }
+}
+
+impl Learner for Ppo {
+    fn train_update(&mut self) -> UpdateLog {
+        Ppo::train_update(self)
+    }
+
+    fn update(&self) -> usize {
+        self.update
+    }
+
+    fn num_updates(&self) -> usize {
+        Ppo::num_updates(self)
+    }
+
+    fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    fn save_state(&self, mut meta: BTreeMap<String, String>, path: &Path) -> Result<(), RlError> {
+        let adam = self.opt.state();
+        let moments = run::adam_store("adam", Some(&adam), &run::shapes(&self.ac.vs));
+        meta.insert("adam_step".into(), adam.step.to_string());
+        meta.insert("obs_norm".into(), run::to_json(&self.obs_norm));
+        meta.insert("rewards".into(), run::to_json(&self.rewards));
+        funnel_models::checkpoint::save_many(&[&self.ac.vs, &moments], path, &meta).map_err(
+            |source| RlError::Save {
+                path: path.to_path_buf(),
+                source,
+            },
+        )
+    }
+
+    fn save_policy(&self, meta: &BTreeMap<String, String>, path: &Path) -> Result<(), RlError> {
+        crate::policy::save_gaussian(&self.ac, &self.obs_norm, meta, path)
     }
 }
 

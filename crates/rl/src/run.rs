@@ -2,8 +2,9 @@
 //!
 //! The directory holds `policy.safetensors` (the trained policy), `curve.csv` (one line per
 //! update), `train_log.json` (config, counts, times, the final evaluation, the curve) and,
-//! while the run is under way, `state.safetensors`: the networks, the optimiser's moments,
-//! the normalisers and the curve so far, written every `checkpoint_every` updates. Running
+//! while the run is under way, `state.safetensors`: the networks, the optimisers' moments,
+//! the normalisers (PPO) or the replay buffer (SAC) and the curve so far, written every
+//! `checkpoint_every` updates. Running
 //! the same config and seed into the directory again continues from that state (the episodes
 //! in progress when it was written start over), or, when the run finished, only reports it.
 
@@ -11,7 +12,7 @@ use std::collections::BTreeMap;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use funnel_config::rl::{Algorithm, RlConfig};
 use funnel_core::seed;
@@ -21,14 +22,92 @@ use serde::{Deserialize, Serialize};
 use tch::nn::VarStore;
 
 use crate::RlError;
-use crate::normalize::{ObsNormalizer, RewardScaler};
 use crate::policy::{self, RlPolicy};
-use crate::ppo::{Ppo, UpdateLog};
+use crate::ppo::Ppo;
+use crate::sac::Sac;
+use crate::vec_env::Episode;
 
 pub const POLICY_FILE: &str = "policy.safetensors";
 pub const STATE_FILE: &str = "state.safetensors";
 pub const CURVE_FILE: &str = "curve.csv";
 pub const LOG_FILE: &str = "train_log.json";
+
+/// One line of the learning curve: what an update saw and did (PPO: one rollout and its
+/// epochs; SAC: `steps_per_update` env steps and their gradient steps).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct UpdateLog {
+    /// 1-based.
+    pub update: usize,
+    /// Env steps so far (all envs).
+    pub steps: u64,
+    /// Episodes that ended during this update.
+    pub episodes: usize,
+    /// Their mean raw return (`None` when no episode ended).
+    pub return_mean: Option<f64>,
+    pub return_min: Option<f64>,
+    pub return_max: Option<f64>,
+    pub length_mean: Option<f64>,
+    /// Seconds of this update (acting, env steps and optimisation).
+    pub seconds: f64,
+    /// Of which acting and env steps.
+    pub rollout_seconds: f64,
+    /// The algorithm's own numbers, means over the update (PPO: `lr`, `policy_loss`,
+    /// `value_loss`, `entropy`, `approx_kl`, `clip_fraction`; SAC: `q_loss`, `q_mean`,
+    /// `actor_loss`, `entropy`, `alpha`, `alpha_loss`, `buffer`); a number that the update
+    /// did not produce (SAC before learning starts) is absent.
+    #[serde(flatten)]
+    pub stats: BTreeMap<String, f64>,
+}
+
+impl UpdateLog {
+    /// The line of update `update` that ended after `steps` env steps, with the episodes
+    /// that ended in it.
+    pub(crate) fn new(
+        update: usize,
+        steps: u64,
+        episodes: &[Episode],
+        stats: BTreeMap<String, f64>,
+        elapsed: Duration,
+        rollout_seconds: f64,
+    ) -> Self {
+        let returns: Vec<f64> = episodes.iter().map(|e| e.ret).collect();
+        let lengths: Vec<f64> = episodes.iter().map(|e| e.length as f64).collect();
+        let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        Self {
+            update,
+            steps,
+            episodes: episodes.len(),
+            return_mean: mean(&returns),
+            return_min: returns.iter().copied().reduce(f64::min),
+            return_max: returns.iter().copied().reduce(f64::max),
+            length_mean: mean(&lengths),
+            seconds: elapsed.as_secs_f64(),
+            rollout_seconds,
+            stats: stats.into_iter().filter(|(_, v)| v.is_finite()).collect(),
+        }
+    }
+
+    /// One of the algorithm's numbers (NaN when the update has none).
+    pub fn stat(&self, key: &str) -> f64 {
+        self.stats.get(key).copied().unwrap_or(f64::NAN)
+    }
+}
+
+/// An algorithm as a run drives it: one update at a time, its state saved between them.
+pub(crate) trait Learner {
+    /// Trains the next update.
+    fn train_update(&mut self) -> UpdateLog;
+    /// Updates done.
+    fn update(&self) -> usize;
+    /// Updates of the whole run.
+    fn num_updates(&self) -> usize;
+    /// Env steps done.
+    fn steps(&self) -> u64;
+    /// Writes what continues the run (its networks, optimisers and the like, with `meta`).
+    fn save_state(&self, meta: BTreeMap<String, String>, path: &Path) -> Result<(), RlError>;
+    /// Writes the trained policy (`meta` added to its metadata).
+    fn save_policy(&self, meta: &BTreeMap<String, String>, path: &Path) -> Result<(), RlError>;
+}
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -90,6 +169,14 @@ pub struct Progress<'a> {
     pub total_steps: u64,
 }
 
+/// What every saved state holds besides the algorithm's own: where the run is.
+struct Position {
+    update: usize,
+    curve: Vec<UpdateLog>,
+    resumed_at: Vec<usize>,
+    seconds: f64,
+}
+
 /// Trains `opts.config` on `world` into `opts.out` (see the module docs).
 pub fn train(
     world: Arc<dyn World>,
@@ -97,9 +184,6 @@ pub fn train(
     on_update: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
 ) -> Result<RunOutcome, RlError> {
     let cfg = &opts.config;
-    let ppo_cfg = cfg
-        .ppo()
-        .ok_or_else(|| RlError::Config("no [ppo] section".into()))?;
     let spec = world.spec().clone();
     if spec.id != cfg.env {
         return Err(RlError::Config(format!(
@@ -107,6 +191,7 @@ pub fn train(
             cfg.env, spec.id
         )));
     }
+    let missing = |section: &str| RlError::Config(format!("no [{section}] section"));
     std::fs::create_dir_all(&opts.out).map_err(|source| RlError::Io {
         path: opts.out.clone(),
         source,
@@ -132,61 +217,88 @@ pub fn train(
         });
     }
     let state_path = opts.out.join(STATE_FILE);
-    let mut resumed_at = Vec::new();
-    let mut seconds = 0.0;
-    let mut run = if state_path.is_file() {
-        let saved = load_state(&state_path, &spec, ppo_cfg, &meta)?;
-        let mut run = Ppo::resumed(
-            world.clone(),
-            ppo_cfg,
-            cfg.total_steps,
-            opts.seed,
-            saved.ac,
-            saved.update,
-        );
-        run.opt
-            .restore(saved.adam)
-            .map_err(|e| RlError::Checkpoint {
-                path: state_path.clone(),
-                message: e.to_string(),
-            })?;
-        run.obs_norm = saved.obs_norm;
-        run.rewards = saved.rewards;
-        run.curve = saved.curve;
-        resumed_at = saved.resumed_at;
-        resumed_at.push(saved.update);
-        seconds = saved.seconds;
-        tracing::info!(update = saved.update, path = %state_path.display(), "resuming");
-        run
+    let (mut run, mut pos): (Box<dyn Learner>, Position) = if state_path.is_file() {
+        let saved = state_meta(&state_path, &meta)?;
+        let pos = position(&saved, &state_path)?;
+        let run: Box<dyn Learner> = match cfg.algorithm {
+            Algorithm::Ppo => Box::new(Ppo::from_state(
+                world.clone(),
+                cfg,
+                opts.seed,
+                pos.update,
+                &saved,
+                &state_path,
+            )?),
+            Algorithm::Sac => Box::new(Sac::from_state(
+                world.clone(),
+                cfg,
+                opts.seed,
+                pos.update,
+                &saved,
+                &state_path,
+            )?),
+        };
+        tracing::info!(update = pos.update, path = %state_path.display(), "resuming");
+        (run, pos)
     } else {
-        Ppo::new(world.clone(), ppo_cfg, cfg.total_steps, opts.seed)
+        let run: Box<dyn Learner> = match cfg.algorithm {
+            Algorithm::Ppo => {
+                let p = cfg.ppo().ok_or_else(|| missing("ppo"))?;
+                Box::new(Ppo::new(world.clone(), p, cfg.total_steps, opts.seed))
+            }
+            Algorithm::Sac => {
+                let s = cfg.sac().ok_or_else(|| missing("sac"))?;
+                Box::new(Sac::new(world.clone(), s, cfg.total_steps, opts.seed))
+            }
+        };
+        let pos = Position {
+            update: 0,
+            curve: Vec::new(),
+            resumed_at: Vec::new(),
+            seconds: 0.0,
+        };
+        (run, pos)
     };
-    let resumed_from = run.update;
+    if pos.update > 0 {
+        pos.resumed_at.push(pos.update);
+    }
+    let resumed_from = run.update();
+    let steps_before = run.steps();
     let num_updates = run.num_updates();
     let t0 = Instant::now();
-    while !run.finished() {
+    let finished = |run: &dyn Learner| run.update() >= run.num_updates();
+    while !finished(run.as_ref()) {
         let log = run.train_update();
+        pos.curve.push(log.clone());
         let flow = on_update(&Progress {
             log: &log,
             num_updates,
-            total_steps: num_updates as u64 * ppo_cfg.batch_size() as u64,
+            total_steps: cfg.total_steps,
         });
-        let stop = flow.is_break() && !run.finished();
-        if stop || (run.update.is_multiple_of(opts.checkpoint_every.max(1)) && !run.finished()) {
-            let s = seconds + t0.elapsed().as_secs_f64();
-            save_state(&run, &meta, &resumed_at, s, &state_path)?;
-            write_curve(&run.curve, &opts.out.join(CURVE_FILE))?;
+        let done = finished(run.as_ref());
+        let stop = flow.is_break() && !done;
+        if stop || (run.update().is_multiple_of(opts.checkpoint_every.max(1)) && !done) {
+            let mut m = meta.clone();
+            m.insert("update".into(), run.update().to_string());
+            m.insert("curve".into(), to_json(&pos.curve));
+            m.insert("resumed_at".into(), to_json(&pos.resumed_at));
+            m.insert(
+                "seconds".into(),
+                (pos.seconds + t0.elapsed().as_secs_f64()).to_string(),
+            );
+            run.save_state(m, &state_path)?;
+            write_curve(&pos.curve, &opts.out.join(CURVE_FILE))?;
         }
         if stop {
             return Err(RlError::Stopped {
-                update: run.update,
+                update: run.update(),
                 dir: opts.out.clone(),
             });
         }
     }
-    seconds += t0.elapsed().as_secs_f64();
-    policy::save(&run.ac, &run.obs_norm, &meta, &opts.out.join(POLICY_FILE))?;
-    write_curve(&run.curve, &opts.out.join(CURVE_FILE))?;
+    let seconds = pos.seconds + t0.elapsed().as_secs_f64();
+    run.save_policy(&meta, &opts.out.join(POLICY_FILE))?;
+    write_curve(&pos.curve, &opts.out.join(CURVE_FILE))?;
     let mut trained = policy::load(&opts.out.join(POLICY_FILE))?;
     let eval = evaluate(world.as_ref(), &mut trained, cfg.eval_episodes, opts.seed)?;
     let log = TrainLog {
@@ -197,14 +309,14 @@ pub fn train(
         config: cfg.to_toml(),
         config_hash: cfg.hash(),
         code_version: funnel_core::code_version().to_string(),
-        steps: run.steps,
-        updates: run.update,
+        steps: run.steps(),
+        updates: run.update(),
         seconds,
-        steps_per_second: (run.steps as f64 - resumed_from as f64 * ppo_cfg.batch_size() as f64)
+        steps_per_second: (run.steps() - steps_before) as f64
             / (t0.elapsed().as_secs_f64().max(1e-9)),
-        resumed_at_updates: resumed_at,
+        resumed_at_updates: pos.resumed_at,
         eval,
-        curve: run.curve.clone(),
+        curve: pos.curve,
     };
     let text = serde_json::to_string_pretty(&log).unwrap_or_default();
     funnel_core::fs::write_atomic(&log_path, text.as_bytes()).map_err(|source| RlError::Io {
@@ -221,6 +333,36 @@ pub fn train(
         log,
         already_done: false,
         resumed_from,
+    })
+}
+
+/// The metadata of a saved state, checked to be of this run.
+fn state_meta(
+    path: &Path,
+    want: &BTreeMap<String, String>,
+) -> Result<BTreeMap<String, String>, RlError> {
+    let meta = funnel_models::checkpoint::metadata(path).map_err(|source| RlError::Load {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    for key in ["config_hash", "seed", "env_config_hash"] {
+        if meta.get(key) != want.get(key) {
+            return Err(RlError::OtherRun {
+                dir: path.parent().map(Path::to_path_buf).unwrap_or_default(),
+                found: format!("{key} {}", meta.get(key).map(String::as_str).unwrap_or("?")),
+                wanted: format!("{key} {}", want[key]),
+            });
+        }
+    }
+    Ok(meta)
+}
+
+fn position(meta: &BTreeMap<String, String>, path: &Path) -> Result<Position, RlError> {
+    Ok(Position {
+        update: meta_number(meta, "update", path)?,
+        curve: json_field(meta, "curve", path)?,
+        resumed_at: json_field(meta, "resumed_at", path)?,
+        seconds: meta_number(meta, "seconds", path).unwrap_or(0.0),
     })
 }
 
@@ -275,15 +417,24 @@ fn finished_log(path: &Path, meta: &BTreeMap<String, String>) -> Result<Option<T
     Ok(Some(log))
 }
 
-/// The curve as CSV: one line per update.
+/// The curve as CSV: one line per update, the algorithm's numbers after the common ones.
 pub fn write_curve(curve: &[UpdateLog], path: &Path) -> Result<(), RlError> {
     let opt = |v: Option<f64>| v.map(|x| format!("{x}")).unwrap_or_default();
+    let keys: std::collections::BTreeSet<&str> = curve
+        .iter()
+        .flat_map(|l| l.stats.keys().map(String::as_str))
+        .collect();
     let mut text = String::from(
-        "update,steps,episodes,return_mean,return_min,return_max,length_mean,lr,policy_loss,value_loss,entropy,approx_kl,clip_fraction,seconds,rollout_seconds\n",
+        "update,steps,episodes,return_mean,return_min,return_max,length_mean,seconds,rollout_seconds",
     );
+    for k in &keys {
+        text.push(',');
+        text.push_str(k);
+    }
+    text.push('\n');
     for l in curve {
         text.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{}",
             l.update,
             l.steps,
             l.episodes,
@@ -291,15 +442,14 @@ pub fn write_curve(curve: &[UpdateLog], path: &Path) -> Result<(), RlError> {
             opt(l.return_min),
             opt(l.return_max),
             opt(l.length_mean),
-            l.lr,
-            l.policy_loss,
-            l.value_loss,
-            l.entropy,
-            l.approx_kl,
-            l.clip_fraction,
             l.seconds,
             l.rollout_seconds
         ));
+        for k in &keys {
+            text.push(',');
+            text.push_str(&opt(l.stats.get(*k).copied()));
+        }
+        text.push('\n');
     }
     funnel_core::fs::write_atomic(path, text.as_bytes()).map_err(|source| RlError::Io {
         path: path.to_path_buf(),
@@ -307,148 +457,75 @@ pub fn write_curve(curve: &[UpdateLog], path: &Path) -> Result<(), RlError> {
     })
 }
 
-/// The saved state of a run under way.
-struct Saved {
-    ac: crate::agent::ActorCritic,
-    adam: AdamState,
-    obs_norm: ObsNormalizer,
-    rewards: RewardScaler,
-    update: usize,
-    curve: Vec<UpdateLog>,
-    resumed_at: Vec<usize>,
-    seconds: f64,
-}
-
-/// The optimiser's moments as variables `adam_m<i>` / `adam_v<i>` of a var store.
-fn adam_store(state: &AdamState, shapes: &[Vec<i64>]) -> VarStore {
+/// The optimiser's moments as variables `<label>_m<i>` / `<label>_v<i>` of a var store,
+/// `shapes` those of its parameters (zeros when `state` is `None`, to load into).
+pub(crate) fn adam_store(label: &str, state: Option<&AdamState>, shapes: &[Vec<i64>]) -> VarStore {
     let vs = VarStore::new(tch::Device::Cpu);
     let root = vs.root();
     for (i, shape) in shapes.iter().enumerate() {
-        for (label, values) in [("m", &state.m[i]), ("v", &state.v[i])] {
-            let t = tch::Tensor::from_slice(values).view(shape.as_slice());
-            let _ = root.var_copy(&format!("adam_{label}{i}"), &t);
+        for (part, values) in [("m", state.map(|s| &s.m[i])), ("v", state.map(|s| &s.v[i]))] {
+            let name = format!("{label}_{part}{i}");
+            match values {
+                Some(v) => {
+                    let t = tch::Tensor::from_slice(v).view(shape.as_slice());
+                    let _ = root.var_copy(&name, &t);
+                }
+                None => {
+                    let _ = root.zeros(&name, shape);
+                }
+            }
         }
     }
     vs
 }
 
-fn save_state(
-    run: &Ppo,
+/// The shapes of a var store's trainable variables, in its order.
+pub(crate) fn shapes(vs: &VarStore) -> Vec<Vec<i64>> {
+    vs.trainable_variables().iter().map(|t| t.size()).collect()
+}
+
+/// Reads the moments [`adam_store`] wrote under `label` (the step count from the metadata
+/// key `<label>_step`).
+pub(crate) fn load_adam(
+    label: &str,
+    shapes: &[Vec<i64>],
     meta: &BTreeMap<String, String>,
-    resumed_at: &[usize],
-    seconds: f64,
     path: &Path,
-) -> Result<(), RlError> {
-    let adam = run.opt.state();
-    let shapes: Vec<Vec<i64>> = run
-        .ac
-        .vs
-        .trainable_variables()
-        .iter()
-        .map(|t| t.size())
-        .collect();
-    let moments = adam_store(&adam, &shapes);
-    let mut meta = meta.clone();
-    meta.insert("update".into(), run.update.to_string());
-    meta.insert("adam_step".into(), adam.step.to_string());
-    meta.insert("obs_norm".into(), to_json(&run.obs_norm));
-    meta.insert("rewards".into(), to_json(&run.rewards));
-    meta.insert("curve".into(), to_json(&run.curve));
-    meta.insert("resumed_at".into(), to_json(&resumed_at.to_vec()));
-    meta.insert("seconds".into(), seconds.to_string());
-    meta.insert("obs_dim".into(), run.ac.obs_dim.to_string());
-    meta.insert("act_dim".into(), run.ac.act_dim.to_string());
-    meta.insert("hidden".into(), to_json(&run.ac.hidden));
-    funnel_models::checkpoint::save_many(&[&run.ac.vs, &moments], path, &meta).map_err(|source| {
-        RlError::Save {
-            path: path.to_path_buf(),
-            source,
-        }
+) -> Result<AdamState, RlError> {
+    let mut store = adam_store(label, None, shapes);
+    funnel_models::checkpoint::load(&mut store, path).map_err(|source| RlError::Load {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let vars = store.variables();
+    let read =
+        |part: &str, i: usize| funnel_models::tensor::to_vec(&vars[&format!("{label}_{part}{i}")]);
+    Ok(AdamState {
+        step: meta_number(meta, &format!("{label}_step"), path)?,
+        m: (0..shapes.len()).map(|i| read("m", i)).collect(),
+        v: (0..shapes.len()).map(|i| read("v", i)).collect(),
     })
 }
 
-fn load_state(
+/// A metadata value parsed as a number.
+pub(crate) fn meta_number<T: std::str::FromStr>(
+    meta: &BTreeMap<String, String>,
+    key: &str,
     path: &Path,
-    spec: &funnel_envs::EnvSpec,
-    cfg: &funnel_config::rl::PpoConfig,
-    want: &BTreeMap<String, String>,
-) -> Result<Saved, RlError> {
-    let load_err = |source| RlError::Load {
-        path: path.to_path_buf(),
-        source,
-    };
+) -> Result<T, RlError> {
     let bad = |message: String| RlError::Checkpoint {
         path: path.to_path_buf(),
         message,
     };
-    let meta = funnel_models::checkpoint::metadata(path).map_err(load_err)?;
-    for key in ["config_hash", "seed", "env_config_hash"] {
-        if meta.get(key) != want.get(key) {
-            return Err(RlError::OtherRun {
-                dir: path.parent().map(Path::to_path_buf).unwrap_or_default(),
-                found: format!("{key} {}", meta.get(key).map(String::as_str).unwrap_or("?")),
-                wanted: format!("{key} {}", want[key]),
-            });
-        }
-    }
-    let field = |key: &str| {
-        meta.get(key)
-            .ok_or_else(|| bad(format!("no `{key}` in its metadata")))
-    };
-    let update: usize = field("update")?
-        .parse()
-        .map_err(|_| bad("`update` is not a number".into()))?;
-    let adam_step: i32 = field("adam_step")?
-        .parse()
-        .map_err(|_| bad("`adam_step` is not a number".into()))?;
-    let seconds: f64 = field("seconds")?.parse().unwrap_or(0.0);
-    let obs_norm: ObsNormalizer = json_field(&meta, "obs_norm", path)?;
-    let rewards: RewardScaler = json_field(&meta, "rewards", path)?;
-    let curve: Vec<UpdateLog> = json_field(&meta, "curve", path)?;
-    let resumed_at: Vec<usize> = json_field(&meta, "resumed_at", path)?;
-    let mut ac = crate::agent::ActorCritic::shaped(spec.obs_dim, spec.act_dim, &cfg.hidden);
-    let shapes: Vec<Vec<i64>> = ac
-        .vs
-        .trainable_variables()
-        .iter()
-        .map(|t| t.size())
-        .collect();
-    let zeros = AdamState {
-        step: adam_step,
-        m: shapes
-            .iter()
-            .map(|s| vec![0f32; s.iter().product::<i64>() as usize])
-            .collect(),
-        v: shapes
-            .iter()
-            .map(|s| vec![0f32; s.iter().product::<i64>() as usize])
-            .collect(),
-    };
-    let mut moments = adam_store(&zeros, &shapes);
-    funnel_models::checkpoint::load(&mut ac.vs, path).map_err(load_err)?;
-    funnel_models::checkpoint::load(&mut moments, path).map_err(load_err)?;
-    let vars = moments.variables();
-    let read =
-        |label: &str, i: usize| funnel_models::tensor::to_vec(&vars[&format!("adam_{label}{i}")]);
-    let adam = AdamState {
-        step: adam_step,
-        m: (0..shapes.len()).map(|i| read("m", i)).collect(),
-        v: (0..shapes.len()).map(|i| read("v", i)).collect(),
-    };
-    Ok(Saved {
-        ac,
-        adam,
-        obs_norm,
-        rewards,
-        update,
-        curve,
-        resumed_at,
-        seconds,
-    })
+    let text = meta
+        .get(key)
+        .ok_or_else(|| bad(format!("no `{key}` in its metadata")))?;
+    text.parse()
+        .map_err(|_| bad(format!("`{key}` = '{text}' is not a number")))
 }
 
 /// A metadata value holding JSON, parsed.
-fn json_field<T: serde::de::DeserializeOwned>(
+pub(crate) fn json_field<T: serde::de::DeserializeOwned>(
     meta: &BTreeMap<String, String>,
     key: &str,
     path: &Path,
@@ -464,6 +541,6 @@ fn json_field<T: serde::de::DeserializeOwned>(
 }
 
 /// A metadata value as JSON.
-fn to_json<T: Serialize>(value: &T) -> String {
+pub(crate) fn to_json<T: Serialize>(value: &T) -> String {
     serde_json::to_string(value).unwrap_or_default()
 }

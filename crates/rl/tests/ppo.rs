@@ -68,8 +68,8 @@ fn ppo_learns_to_hop_and_repeats_itself() {
     .expect("run b");
     for (x, y) in a.log.curve.iter().zip(&b.log.curve) {
         assert_eq!(
-            (x.return_mean, x.policy_loss, x.value_loss),
-            (y.return_mean, y.policy_loss, y.value_loss),
+            (x.return_mean, x.stat("policy_loss"), x.stat("value_loss")),
+            (y.return_mean, y.stat("policy_loss"), y.stat("value_loss")),
             "update {}",
             x.update
         );

@@ -15,7 +15,6 @@
 
 use std::path::Path;
 use std::sync::Arc;
-use std::time::Instant;
 
 use anyhow::Result;
 use clap::Parser;
@@ -41,41 +40,15 @@ struct Args {
     markdown: bool,
 }
 
-/// Multiply-adds of one row through an MLP `input -> hidden.. -> output`.
-fn mlp_macs(input: i64, hidden: &[i64], output: i64) -> f64 {
-    let mut widths = vec![input];
-    widths.extend_from_slice(hidden);
-    widths.push(output);
-    widths.windows(2).map(|w| (w[0] * w[1]) as f64).sum()
-}
-
 /// Multiply-adds of one row through a probabilistic net (trunk, then mean and log-variance
 /// heads of `output` each).
 fn prob_macs(input: i64, hidden: &[i64], output: i64) -> f64 {
     match hidden.split_last() {
         None => 2.0 * (input * output) as f64,
-        Some((&last, inner)) => mlp_macs(input, inner, last) + 2.0 * (last * output) as f64,
+        Some((&last, inner)) => {
+            funnel_models::speed::mlp_macs(input, inner, last) + 2.0 * (last * output) as f64
+        }
     }
-}
-
-/// A 1024^3 f32 matmul on this thread, GFLOP/s (median of 5 batches of 4).
-fn sgemm_gflops() -> f64 {
-    let n = 1024i64;
-    let mut rng = funnel_core::seed::rng(1);
-    let a = funnel_models::random::uniform(&mut rng, &[n, n], -1.0, 1.0);
-    let b = funnel_models::random::uniform(&mut rng, &[n, n], -1.0, 1.0);
-    let _ = a.matmul(&b);
-    let mut rates: Vec<f64> = (0..5)
-        .map(|_| {
-            let t = Instant::now();
-            for _ in 0..4 {
-                let _ = a.matmul(&b);
-            }
-            4.0 * 2.0 * (n * n * n) as f64 / t.elapsed().as_secs_f64() / 1e9
-        })
-        .collect();
-    rates.sort_by(f64::total_cmp);
-    rates[2]
 }
 
 /// One part of a training run: its seconds, steps and FLOPs.
@@ -118,7 +91,7 @@ fn parts(
         funnel_config::PolicyHead::Deterministic => act,
         funnel_config::PolicyHead::Gaussian => 2 * act,
     };
-    let policy_macs = mlp_macs(obs, &p.hidden, out);
+    let policy_macs = funnel_models::speed::mlp_macs(obs, &p.hidden, out);
     let model_seconds: f64 = log
         .epochs
         .iter()
@@ -160,7 +133,7 @@ fn parts(
             for phase in &log.phases {
                 let (name, flops) = match phase.phase.as_str() {
                     "value" => {
-                        let macs = mlp_macs(obs, &v.value_hidden, 1);
+                        let macs = funnel_models::speed::mlp_macs(obs, &v.value_hidden, 1);
                         // each batch row: n_perturb + n_interpolations trained copies, and
                         // one target forward
                         let copies = (v.n_perturb + v.n_interpolations) as f64;
@@ -168,7 +141,7 @@ fn parts(
                         ("value", rows * macs * (6.0 * copies + 2.0))
                     }
                     "dynamics" => {
-                        let macs = mlp_macs(obs + act, &v.model_hidden, obs);
+                        let macs = funnel_models::speed::mlp_macs(obs + act, &v.model_hidden, obs);
                         let rows = (phase.passes * transitions * v.repeat.max(1)) as f64;
                         ("dynamics", rows * macs * 6.0)
                     }
@@ -216,7 +189,7 @@ fn main() -> Result<()> {
             obs_high: obs_high.clone(),
             seed: args.seed,
         };
-        let sgemm = sgemm_gflops();
+        let sgemm = funnel_models::speed::sgemm_gflops();
         eprintln!(
             "{method}: training {} (sgemm {sgemm:.1} GFLOP/s)",
             path.display()
