@@ -251,6 +251,123 @@ impl Maze {
     }
 }
 
+/// The walls as the reference's manual collision sees them: for every wall cell and every
+/// free cell beside it, the side of the wall's square grown by the agent's radius that faces
+/// the free cell, as a segment (2 x (scale / 2 + radius) long, so it reaches past the
+/// square's corners by the radius).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WallLines {
+    lines: Vec<[[f64; 2]; 2]>,
+}
+
+/// Where a move first meets a wall line, and the mirror image of its end in that line.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Crossing {
+    point: [f64; 2],
+    reflection: [f64; 2],
+}
+
+fn sub(a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+fn cross(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+impl WallLines {
+    /// The lines of `maze` for an agent of `radius`.
+    pub fn new(maze: &Maze, radius: f64) -> Self {
+        let mut lines = Vec::new();
+        let free = |r: i64, c: i64| {
+            r >= 0
+                && c >= 0
+                && (r as usize) < maze.rows
+                && (c as usize) < maze.cols
+                && maze.cell(r as usize, c as usize) != Cell::Wall
+        };
+        let h = maze.scale / 2.0 + radius;
+        for row in 0..maze.rows {
+            for col in 0..maze.cols {
+                if maze.cell(row, col) != Cell::Wall {
+                    continue;
+                }
+                let [x, y] = maze.cell_center(row, col);
+                let (r, c) = (row as i64, col as i64);
+                let (x0, x1, y0, y1) = (x - h, x + h, y - h, y + h);
+                if free(r - 1, c) {
+                    lines.push([[x0, y0], [x1, y0]]);
+                }
+                if free(r + 1, c) {
+                    lines.push([[x0, y1], [x1, y1]]);
+                }
+                if free(r, c - 1) {
+                    lines.push([[x0, y0], [x0, y1]]);
+                }
+                if free(r, c + 1) {
+                    lines.push([[x1, y0], [x1, y1]]);
+                }
+            }
+        }
+        Self { lines }
+    }
+
+    /// The segments, each from one end to the other.
+    pub fn lines(&self) -> &[[[f64; 2]; 2]] {
+        &self.lines
+    }
+
+    /// The crossing of the move `from -> to` with a wall line nearest to `from` (touching
+    /// counts; a move along a line does not cross it).
+    fn first_crossing(&self, from: [f64; 2], to: [f64; 2]) -> Option<Crossing> {
+        let d = sub(to, from);
+        if d[0].hypot(d[1]) <= 1e-8 {
+            return None;
+        }
+        let mut best: Option<(f64, Crossing)> = None;
+        for &[p, q] in &self.lines {
+            let e = sub(q, p);
+            let straddles_line = cross(e, sub(from, p)) * cross(e, sub(to, p)) <= 0.0;
+            let straddles_move = cross(d, sub(p, from)) * cross(d, sub(q, from)) <= 0.0;
+            let denom = cross(d, e);
+            if !(straddles_line && straddles_move) || denom == 0.0 {
+                continue;
+            }
+            let t = cross(sub(p, from), e) / denom;
+            let point = [from[0] + t * d[0], from[1] + t * d[1]];
+            // the end mirrored in the line through p and q
+            let s = (sub(to, p)[0] * e[0] + sub(to, p)[1] * e[1]) / (e[0] * e[0] + e[1] * e[1]);
+            let foot = [p[0] + s * e[0], p[1] + s * e[1]];
+            let reflection = [2.0 * foot[0] - to[0], 2.0 * foot[1] - to[1]];
+            let dist = t * d[0].hypot(d[1]);
+            if best.is_none_or(|(b, _)| dist < b) {
+                best = Some((dist, Crossing { point, reflection }));
+            }
+        }
+        best.map(|(_, c)| c)
+    }
+
+    /// Where an agent moving `from -> to` ends up: `to` if the move crosses no wall line;
+    /// otherwise reflected at the first crossing, `point + restitution * (mirror - point)`,
+    /// unless that move crosses a line too, when it stays at `from`.
+    pub fn resolve(&self, from: [f64; 2], to: [f64; 2], restitution: f64) -> [f64; 2] {
+        match self.first_crossing(from, to) {
+            None => to,
+            Some(c) => {
+                let p = [
+                    c.point[0] + restitution * (c.reflection[0] - c.point[0]),
+                    c.point[1] + restitution * (c.reflection[1] - c.point[1]),
+                ];
+                if self.first_crossing(from, p).is_some() {
+                    from
+                } else {
+                    p
+                }
+            }
+        }
+    }
+}
+
 /// The goal of a maze task.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Goal {
@@ -376,6 +493,25 @@ mod tests {
             8.0,
         )
         .expect("valid layout")
+    }
+
+    #[test]
+    fn wall_lines_face_the_free_cells_and_reach_past_the_corners() {
+        let m = umaze();
+        let walls = WallLines::new(&m, 0.4);
+        // one line per (wall, free neighbour) pair: the sides of the 13 free cells that touch
+        // a wall (the free cells' perimeter: 13 * 4 sides minus twice the 16 shared ones)
+        assert_eq!(walls.lines().len(), 13 * 4 - 2 * 16);
+        // the wall above the start cell: its bottom side grown by 0.4, from x -4.4 to 4.4
+        let want = [[-4.4, -3.6], [4.4, -3.6]];
+        let near =
+            |l: &[[f64; 2]; 2]| (0..2).all(|i| (0..2).all(|j| (l[i][j] - want[i][j]).abs() < 1e-9));
+        assert!(walls.lines().iter().any(near), "{:?}", walls.lines());
+        // a move across the bar of the U (row 3) is reflected back into the row above
+        let to = walls.resolve([0.0, 11.5], [0.0, 11.7], 0.8);
+        assert!((to[1] - (11.6 - 0.08)).abs() < 1e-9, "{to:?}");
+        // a move that crosses nothing is taken
+        assert_eq!(walls.resolve([0.0, 0.0], [0.1, 0.1], 0.8), [0.1, 0.1]);
     }
 
     #[test]

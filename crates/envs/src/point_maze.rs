@@ -4,8 +4,11 @@
 //! `turn_step * a1` (wrapped to [-pi, pi]), the position moves `forward_step * a0` along the
 //! new heading, velocities are clipped to `velocity_limit`, and MuJoCo takes one physics step
 //! (after which the heading is wrapped again, so observed headings stay in [-pi, pi]).
-//! Walls are handled by hand: if the new position lies within `agent.radius` of a wall, the
-//! move is not taken (the position returns to where it was).
+//! Walls are handled by hand, as the reference's collision detector does it
+//! ([`WallLines`]): a move that crosses a wall line (a wall's side grown by `agent.radius`)
+//! is reflected at the crossing, keeping `agent.restitution` (0.8) of the reflected
+//! remainder, so the agent slides along walls; only if that reflected move crosses a wall
+//! line too does the position return to where it was.
 //!
 //! Observation (7): `[x, y, heading, vx, vy, vheading, 0.001 * t]`.
 
@@ -20,7 +23,7 @@ use rand_distr::StandardNormal;
 use serde::Deserialize;
 
 use crate::build::{BuildContext, parse_toml};
-use crate::maze::{GoalConfig, Maze, MazeTask};
+use crate::maze::{GoalConfig, Maze, MazeTask, WallLines};
 use crate::types::clip_action;
 use crate::{Env, EnvError, EnvSpec, StartGroup, StartState, Step, SuccessRule, World};
 
@@ -63,6 +66,9 @@ pub struct PointAgentConfig {
     pub timestep: f64,
     /// |qvel| is clipped to this before each physics step.
     pub velocity_limit: f64,
+    /// A move that crosses a wall line is reflected at the crossing, keeping this fraction
+    /// of the reflected remainder (the reference's `restitution_coef`).
+    pub restitution: f64,
 }
 
 impl Default for PointAgentConfig {
@@ -73,6 +79,7 @@ impl Default for PointAgentConfig {
             turn_step: 0.25,
             timestep: 0.02,
             velocity_limit: 10.0,
+            restitution: 0.8,
         }
     }
 }
@@ -107,6 +114,7 @@ struct Shared {
     spec: EnvSpec,
     task: MazeTask,
     agent: PointAgentConfig,
+    walls: WallLines,
     model: Arc<MjModel>,
 }
 
@@ -164,6 +172,13 @@ impl PointMazeWorld {
                     format!("must be a positive number, got {v}"),
                 ));
             }
+        }
+        if !(0.0..=1.0).contains(&a.restitution) {
+            return Err(invalid(
+                path,
+                "agent.restitution",
+                format!("must be in [0, 1], got {}", a.restitution),
+            ));
         }
         let n = &cfg.start;
         for (field, v) in [
@@ -227,6 +242,7 @@ impl PointMazeWorld {
         Ok(Self {
             shared: Arc::new(Shared {
                 spec,
+                walls: WallLines::new(&task.maze, a.radius),
                 task,
                 agent: a.clone(),
                 model: Arc::new(model),
@@ -391,12 +407,10 @@ impl Env for PointMazeEnv {
             *v = v.clamp(-a.velocity_limit, a.velocity_limit);
         }
         self.data.step();
-        let collided = self.shared.task.maze.collides(self.xy(), a.radius);
+        let to = self.shared.walls.resolve(old, self.xy(), a.restitution);
         let q = self.data.qpos_mut();
-        if collided {
-            q[0] = old[0];
-            q[1] = old[1];
-        }
+        q[0] = to[0];
+        q[1] = to[1];
         // the physics step integrates the heading velocity too: keep it in [-pi, pi]
         q[2] = wrap_angle(q[2]);
         self.t += 1;

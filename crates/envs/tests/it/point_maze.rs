@@ -162,23 +162,52 @@ fn random_walks_never_enter_walls() {
     }
 }
 
+/// One step of `a0 = 1` along `heading` from (x, y) at rest in umaze; the new (x, y).
+fn umaze_move(x: f64, y: f64, heading: f64) -> (f64, f64) {
+    let w = world("point-umaze");
+    let mut env = w.make_env();
+    env.reset(&at(x, y, heading));
+    let step = env.step(&[1.0, 0.0]);
+    (f64::from(step.obs[0]), f64::from(step.obs[1]))
+}
+
 #[test]
-fn blocked_move_is_not_taken() {
-    // umaze: the wall left of the start cell spans x <= -4; radius 0.4 -> blocked at x < -3.6
+fn a_move_into_a_wall_bounces_back_with_restitution() {
+    // umaze: the wall left of the start cell is the square x <= -4; grown by the radius 0.4
+    // its line is x = -3.6. From x = -3.5 a step of 0.2 ends at -3.7, 0.1 past the line: the
+    // agent is reflected to -3.6 + 0.8 * 0.1
+    let (x, y) = umaze_move(-3.5, 0.0, std::f64::consts::PI);
+    assert!((x + 3.52).abs() < 1e-5 && y.abs() < 1e-5, "({x}, {y})");
+    // turning still happens
     let w = world("point-umaze");
     let mut env = w.make_env();
     env.reset(&at(-3.5, 0.0, std::f64::consts::PI));
-    let step = env.step(&[1.0, 0.0]);
-    assert!(
-        (step.obs[0] + 3.5).abs() < 1e-6,
-        "moved into the wall: {:?}",
-        step.obs
-    );
-    // but turning still happens and moving away works
     let step = env.step(&[0.0, 1.0]);
     assert!(
         (f64::from(step.obs[2]) - (std::f64::consts::PI + 0.25 - 2.0 * std::f64::consts::PI)).abs()
             < 1e-6
+    );
+}
+
+#[test]
+fn a_move_into_a_wall_at_45_degrees_slides_along_it() {
+    // the wall above the start cell has its line at y = -3.6; from (0, -3.5) a step towards
+    // (+x, -y) crosses it at (0.1, -3.6) and keeps 0.8 of the mirrored rest: along the wall
+    let (x, y) = umaze_move(0.0, -3.5, -std::f64::consts::FRAC_PI_4);
+    let rest = 0.2 * std::f64::consts::FRAC_1_SQRT_2 - 0.1;
+    assert!((x - (0.1 + 0.8 * rest)).abs() < 1e-5, "x {x}");
+    assert!((y - (-3.6 + 0.8 * rest)).abs() < 1e-5, "y {y}");
+    assert!(y > -3.6 && x > 0.1);
+}
+
+#[test]
+fn a_move_into_a_corner_stays_out_of_both_walls() {
+    // the top-left corner of the start cell: reflected in one wall line, the move would
+    // cross the other, so the agent stays where it was
+    let (x, y) = umaze_move(-3.5, -3.5, -3.0 * std::f64::consts::FRAC_PI_4);
+    assert!(
+        (x + 3.5).abs() < 1e-5 && (y + 3.5).abs() < 1e-5,
+        "({x}, {y})"
     );
 }
 
