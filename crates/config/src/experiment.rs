@@ -44,6 +44,12 @@ pub struct DemoConfig {
     /// Successful expert episodes to collect (with the seed derived from the run seed), unless
     /// `file` is given.
     pub episodes: usize,
+    /// The expert that collects them and whose robustness is reported beside the policy's:
+    /// `expert` (the env's default), an expert's name (`planner`, `pusher`, `picker`), or the
+    /// path of a policy trained by `funnel rl train` (its directory or its
+    /// `policy.safetensors`; relative to the working directory).
+    #[serde(default = "default_expert")]
+    pub expert: String,
     /// A demo file to use instead of collecting (must hold `episodes` episodes).
     pub file: Option<PathBuf>,
     /// Std of Gaussian noise on the expert's actions while collecting (Fetch: its S_0 is one
@@ -56,6 +62,10 @@ pub struct DemoConfig {
     /// step 50). Not used with `file`.
     #[serde(default)]
     pub stop_at_success: bool,
+}
+
+fn default_expert() -> String {
+    "expert".into()
 }
 
 /// Which head the policy network has.

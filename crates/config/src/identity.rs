@@ -18,7 +18,7 @@ fn defaults() -> Value {
     let model = to_value(&ModelTrainConfig::default());
     json!({
         "description": "",
-        "demos": { "action_noise": 0.0, "stop_at_success": false },
+        "demos": { "action_noise": 0.0, "stop_at_success": false, "expert": "expert" },
         "policy": to_value(&PolicyConfig::default()),
         "bmil": {
             "traces_per_state": 1,

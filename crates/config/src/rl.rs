@@ -47,6 +47,67 @@ pub struct RlConfig {
     pub ppo: Option<PpoConfig>,
     #[serde(default)]
     pub sac: Option<SacConfig>,
+    /// Train on a shaped task instead of the env's own reward and end (the final
+    /// evaluation still runs the env's own task).
+    #[serde(default)]
+    pub task: Option<TaskConfig>,
+}
+
+/// A shaped task: minus the distance to the next waypoint (then to the goal) per step,
+/// divided by `distance_scale`; `reach_reward` on coming within `radius` of it; the episode
+/// ends within `radius` of `goal` once every waypoint was passed in order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Points (x, y) to pass in order before the goal.
+    #[serde(default)]
+    pub waypoints: Vec<[f64; 2]>,
+    pub goal: [f64; 2],
+    #[serde(default = "default_task_radius")]
+    pub radius: f64,
+    #[serde(default = "default_distance_scale")]
+    pub distance_scale: f64,
+    #[serde(default = "default_reach_reward")]
+    pub reach_reward: f64,
+}
+
+fn default_task_radius() -> f64 {
+    0.6
+}
+
+fn default_distance_scale() -> f64 {
+    1.0
+}
+
+fn default_reach_reward() -> f64 {
+    100.0
+}
+
+impl TaskConfig {
+    pub fn validate(&self) -> Result<(), FieldError> {
+        for (field, v) in [
+            ("radius", self.radius),
+            ("distance_scale", self.distance_scale),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(FieldError::new(field, format!("must be positive, got {v}")));
+            }
+        }
+        if !self.reach_reward.is_finite() {
+            return Err(FieldError::new("reach_reward", "must be a number"));
+        }
+        for (i, p) in self.waypoints.iter().chain([&self.goal]).enumerate() {
+            if !p.iter().all(|v| v.is_finite()) {
+                let field = if i < self.waypoints.len() {
+                    "waypoints"
+                } else {
+                    "goal"
+                };
+                return Err(FieldError::new(field, format!("{p:?} is not a point")));
+            }
+        }
+        Ok(())
+    }
 }
 
 fn default_eval_episodes() -> usize {
@@ -348,6 +409,9 @@ impl RlConfig {
         if self.eval_episodes == 0 {
             return Err(FieldError::new("eval_episodes", "must be at least 1"));
         }
+        if let Some(task) = &self.task {
+            task.validate().map_err(|e| e.under("task"))?;
+        }
         for (section, present, owner) in [
             ("ppo", self.ppo.is_some(), Algorithm::Ppo),
             ("sac", self.sac.is_some(), Algorithm::Sac),
@@ -465,6 +529,20 @@ mod tests {
         let e = parse("env = \"ant\"\nalgorithm = \"sac\"\ntotal_steps = 1000\n[sac]\ntau = 2.0\n")
             .expect_err("refused");
         assert!(e.contains("`sac.tau`"), "{e}");
+    }
+
+    #[test]
+    fn a_shaped_task_is_parsed_and_checked() {
+        let base = "env = \"point-umaze\"\nalgorithm = \"sac\"\ntotal_steps = 1000\n[task]\n";
+        let c = parse(&format!("{base}waypoints = [[12.0, 8.0]]\ngoal = [-2.0, 34.0]\n"))
+            .expect("valid");
+        let t = c.task.expect("task");
+        assert_eq!((t.waypoints, t.goal), (vec![[12.0, 8.0]], [-2.0, 34.0]));
+        assert_eq!((t.radius, t.distance_scale, t.reach_reward), (0.6, 1.0, 100.0));
+        let e = parse(&format!("{base}goal = [1.0, 2.0]\nradius = 0.0\n")).expect_err("refused");
+        assert!(e.contains("`task.radius`"), "{e}");
+        let e = parse(&format!("{base}radius = 1.0\n")).expect_err("no goal");
+        assert!(e.contains("goal"), "{e}");
     }
 
     #[test]

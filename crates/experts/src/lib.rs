@@ -4,6 +4,8 @@
 //!   agent. It answers "what would you do here?" for any observation, so it also serves as
 //!   the query expert for interactive methods later.
 //! * [`fetch`]: scripted Push and PickAndPlace controllers for the Fetch tasks.
+//! * [`rl`]: a policy trained by `funnel rl train` (the point mazes' SAC demonstrators, the
+//!   locomotion experts) as an expert.
 //! * [`demos`]: running an expert from S_0, keeping only successful episodes, and the
 //!   safetensors demo file (with metadata) that every method trains from.
 //!
@@ -12,6 +14,7 @@
 pub mod demos;
 pub mod fetch;
 pub mod maze;
+pub mod rl;
 
 use std::sync::Arc;
 
@@ -28,6 +31,13 @@ pub enum ExpertError {
     },
     #[error("cannot plan in env '{env}': {message}")]
     Plan { env: String, message: String },
+    #[error("cannot use the RL policy {path} as the expert of env '{env}'")]
+    Policy {
+        env: String,
+        path: std::path::PathBuf,
+        #[source]
+        source: Box<funnel_rl::RlError>,
+    },
 }
 
 /// Names of the experts available for `world`.
@@ -45,8 +55,16 @@ pub fn expert_names(world: &dyn World) -> Vec<&'static str> {
     names
 }
 
-/// Builds the expert `name` for `world`; `"expert"` picks the env's default expert.
+/// Builds the expert `name` for `world`: `"expert"` picks the env's default expert, a
+/// built-in expert's name that one, and a path (see [`rl::RlExpert::is_path`]) a policy
+/// trained by `funnel rl train` on this env.
 pub fn make_expert(world: &Arc<dyn World>, name: &str) -> Result<Box<dyn Actor>, ExpertError> {
+    if rl::RlExpert::is_path(name) {
+        return Ok(Box::new(rl::RlExpert::load(
+            world.as_ref(),
+            std::path::Path::new(name),
+        )?));
+    }
     let names = expert_names(world.as_ref());
     let chosen = if name == "expert" {
         names.first().copied()

@@ -7,6 +7,7 @@
 //!   ([`sac::Sac::train_update`]), CleanRL's `sac_continuous_action.py`.
 //! * [`agent`]: the Gaussian actor-critic; [`policy`]: a trained policy as an
 //!   [`funnel_envs::Actor`] and its checkpoint.
+//! * [`task`]: a shaped task (waypoints, dense distance reward) over an env's dynamics.
 //! * [`vec_env`]: many episodes stepped together (rayon), restarted when they end.
 //! * [`normalize`]: running observation and return statistics.
 //! * [`run`]: a run into a directory (resume, curve, evaluation), what `funnel rl train` does.
@@ -20,6 +21,7 @@ pub mod policy;
 pub mod ppo;
 pub mod run;
 pub mod sac;
+pub mod task;
 pub mod vec_env;
 
 use std::path::PathBuf;

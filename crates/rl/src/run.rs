@@ -25,6 +25,7 @@ use crate::RlError;
 use crate::policy::{self, RlPolicy};
 use crate::ppo::Ppo;
 use crate::sac::Sac;
+use crate::task::ShapedWorld;
 use crate::vec_env::Episode;
 
 pub const POLICY_FILE: &str = "policy.safetensors";
@@ -192,6 +193,11 @@ pub fn train(
         )));
     }
     let missing = |section: &str| RlError::Config(format!("no [{section}] section"));
+    // what the learner trains on: the env's own task, or the config's shaped one
+    let task_world: Arc<dyn World> = match &cfg.task {
+        Some(task) => Arc::new(ShapedWorld::new(world.clone(), task)?),
+        None => world.clone(),
+    };
     std::fs::create_dir_all(&opts.out).map_err(|source| RlError::Io {
         path: opts.out.clone(),
         source,
@@ -222,7 +228,7 @@ pub fn train(
         let pos = position(&saved, &state_path)?;
         let run: Box<dyn Learner> = match cfg.algorithm {
             Algorithm::Ppo => Box::new(Ppo::from_state(
-                world.clone(),
+                task_world.clone(),
                 cfg,
                 opts.seed,
                 pos.update,
@@ -230,7 +236,7 @@ pub fn train(
                 &state_path,
             )?),
             Algorithm::Sac => Box::new(Sac::from_state(
-                world.clone(),
+                task_world.clone(),
                 cfg,
                 opts.seed,
                 pos.update,
@@ -244,11 +250,11 @@ pub fn train(
         let run: Box<dyn Learner> = match cfg.algorithm {
             Algorithm::Ppo => {
                 let p = cfg.ppo().ok_or_else(|| missing("ppo"))?;
-                Box::new(Ppo::new(world.clone(), p, cfg.total_steps, opts.seed))
+                Box::new(Ppo::new(task_world.clone(), p, cfg.total_steps, opts.seed))
             }
             Algorithm::Sac => {
                 let s = cfg.sac().ok_or_else(|| missing("sac"))?;
-                Box::new(Sac::new(world.clone(), s, cfg.total_steps, opts.seed))
+                Box::new(Sac::new(task_world.clone(), s, cfg.total_steps, opts.seed))
             }
         };
         let pos = Position {
@@ -367,7 +373,8 @@ fn position(meta: &BTreeMap<String, String>, path: &Path) -> Result<Position, Rl
 }
 
 /// `episodes` episodes of `policy` (its mean action) from S_0 starts drawn with
-/// `derive(seed, "rl-eval")`.
+/// `derive(seed, "rl-eval")`, on the env's own task (a run with a shaped `[task]` is
+/// evaluated on the env's reward and success).
 pub fn evaluate(
     world: &dyn World,
     policy: &mut RlPolicy,

@@ -279,7 +279,7 @@ pub fn demos_for(
             set
         }
         None => {
-            let mut expert = make_expert(world, "expert")?;
+            let mut expert = make_expert(world, &cfg.demos.expert)?;
             progress.phase("demos", cfg.demos.episodes as u64);
             let set = demos::collect(
                 world.as_ref(),
@@ -460,7 +460,7 @@ fn evaluate_paired(
         progress.advance(n as u64)
     })?;
     progress.done();
-    let mut expert = make_expert(world, "expert")?;
+    let mut expert = make_expert(world, &cfg.demos.expert)?;
     progress.phase("eval expert", total);
     let (expert_report, cached) = evaluate_cached(
         world.as_ref(),

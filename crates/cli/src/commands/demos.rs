@@ -21,7 +21,8 @@ pub struct Args {
     /// Run seed (drives the start states).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Expert name; `expert` = the env's default expert.
+    /// Expert: `expert` (the env's default), an expert's name, or an RL policy trained on the env
+    /// (`funnel rl train`: its directory or policy.safetensors).
     #[arg(long, default_value = "expert")]
     expert: String,
     /// Std of Gaussian noise added to the expert's actions (varied demos from a single

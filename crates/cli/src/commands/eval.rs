@@ -18,7 +18,8 @@ pub struct Args {
     /// Env id (a file stem of configs/envs/); with --policy, the checkpoint's env by default.
     #[arg(long, required_unless_present = "policy")]
     env: Option<String>,
-    /// The actor: `expert` (the env's default expert) or an expert's name.
+    /// The actor: `expert` (the env's default expert), an expert's name, or an RL policy trained
+    /// on the env (its directory or policy.safetensors).
     #[arg(long, default_value = "expert", conflicts_with = "policy")]
     actor: String,
     /// A trained policy instead of an expert: the policy.safetensors of any method's run

@@ -3,3 +3,4 @@
 mod demos;
 mod fetch;
 mod planner;
+mod rl;
