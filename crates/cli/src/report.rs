@@ -160,7 +160,7 @@ pub async fn store_report(
     markdown: bool,
 ) -> Result<String, ReportError> {
     let pool = open_read_only(db).await?;
-    let rows = summary(&pool, sweep)
+    let rows = store_runs(&pool, sweep)
         .await
         .map_err(|source| ReportError::Store {
             path: db.to_path_buf(),
@@ -285,7 +285,8 @@ pub fn update_results_doc(
     }
 }
 
-/// One row of the `summary` view.
+/// One row of the `summary` view (what SQL users see; the report computes its own numbers
+/// from the runs, [`store_runs`]).
 #[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
 pub struct SummaryRow {
     pub sweep: String,
@@ -297,8 +298,12 @@ pub struct SummaryRow {
     pub in_dist: f64,
     pub in_dist_ci95: Option<f64>,
     pub expert_robustness: f64,
+    /// Mean robustness over BC's on the seeds both ran.
     pub vs_bc: Option<f64>,
-    pub vs_bc_ci95: Option<f64>,
+    /// The paired t statistic of the per-seed differences to BC, and whether |t| reaches
+    /// t_{0.975, n-1}.
+    pub vs_bc_t: Option<f64>,
+    pub vs_bc_significant: Option<bool>,
     /// Mean S_R goal reached at any step and its half-width (envs judging success at the
     /// last step, when every seed has it).
     pub reached: Option<f64>,
@@ -314,7 +319,7 @@ pub async fn summary(
 ) -> Result<Vec<SummaryRow>, sqlx::Error> {
     sqlx::query_as(
         "SELECT sweep, env, method, seeds, robustness, robustness_ci95, in_dist, in_dist_ci95,
-                expert_robustness, vs_bc, vs_bc_ci95, reached, reached_ci95,
+                expert_robustness, vs_bc, vs_bc_t, vs_bc_significant, reached, reached_ci95,
                 CASE WHEN code_version = code_version_max THEN code_version
                      ELSE code_version || '..' || code_version_max END AS code_version
          FROM summary WHERE ? IS NULL OR sweep = ? OR CAST(sweep_id AS TEXT) = ?
@@ -329,48 +334,98 @@ pub async fn summary(
     .await
 }
 
-/// A view row as a row of the runs table of [`funnel_eval::table`] (the paper's number
-/// looked up in `paper`), so that the store and `funnel report` on result files print the same table.
-pub fn table_row(r: &SummaryRow, paper: &PaperNumbers) -> table::SummaryRow {
-    let (paper_row, paper_relative_to_bc) = table::paper_entry(paper, &r.env, &r.method);
-    table::SummaryRow {
-        env: r.env.clone(),
-        method: r.method.clone(),
-        seeds: usize::try_from(r.seeds).unwrap_or(0),
-        in_distribution: Some((r.in_dist, r.in_dist_ci95.unwrap_or(0.0))),
-        robustness: Some((r.robustness, r.robustness_ci95.unwrap_or(0.0))),
-        reached: r.reached.map(|m| (m, r.reached_ci95.unwrap_or(0.0))),
-        relative_to_bc: r.vs_bc.map(|m| (m, r.vs_bc_ci95.unwrap_or(0.0))),
-        expert: Some(r.expert_robustness),
-        paper: paper_row,
-        paper_relative_to_bc,
+/// One finished run of the store (the `run_results` view).
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct StoreRun {
+    pub sweep: String,
+    pub sweep_id: i64,
+    pub env: String,
+    pub method: String,
+    pub seed: i64,
+    pub in_dist: f64,
+    pub robustness: f64,
+    pub expert_robustness: f64,
+    pub reached: Option<f64>,
+    pub code_version: String,
+}
+
+/// The finished runs of one sweep (by name or id) or of all, in sweep order.
+pub async fn store_runs(
+    pool: &SqlitePool,
+    sweep: Option<&str>,
+) -> Result<Vec<StoreRun>, sqlx::Error> {
+    sqlx::query_as(
+        "SELECT sweep, sweep_id, env, method, seed, in_dist, robustness, expert_robustness,
+                reached, code_version
+         FROM run_results WHERE ? IS NULL OR sweep = ? OR CAST(sweep_id AS TEXT) = ?
+         ORDER BY sweep_id, env, method, seed",
+    )
+    .bind(sweep)
+    .bind(sweep)
+    .bind(sweep)
+    .fetch_all(pool)
+    .await
+}
+
+/// The order methods are listed in: BC first, then the baselines, then BMIL's rows.
+fn method_rank(method: &str) -> usize {
+    match method {
+        "bc" => 0,
+        "vins" => 1,
+        "bmil" => 2,
+        "bmil-fwd" => 3,
+        _ => 4,
     }
 }
 
 /// The report, one table per sweep (text, or GitHub markdown as the README shows it), each
-/// with the code versions of its runs.
-pub fn render(rows: &[SummaryRow], paper: &PaperNumbers, markdown: bool) -> String {
-    if rows.is_empty() {
+/// with the code versions of its runs; the statistics are [`table::summarize`]'s, as for
+/// result files.
+pub fn render(runs: &[StoreRun], paper: &PaperNumbers, markdown: bool) -> String {
+    if runs.is_empty() {
         return "no finished runs yet\n".into();
     }
     let mut s = String::new();
-    let mut sweeps: Vec<&str> = Vec::new();
-    for r in rows {
-        if !sweeps.contains(&r.sweep.as_str()) {
-            sweeps.push(&r.sweep);
+    let mut sweeps: Vec<i64> = Vec::new();
+    for r in runs {
+        if !sweeps.contains(&r.sweep_id) {
+            sweeps.push(r.sweep_id);
         }
     }
-    for (i, sweep) in sweeps.into_iter().enumerate() {
-        let of_sweep: Vec<&SummaryRow> = rows.iter().filter(|r| r.sweep == sweep).collect();
+    for (i, id) in sweeps.into_iter().enumerate() {
+        let of_sweep: Vec<&StoreRun> = runs.iter().filter(|r| r.sweep_id == id).collect();
         let mut versions: Vec<&str> = of_sweep.iter().map(|r| r.code_version.as_str()).collect();
         versions.sort_unstable();
         versions.dedup();
-        let table_rows: Vec<table::SummaryRow> =
-            of_sweep.iter().map(|r| table_row(r, paper)).collect();
+        let rows: Vec<RunRow> = of_sweep
+            .iter()
+            .map(|r| RunRow {
+                env: r.env.clone(),
+                method: r.method.clone(),
+                seed: u64::try_from(r.seed).unwrap_or(0),
+                in_distribution: r.in_dist,
+                robustness: r.robustness,
+                expert_robustness: r.expert_robustness,
+                reached: r.reached,
+            })
+            .collect();
+        let mut table_rows = table::summarize(&rows, paper);
+        table_rows.sort_by(|a, b| {
+            (&a.env, method_rank(&a.method), &a.method).cmp(&(
+                &b.env,
+                method_rank(&b.method),
+                &b.method,
+            ))
+        });
         if i > 0 {
             s.push('\n');
         }
-        let _ = writeln!(s, "sweep '{sweep}' (code {})", versions.join(", "));
+        let _ = writeln!(
+            s,
+            "sweep '{}' (code {})",
+            of_sweep[0].sweep,
+            versions.join(", ")
+        );
         if markdown {
             s.push('\n');
             s.push_str(&table::render_rows_markdown(&table_rows));

@@ -534,11 +534,16 @@ mod tests {
     #[test]
     fn a_shaped_task_is_parsed_and_checked() {
         let base = "env = \"point-umaze\"\nalgorithm = \"sac\"\ntotal_steps = 1000\n[task]\n";
-        let c = parse(&format!("{base}waypoints = [[12.0, 8.0]]\ngoal = [-2.0, 34.0]\n"))
-            .expect("valid");
+        let c = parse(&format!(
+            "{base}waypoints = [[12.0, 8.0]]\ngoal = [-2.0, 34.0]\n"
+        ))
+        .expect("valid");
         let t = c.task.expect("task");
         assert_eq!((t.waypoints, t.goal), (vec![[12.0, 8.0]], [-2.0, 34.0]));
-        assert_eq!((t.radius, t.distance_scale, t.reach_reward), (0.6, 1.0, 100.0));
+        assert_eq!(
+            (t.radius, t.distance_scale, t.reach_reward),
+            (0.6, 1.0, 100.0)
+        );
         let e = parse(&format!("{base}goal = [1.0, 2.0]\nradius = 0.0\n")).expect_err("refused");
         assert!(e.contains("`task.radius`"), "{e}");
         let e = parse(&format!("{base}radius = 1.0\n")).expect_err("no goal");

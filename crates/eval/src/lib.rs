@@ -1,6 +1,7 @@
 //! Robustness evaluation (BMIL paper, Eq. 1) with confidence intervals and plots.
 //!
-//! * [`stats`]: Wilson score intervals per proportion; mean +- 1.96 s / sqrt(n) across seeds.
+//! * [`stats`]: Wilson score intervals per proportion; mean +- t s / sqrt(n) across seeds
+//!   (Student's t); the paired comparison with BC (ratio of means, bootstrap, t-test).
 //! * [`robustness`]: in-distribution success over S_0 and per-group success over S_R, with
 //!   start states that depend only on the eval seed (paired comparisons across actors),
 //!   episodes stepped in parallel with one batched actor call per step.

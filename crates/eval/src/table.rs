@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::stats::mean_ci95;
+use crate::stats::{PairedRatio, mean_t95, paired_ratio};
 
 /// One run: a method on an env with a seed.
 #[derive(Debug, Clone, PartialEq)]
@@ -70,8 +70,9 @@ pub struct SummaryRow {
     pub robustness: Option<(f64, f64)>,
     /// Mean and CI over seeds of the S_R goal reached at any step, when every run has it.
     pub reached: Option<(f64, f64)>,
-    /// Mean and CI of the per-seed ratios to BC's robustness on the same seed.
-    pub relative_to_bc: Option<(f64, f64)>,
+    /// Mean robustness over BC's on the seeds both ran (paired: same demos and starts), with
+    /// its paired bootstrap interval and the paired t-test.
+    pub relative_to_bc: Option<PairedRatio>,
     /// Mean expert robustness on the same starts (fraction).
     pub expert: Option<f64>,
     /// The paper's robustness (mean %, CI %) and its ratio to the paper's BC.
@@ -98,28 +99,26 @@ pub fn summarize(rows: &[RunRow], paper: &PaperNumbers) -> Vec<SummaryRow> {
             .collect();
         for ((_, method), runs) in groups.iter().filter(|((e, _), _)| e == env) {
             let vals = |f: fn(&RunRow) -> f64| runs.iter().map(|r| f(r)).collect::<Vec<f64>>();
-            let ratios: Vec<f64> = runs
+            let (mine, theirs): (Vec<f64>, Vec<f64>) = runs
                 .iter()
-                .filter_map(|r| {
-                    bc.get(&r.seed)
-                        .filter(|b| **b > 0.0)
-                        .map(|b| r.robustness / b)
-                })
-                .collect();
+                .filter_map(|r| bc.get(&r.seed).map(|b| (r.robustness, *b)))
+                .unzip();
+            // the bootstrap's draws: from the env and method, the same for every report
+            let boot = funnel_core::seed::derive(0, &format!("bootstrap/{env}/{method}"));
             let (paper, paper_relative_to_bc) = paper_entry(paper, env, method);
             out.push(SummaryRow {
                 env: env.clone(),
                 method: method.clone(),
                 seeds: runs.len(),
-                in_distribution: mean_ci95(&vals(|r| r.in_distribution)),
-                robustness: mean_ci95(&vals(|r| r.robustness)),
+                in_distribution: mean_t95(&vals(|r| r.in_distribution)),
+                robustness: mean_t95(&vals(|r| r.robustness)),
                 reached: runs
                     .iter()
                     .map(|r| r.reached)
                     .collect::<Option<Vec<f64>>>()
-                    .and_then(|v| mean_ci95(&v)),
-                relative_to_bc: mean_ci95(&ratios),
-                expert: mean_ci95(&vals(|r| r.expert_robustness)).map(|(m, _)| m),
+                    .and_then(|v| mean_t95(&v)),
+                relative_to_bc: paired_ratio(&mine, &theirs, boot),
+                expert: mean_t95(&vals(|r| r.expert_robustness)).map(|(m, _)| m),
                 paper,
                 paper_relative_to_bc,
             });
@@ -144,7 +143,7 @@ pub fn paper_entry(
 }
 
 /// What the summary's numbers are (printed under every rendered table).
-pub const FOOTNOTE: &str = "mean +- 1.96 s / sqrt(n) over seeds; relative to BC: mean of per-seed ratios, same demos and starts";
+pub const FOOTNOTE: &str = "mean +- t(0.975, n-1) s / sqrt(n) over seeds (Student's t); rel. to BC: mean robustness over BC's on the same seeds (same demos and starts), [paired bootstrap 95% interval], paired t-test p (n.s.: p >= 0.05)";
 
 /// Added to [`FOOTNOTE`] when the table has the reached column.
 pub const REACHED_NOTE: &str =
@@ -216,7 +215,7 @@ fn summary_grid(rows: &[SummaryRow], markdown: bool) -> String {
                 c.push(one(r.reached, r.seeds, 100.0, 1));
             }
             c.extend([
-                one(r.relative_to_bc, r.seeds, 1.0, 2),
+                relative(r.relative_to_bc, &r.method),
                 r.expert.map_or("-".into(), |m| format!("{:.1}", 100.0 * m)),
                 r.paper
                     .map_or("-".into(), |(m, h)| format!("{m:.1} +- {h:.1}")),
@@ -227,6 +226,29 @@ fn summary_grid(rows: &[SummaryRow], markdown: bool) -> String {
         })
         .collect();
     grid(&header, &cells, 2, markdown)
+}
+
+/// "ratio [low, high] p" (or "n.s." for p >= 0.05); BC's own row is its ratio alone.
+fn relative(v: Option<PairedRatio>, method: &str) -> String {
+    let Some(r) = v else {
+        return "-".into();
+    };
+    let mut s = format!("{:.2}", r.ratio);
+    if method == "bc" {
+        return s;
+    }
+    if let Some((lo, hi)) = r.interval {
+        let _ = write!(s, " [{lo:.2}, {hi:.2}]");
+    }
+    match r.p_value {
+        Some(p) if p >= 0.05 => s.push_str(" n.s."),
+        Some(p) if p < 0.001 => s.push_str(" p<0.001"),
+        Some(p) => {
+            let _ = write!(s, " p={p:.3}");
+        }
+        None => {}
+    }
+    s
 }
 
 /// A table of `header` and `rows`: GitHub markdown, or text with the first `left` columns
@@ -353,12 +375,15 @@ mod tests {
             .insert("bmil".into(), (47.8, 3.5));
         let t = render(&rows, &paper);
         let bmil = t.lines().find(|l| l.contains("bmil")).expect("bmil row");
-        // ratios 1.5 and 1.0 -> mean 1.25
-        assert!(bmil.contains("1.25 +-"), "{bmil}");
-        assert!(bmil.contains("35.0 +-"), "{bmil}");
+        // mean robustness 0.35 over BC's 0.3 (not the mean of the ratios 1.5 and 1.0, 1.25);
+        // resampling the two seeds gives the ratios 1.0, 1.17 and 1.5; differences 0.1 and
+        // 0: not significant
+        assert!(bmil.contains("1.17 [1.00, 1.50] n.s."), "{bmil}");
+        // two seeds: t(0.975, 1) = 12.71 times s / sqrt(2) = 0.05
+        assert!(bmil.contains("35.0 +- 63.5"), "{bmil}");
         assert!(bmil.contains("47.8 +- 3.5"), "{bmil}");
         let bc = t.lines().find(|l| l.contains(" bc ")).expect("bc row");
-        assert!(bc.contains("1.00 +- 0.00"), "{bc}");
+        assert!(bc.contains(" 1.00 "), "{bc}");
         // the columns line up: every line has its robustness cell at the same place
         let at = |l: &str| l.find("+-");
         assert_eq!(at(bc).map(|_| ()), at(bmil).map(|_| ()));
@@ -416,8 +441,8 @@ mod tests {
             "{md}"
         );
         assert_eq!(lines[0].matches('|').count(), lines[1].matches('|').count());
-        let (_, robust_h) = mean_ci95(&[20.0, 40.0]).expect("ci");
-        let (_, reached_h) = mean_ci95(&[50.0, 70.0]).expect("ci");
+        let (_, robust_h) = mean_t95(&[20.0, 40.0]).expect("ci");
+        let (_, reached_h) = mean_t95(&[50.0, 70.0]).expect("ci");
         let want = [
             format!("30.0 +- {robust_h:.1}"),
             format!("60.0 +- {reached_h:.1}"),

@@ -5,6 +5,21 @@ use funnel_coordinator::fixtures::{SWEEP, plan, report};
 use funnel_coordinator::store::Store;
 
 #[tokio::test]
+async fn the_stores_t_quantiles_are_students() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let store = Store::open(&dir.path().join("r.db")).await.expect("open");
+    let rows: Vec<(i64, f64)> = sqlx::query_as("SELECT df, t975 FROM t_quantiles ORDER BY df")
+        .fetch_all(store.pool())
+        .await
+        .expect("table");
+    assert_eq!(rows.len(), 100);
+    for (df, t) in rows {
+        let want = funnel_eval::stats::t95(df as usize);
+        assert!((t - want).abs() < 1e-12, "df {df}: {t} vs {want}");
+    }
+}
+
+#[tokio::test]
 async fn summary_view_matches_the_rust_statistics() {
     let dir = tempfile::tempdir().expect("tmp");
     let store = Store::open(&dir.path().join("r.db")).await.expect("open");
@@ -37,15 +52,25 @@ async fn summary_view_matches_the_rust_statistics() {
     let bc = &rows[0];
     let bmil = &rows[1];
     assert_eq!((bc.method.as_str(), bmil.method.as_str()), ("bc", "bmil"));
-    let (m, h) = funnel_eval::stats::mean_ci95(&[0.3, 0.4, 0.6]).expect("ci");
+    let (m, h) = funnel_eval::stats::mean_t95(&[0.3, 0.4, 0.6]).expect("ci");
     assert!((bmil.robustness - m).abs() < 1e-12);
     assert!((bmil.robustness_ci95.expect("ci") - h).abs() < 1e-9);
-    let (rm, rh) = funnel_eval::stats::mean_ci95(&[1.5, 1.0, 2.0]).expect("ci");
-    assert!((bmil.vs_bc.expect("ratio") - rm).abs() < 1e-9);
-    assert!((bmil.vs_bc_ci95.expect("ratio ci") - rh).abs() < 1e-9);
+    // relative to BC: mean robustness over BC's, 0.4333 / 0.3; the paired differences 0.1,
+    // 0, 0.3: t = 0.1333 / (0.1528 / sqrt(3)) = 1.512 < t(0.975, 2) = 4.303
+    let rust =
+        funnel_eval::stats::paired_ratio(&[0.3, 0.4, 0.6], &[0.2, 0.4, 0.3], 0).expect("pairs");
+    assert!((bmil.vs_bc.expect("ratio") - rust.ratio).abs() < 1e-9);
+    assert!((bmil.vs_bc.expect("ratio") - 1.3 / 0.9).abs() < 1e-9);
+    let d = [0.1f64, 0.0, 0.3];
+    let md = d.iter().sum::<f64>() / 3.0;
+    let sd = (d.iter().map(|v| (v - md).powi(2)).sum::<f64>() / 2.0).sqrt();
+    assert!((bmil.vs_bc_t.expect("t") - md / (sd / 3f64.sqrt())).abs() < 1e-9);
+    assert_eq!(bmil.vs_bc_significant, Some(false));
+    assert!(rust.p_value.expect("p") > 0.05);
     assert!((bc.vs_bc.expect("bc ratio") - 1.0).abs() < 1e-12);
+    assert_eq!((bc.vs_bc_t, bc.vs_bc_significant), (None, Some(false)));
     assert!((bc.expert_robustness - 0.99).abs() < 1e-12);
-    let (xm, xh) = funnel_eval::stats::mean_ci95(&reached).expect("ci");
+    let (xm, xh) = funnel_eval::stats::mean_t95(&reached).expect("ci");
     assert!((bmil.reached.expect("reached") - xm).abs() < 1e-12);
     assert!((bmil.reached_ci95.expect("reached ci") - xh).abs() < 1e-9);
     assert_eq!((bc.reached, bc.reached_ci95), (None, None));
@@ -76,11 +101,15 @@ async fn summary_view_matches_the_rust_statistics() {
     )]);
     let mut from_runs = funnel_eval::table::summarize(&runs, &paper);
     from_runs.sort_by_key(|r| r.method != "bc");
-    let text = funnel::report::render(&rows, &paper, false);
+    let stored = funnel::report::store_runs(store.pool(), Some("s"))
+        .await
+        .expect("runs");
+    assert_eq!(stored.len(), 6);
+    let text = funnel::report::render(&stored, &paper, false);
     let table = funnel_eval::table::render_rows(&from_runs);
     assert!(text.starts_with("sweep 's' (code "), "{text}");
     assert!(text.contains(&table), "{text}\nwithout\n{table}");
-    let md = funnel::report::render(&rows, &paper, true);
+    let md = funnel::report::render(&stored, &paper, true);
     assert!(
         md.contains(&funnel_eval::table::render_rows_markdown(&from_runs)),
         "{md}"
