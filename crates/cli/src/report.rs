@@ -48,6 +48,23 @@ pub enum ReportError {
     NotAStudy { dir: PathBuf },
     #[error("{doc}: the study block opened at line {line} has no `{END}` line")]
     Unclosed { doc: PathBuf, line: usize },
+    #[error(
+        "{what} ran on {} code versions ({}): a table is made by one; run it again with one build, or pass --allow-mixed-versions to print it anyway",
+        versions.len(),
+        versions.join(", ")
+    )]
+    MixedVersions { what: String, versions: Vec<String> },
+}
+
+/// Refuses a table of runs of several code versions unless `allow` says otherwise.
+fn one_version(what: &str, versions: &[&str], allow: bool) -> Result<(), ReportError> {
+    if versions.len() > 1 && !allow {
+        return Err(ReportError::MixedVersions {
+            what: what.to_string(),
+            versions: versions.iter().map(|v| v.to_string()).collect(),
+        });
+    }
+    Ok(())
 }
 
 /// Opens a results store read-only: a report never writes to the store it reads (a
@@ -138,12 +155,14 @@ pub fn results_report(
     paths: &[PathBuf],
     paper: &PaperNumbers,
     markdown: bool,
+    allow_mixed: bool,
 ) -> Result<String, ReportError> {
     let results = load_results(paths)?;
     let rows = run_rows(paths, &results)?;
     let mut versions: Vec<&str> = results.iter().map(|r| r.code_version.as_str()).collect();
     versions.sort_unstable();
     versions.dedup();
+    one_version(&format!("{} runs", rows.len()), &versions, allow_mixed)?;
     let head = format!("{} runs (code {})\n", rows.len(), versions.join(", "));
     Ok(if markdown {
         format!("{head}\n{}", table::render_markdown(&rows, paper))
@@ -158,6 +177,7 @@ pub async fn store_report(
     sweep: Option<&str>,
     paper: &PaperNumbers,
     markdown: bool,
+    allow_mixed: bool,
 ) -> Result<String, ReportError> {
     let pool = open_read_only(db).await?;
     let rows = store_runs(&pool, sweep)
@@ -167,6 +187,17 @@ pub async fn store_report(
             source,
         })?;
     pool.close().await;
+    let mut by_sweep: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
+    for r in &rows {
+        let v = by_sweep.entry(r.sweep.as_str()).or_default();
+        if !v.contains(&r.code_version.as_str()) {
+            v.push(&r.code_version);
+        }
+    }
+    for (name, mut versions) in by_sweep {
+        versions.sort_unstable();
+        one_version(&format!("sweep '{name}'"), &versions, allow_mixed)?;
+    }
     Ok(render(&rows, paper, markdown))
 }
 
@@ -175,10 +206,11 @@ pub async fn study_report(
     dir: &Path,
     paper: &PaperNumbers,
     markdown: bool,
+    allow_mixed: bool,
 ) -> Result<String, ReportError> {
     let db = dir.join("store.db");
     if db.is_file() {
-        return store_report(&db, None, paper, markdown).await;
+        return store_report(&db, None, paper, markdown, allow_mixed).await;
     }
     let mut results: Vec<PathBuf> = std::fs::read_dir(dir.join("runs"))
         .into_iter()
@@ -193,7 +225,7 @@ pub async fn study_report(
         });
     }
     results.sort();
-    results_report(&results, paper, markdown)
+    results_report(&results, paper, markdown, allow_mixed)
 }
 
 /// The markdown files under `root` that hold generated blocks: `docs/*.md` and
@@ -234,7 +266,20 @@ pub const BEGIN: &str = "<!-- study: ";
 /// Closes it.
 pub const END: &str = "<!-- end study -->";
 
-/// The study folders that `doc` names in its generated blocks, relative to the checkout.
+/// What a block's marker says: its study folder, and whether its table may mix code
+/// versions (`<!-- study: results/<study> mixed-versions -->`, for a study kept from before
+/// the rule).
+pub fn study_marker(marker: &str) -> (&str, bool) {
+    match marker.trim().split_once(char::is_whitespace) {
+        Some((study, flags)) => (
+            study,
+            flags.split_whitespace().any(|f| f == "mixed-versions"),
+        ),
+        None => (marker.trim(), false),
+    }
+}
+
+/// The markers of the generated blocks of `doc` (see [`study_marker`]).
 pub fn doc_studies(doc: &str) -> Vec<String> {
     doc.lines()
         .filter_map(|l| l.trim().strip_prefix(BEGIN)?.strip_suffix("-->"))

@@ -39,6 +39,10 @@ pub struct Args {
     /// Rewrite every generated table in docs/*.md and results/*/README.md from its study.
     #[arg(long, conflicts_with_all = ["files", "db", "study"])]
     update_docs: bool,
+    /// Print a table whose runs were made by several code versions (refused by default: a
+    /// table is made by one).
+    #[arg(long)]
+    allow_mixed_versions: bool,
 }
 
 /// The store `funnel report` reads when given nothing else.
@@ -57,7 +61,12 @@ impl Args {
         if let Some(dir) = &self.study {
             print!(
                 "{}",
-                rt.block_on(report::study_report(dir, &paper, self.markdown))?
+                rt.block_on(report::study_report(
+                    dir,
+                    &paper,
+                    self.markdown,
+                    self.allow_mixed_versions
+                ))?
             );
             return Ok(());
         }
@@ -74,11 +83,18 @@ impl Args {
                 self.sweep.as_deref(),
                 &paper,
                 self.markdown,
+                self.allow_mixed_versions,
             ))?;
             print!("{text}");
             return Ok(());
         }
-        files(&self.files, &paper, self.markdown, self.per_seed)
+        files(
+            &self.files,
+            &paper,
+            self.markdown,
+            self.per_seed,
+            self.allow_mixed_versions,
+        )
     }
 }
 
@@ -90,7 +106,13 @@ fn runtime() -> Result<tokio::runtime::Runtime> {
 }
 
 /// result.json files give the summary table; report.json files one line each.
-fn files(paths: &[PathBuf], paper: &PaperNumbers, markdown: bool, per_seed: bool) -> Result<()> {
+fn files(
+    paths: &[PathBuf],
+    paper: &PaperNumbers,
+    markdown: bool,
+    per_seed: bool,
+    allow_mixed: bool,
+) -> Result<()> {
     let first = &paths[0];
     let text =
         std::fs::read_to_string(first).with_context(|| format!("reading {}", first.display()))?;
@@ -120,7 +142,10 @@ fn files(paths: &[PathBuf], paper: &PaperNumbers, markdown: bool, per_seed: bool
         print!("{}", table::render_per_seed(&rows, markdown));
         return Ok(());
     }
-    print!("{}", report::results_report(paths, paper, markdown)?);
+    print!(
+        "{}",
+        report::results_report(paths, paper, markdown, allow_mixed)?
+    );
     Ok(())
 }
 
@@ -132,9 +157,12 @@ fn update_docs(root: &Path, paper: &PaperNumbers) -> Result<()> {
         let text =
             std::fs::read_to_string(&doc).with_context(|| format!("reading {}", doc.display()))?;
         let mut tables = BTreeMap::new();
-        for study in report::doc_studies(&text) {
-            let t = rt.block_on(report::study_report(&root.join(&study), paper, true))?;
-            tables.insert(study, t);
+        for marker in report::doc_studies(&text) {
+            let (study, mixed) = report::study_marker(&marker);
+            let t = rt
+                .block_on(report::study_report(&root.join(study), paper, true, mixed))
+                .with_context(|| format!("{}: the block of {study}", doc.display()))?;
+            tables.insert(marker, t);
         }
         let new = report::update_results_doc(&doc, &text, &tables)?;
         if new != text {

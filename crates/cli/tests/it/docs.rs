@@ -33,9 +33,10 @@ fn generated_tables_match_their_stores() {
     for doc in docs {
         let text = std::fs::read_to_string(&doc).expect("doc");
         let mut tables = BTreeMap::new();
-        for study in report::doc_studies(&text) {
+        for marker in report::doc_studies(&text) {
+            let (study, mixed) = report::study_marker(&marker);
             let t = rt
-                .block_on(report::study_report(&root.join(&study), &paper, true))
+                .block_on(report::study_report(&root.join(study), &paper, true, mixed))
                 .unwrap_or_else(|e| {
                     panic!(
                         "{}: {study}: {}",
@@ -43,7 +44,7 @@ fn generated_tables_match_their_stores() {
                         funnel_core::error_chain(&e)
                     )
                 });
-            tables.insert(study, t);
+            tables.insert(marker, t);
         }
         let fresh = report::update_results_doc(&doc, &text, &tables).expect("blocks");
         assert!(

@@ -116,6 +116,53 @@ async fn summary_view_matches_the_rust_statistics() {
     );
 }
 
+#[tokio::test]
+async fn a_table_of_two_code_versions_is_refused_unless_asked() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let db = dir.path().join("mixed.db");
+    let store = Store::open(&db).await.expect("open");
+    store.submit(&plan(SWEEP), 0).await.expect("submit");
+    let mut n = 0;
+    loop {
+        let version = if n % 2 == 0 {
+            "0.1.0+aaaa"
+        } else {
+            "0.1.0+bbbb"
+        };
+        let Some(j) = store.lease("w", version, &[], 10).await.expect("lease").job else {
+            break;
+        };
+        let mut r = report(&j.lease_id, "w", 40);
+        r.code_version = version.into();
+        store.report_result(&r, 20).await.expect("report");
+        n += 1;
+    }
+    store.close().await;
+    let paper = funnel_eval::table::PaperNumbers::new();
+    let e = funnel::report::store_report(&db, None, &paper, false, false)
+        .await
+        .expect_err("two versions");
+    let msg = e.to_string();
+    assert!(
+        msg.contains("sweep 's'")
+            && msg.contains("0.1.0+aaaa")
+            && msg.contains("--allow-mixed-versions"),
+        "{msg}"
+    );
+    let text = funnel::report::store_report(&db, None, &paper, false, true)
+        .await
+        .expect("asked for");
+    assert!(text.contains("0.1.0+aaaa, 0.1.0+bbbb"), "{text}");
+    assert_eq!(
+        funnel::report::study_marker(" results/x mixed-versions "),
+        ("results/x", true)
+    );
+    assert_eq!(
+        funnel::report::study_marker("results/x"),
+        ("results/x", false)
+    );
+}
+
 /// `just sweep` prints the report while its coordinator still has the store open: the rows
 /// still in the write-ahead log must be in the report.
 #[tokio::test]
@@ -131,7 +178,7 @@ async fn a_live_store_is_reported_with_the_rows_in_its_log() {
             .expect("report");
     }
     let paper = funnel_eval::table::PaperNumbers::new();
-    let text = funnel::report::store_report(&db, None, &paper, false)
+    let text = funnel::report::store_report(&db, None, &paper, false, false)
         .await
         .expect("report of a live store");
     assert!(text.starts_with("sweep 's' (code "), "{text}");
@@ -142,7 +189,7 @@ async fn a_live_store_is_reported_with_the_rows_in_its_log() {
     );
     store.close().await;
     // closed: the log is folded into the file, which is then read as immutable
-    let text = funnel::report::store_report(&db, None, &paper, false)
+    let text = funnel::report::store_report(&db, None, &paper, false, false)
         .await
         .expect("report of a closed store");
     assert!(
