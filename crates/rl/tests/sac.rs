@@ -3,16 +3,14 @@
 
 use std::ops::ControlFlow;
 use std::path::Path;
-use std::sync::Arc;
 
 use funnel_config::rl::RlConfig;
-use funnel_envs::{Actor, Batch, World};
+use funnel_envs::{Actor, Batch};
 use funnel_rl::RlError;
-use funnel_rl::run::{self, RunOptions};
+use funnel_rl::run;
 
-fn hopper() -> Arc<dyn World> {
-    funnel_envs::load_shipped("hopper").expect("hopper")
-}
+mod common;
+use common::{go, hopper, options};
 
 /// SAC with small nets, `updates` updates of 500 steps, learning after 500.
 fn config(updates: u64, extra: &str) -> RlConfig {
@@ -21,19 +19,6 @@ fn config(updates: u64, extra: &str) -> RlConfig {
         500 * updates
     );
     RlConfig::parse(&text, Path::new("test.toml")).expect("config")
-}
-
-fn options(config: RlConfig, seed: u64, out: &Path) -> RunOptions {
-    RunOptions {
-        config,
-        seed,
-        out: out.to_path_buf(),
-        checkpoint_every: 1,
-    }
-}
-
-fn go(_: &run::Progress) -> ControlFlow<()> {
-    ControlFlow::Continue(())
 }
 
 #[test]
