@@ -22,6 +22,10 @@ use crate::ExpertError;
 const HALF: f64 = 0.025;
 /// Action per metre of grip error (an action of 1 moves the mocap by `action_scale`).
 const GAIN: f64 = 10.0;
+/// Action per metre of the carried block's error to the goal: the picker slows down over the
+/// last ~30 cm instead of arriving at full speed, so that the demos (which end at the first
+/// success) show the approach a policy must copy to stop at the goal and stay there.
+const CARRY_GAIN: f64 = 3.0;
 /// Height above the object at which the grip passes over it.
 const CLEARANCE: f64 = 0.06;
 
@@ -42,7 +46,12 @@ fn norm2(v: [f64; 2]) -> f64 {
 
 /// The grip move towards `target`, as the first three action components.
 fn toward(grip: [f64; 3], target: [f64; 3]) -> [f32; 3] {
-    std::array::from_fn(|i| (GAIN * (target[i] - grip[i])).clamp(-1.0, 1.0) as f32)
+    toward_with(GAIN, grip, target)
+}
+
+/// [`toward`] with another gain.
+fn toward_with(gain: f64, grip: [f64; 3], target: [f64; 3]) -> [f32; 3] {
+    std::array::from_fn(|i| (gain * (target[i] - grip[i])).clamp(-1.0, 1.0) as f32)
 }
 
 fn parts(obs: &[f32]) -> ([f64; 3], [f64; 3], f64) {
@@ -210,7 +219,7 @@ impl FetchPickPlaceExpert {
                 self.goal[1] - rel[1],
                 self.goal[2] - rel[2],
             ];
-            a[..3].copy_from_slice(&toward(grip, target));
+            a[..3].copy_from_slice(&toward_with(CARRY_GAIN, grip, target));
             a[3] = CLOSE;
         } else if in_hand && fingers >= 0.07 {
             // around the block with the fingers open: close, stay put
