@@ -50,6 +50,11 @@ pub struct DemoConfig {
     /// `policy.safetensors`; relative to the working directory).
     #[serde(default = "default_expert")]
     pub expert: String,
+    /// Collect the demos with this seed in every run, whatever the run's seed: one demo set
+    /// per env across seeds, as the reference used (its intervals then leave out the
+    /// variation between demo sets). Default: a seed derived from the run's seed.
+    #[serde(default)]
+    pub seed: Option<u64>,
     /// A demo file to use instead of collecting (must hold `episodes` episodes).
     pub file: Option<PathBuf>,
     /// Std of Gaussian noise on the expert's actions while collecting (Fetch: its S_0 is one

@@ -160,11 +160,14 @@ rollout_length = { start = 1, end = 10, to_epoch = 800 }
     #[test]
     fn defaults_written_out_do_not_change_the_identity_and_other_values_do() {
         let base = parse(MINIMAL_BMIL);
-        let explicit = parse(&format!(
-            "{MINIMAL_BMIL}traces_per_state = 1\nperturb = \"first\"\ntrace_noise = \"std\"\n\
+        let explicit = parse(
+            &format!(
+                "{MINIMAL_BMIL}traces_per_state = 1\nperturb = \"first\"\ntrace_noise = \"std\"\n\
              [bmil.model]\nrepeat = 1\nlogvar_bound = \"soft\"\nclamp_in_training = true\n\
              [policy]\nlr = 3e-4\n[eval]\ntrials_per_group = 100\n"
-        ));
+            )
+            .replace("episodes = 20", "episodes = 20\nexpert = \"expert\""),
+        );
         assert_eq!(explicit.identity(), base.identity());
         // the resolved text round-trips to the same identity
         assert_eq!(parse(&base.to_toml()).identity(), base.identity());
@@ -173,6 +176,8 @@ rollout_length = { start = 1, end = 10, to_epoch = 800 }
             format!("{MINIMAL_BMIL}perturb = \"every\"\n"),
             format!("{MINIMAL_BMIL}[bmil.model]\nrepeat = 10\n"),
             format!("{MINIMAL_BMIL}[policy]\nlr = 1e-3\n"),
+            MINIMAL_BMIL.replace("episodes = 20", "episodes = 20\nseed = 7"),
+            MINIMAL_BMIL.replace("episodes = 20", "episodes = 20\nexpert = \"experts/x\""),
         ] {
             assert_ne!(parse(&other).identity(), base.identity(), "{other}");
         }

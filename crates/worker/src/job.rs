@@ -264,7 +264,10 @@ pub fn demos_for(
     seed_value: u64,
     progress: &dyn Progress,
 ) -> Result<DemoSet, JobError> {
-    let demo_seed = seed::derive(seed_value, "demos");
+    let demo_seed = cfg
+        .demos
+        .seed
+        .unwrap_or_else(|| seed::derive(seed_value, "demos"));
     Ok(match &cfg.demos.file {
         Some(path) => {
             let set = DemoSet::load(path)?;
