@@ -4,7 +4,8 @@
 //! update), `train_log.json` (config, counts, times, the final evaluation, the curve) and,
 //! while the run is under way, `state.safetensors`: the networks, the optimisers' moments,
 //! the normalisers (PPO) or the replay buffer (SAC) and the curve so far, written every
-//! `checkpoint_every` updates. Running
+//! `checkpoint_every` updates, each time with a snapshot of the policy as it then was in
+//! `snapshots/`. Running
 //! the same config and seed into the directory again continues from that state (the episodes
 //! in progress when it was written start over), or, when the run finished, only reports it.
 
@@ -32,6 +33,15 @@ pub const POLICY_FILE: &str = "policy.safetensors";
 pub const STATE_FILE: &str = "state.safetensors";
 pub const CURVE_FILE: &str = "curve.csv";
 pub const LOG_FILE: &str = "train_log.json";
+/// Where a checkpoint also leaves the policy as it then was, as
+/// `policy-<env steps, 9 digits>.safetensors`: evaluable like the final one.
+pub const SNAPSHOT_DIR: &str = "snapshots";
+
+/// The path of the policy snapshot a checkpoint at `steps` env steps writes.
+pub fn snapshot_path(out: &Path, steps: u64) -> PathBuf {
+    out.join(SNAPSHOT_DIR)
+        .join(format!("policy-{steps:09}.safetensors"))
+}
 
 /// One line of the learning curve: what an update saw and did (PPO: one rollout and its
 /// epochs; SAC: `steps_per_update` env steps and their gradient steps).
@@ -294,6 +304,14 @@ pub fn train(
             );
             run.save_state(m, &state_path)?;
             write_curve(&pos.curve, &opts.out.join(CURVE_FILE))?;
+            let snapshot = snapshot_path(&opts.out, run.steps());
+            if let Some(dir) = snapshot.parent() {
+                std::fs::create_dir_all(dir).map_err(|source| RlError::Io {
+                    path: dir.to_path_buf(),
+                    source,
+                })?;
+            }
+            run.save_policy(&meta, &snapshot)?;
         }
         if stop {
             return Err(RlError::Stopped {

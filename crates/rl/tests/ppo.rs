@@ -87,6 +87,9 @@ fn a_stopped_run_resumes_and_a_finished_one_is_only_reported() {
     }
     assert!(out.join(run::STATE_FILE).is_file());
     assert!(!out.join(run::POLICY_FILE).exists());
+    let snapshot = run::snapshot_path(&out, 2 * 1024);
+    let early = funnel_rl::policy::load(&snapshot).expect("the checkpoint's snapshot loads");
+    assert_eq!(early.meta.get("seed").map(String::as_str), Some("1"));
     let resumed = run::train(hopper(), &opts, &mut go).expect("resumed");
     assert_eq!(resumed.resumed_from, 2);
     assert_eq!(resumed.log.updates, 4);
