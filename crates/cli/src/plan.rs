@@ -76,12 +76,16 @@ pub fn estimate(
     let mut lines: Vec<Line> = Vec::new();
     for job in &plan.jobs {
         let cfg = ExperimentConfig::parse(&job.config_toml, Path::new(&plan.source))?;
-        let (method, env) = (job.method.to_string(), job.env.clone());
+        let (method, env) = (job.row.to_string(), job.env.clone());
         let trials = cfg.eval.in_distribution_trials + cfg.eval.trials_per_group * groups(&env);
         let epochs = cfg.policy.epochs;
-        let seconds = costs.get(&(method.clone(), env.clone())).map(|c| {
-            c.train_seconds_per_epoch * epochs as f64 + c.eval_seconds_per_trial * trials as f64
-        });
+        // a variant without runs of its own costs what its method does
+        let seconds = costs
+            .get(&(method.clone(), env.clone()))
+            .or_else(|| costs.get(&(job.row.method().to_string(), env.clone())))
+            .map(|c| {
+                c.train_seconds_per_epoch * epochs as f64 + c.eval_seconds_per_trial * trials as f64
+            });
         match lines
             .iter_mut()
             .find(|l| l.method == method && l.env == env)

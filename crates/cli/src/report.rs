@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use funnel_config::{Method, Row};
 use funnel_eval::table::{self, PaperNumbers, RunRow};
 use funnel_worker::job::JobResult;
 use sqlx::SqlitePool;
@@ -121,19 +122,19 @@ fn run_rows(paths: &[PathBuf], results: &[JobResult]) -> Result<Vec<RunRow>, Rep
     let mut rows = Vec::new();
     let mut seen: BTreeMap<(String, String, u64), &Path> = BTreeMap::new();
     for (path, r) in paths.iter().zip(results) {
-        let key = (r.env.clone(), r.method.to_string(), r.seed);
+        let key = (r.env.clone(), r.row(), r.seed);
         if let Some(first) = seen.insert(key, path) {
             return Err(ReportError::SameRun {
                 first: first.to_path_buf(),
                 second: path.clone(),
-                method: r.method.to_string(),
+                method: r.row(),
                 env: r.env.clone(),
                 seed: r.seed,
             });
         }
         rows.push(RunRow {
             env: r.env.clone(),
-            method: r.method.to_string(),
+            method: r.row(),
             seed: r.seed,
             in_distribution: r.policy.in_distribution.rate,
             robustness: r.policy.robustness.rate,
@@ -413,13 +414,18 @@ pub async fn store_runs(
 }
 
 /// The order methods are listed in: BC first, then the baselines, then BMIL's rows.
-fn method_rank(method: &str) -> usize {
-    match method {
-        "bc" => 0,
-        "vins" => 1,
-        "bmil" => 2,
-        "bmil-fwd" => 3,
-        _ => 4,
+/// Where a row stands in a table: BC, VINS, BMIL, BMIL-fwd, then anything else; a method's
+/// variants share its rank and so follow it, by name.
+fn method_rank(row: &str) -> usize {
+    let rank = |method: Method| match method {
+        Method::Bc => 0,
+        Method::Vins => 1,
+        Method::Bmil => 2,
+        Method::BmilFwd => 3,
+    };
+    match row.parse::<Row>() {
+        Ok(r) => rank(r.method()),
+        Err(_) => 4,
     }
 }
 

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ConfigError, FieldError};
-use crate::method::Method;
+use crate::method::{Method, Row};
 use crate::model::ModelTrainConfig;
 use crate::schedule::LengthSchedule;
 use crate::trace::{ActionStrategy, PerturbSteps, TraceNoise};
@@ -19,6 +19,10 @@ use crate::vins::VinsConfig;
 #[serde(deny_unknown_fields)]
 pub struct ExperimentConfig {
     pub method: Method,
+    /// A named variant of the method (`ref` makes the row `bmil-ref`): the config then lives in
+    /// `configs/experiments/<method>-<variant>/`, and tables list it as its own row.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variant: Option<String>,
     /// Env id (a file stem of configs/envs/).
     pub env: String,
     #[serde(default)]
@@ -200,11 +204,12 @@ impl Default for EvalSection {
     }
 }
 
-/// `configs_dir/experiments/<method>/<env>.toml`, the config of `method` on `env`.
-pub fn config_path(method: Method, env: &str, configs_dir: &Path) -> PathBuf {
+/// `configs_dir/experiments/<row>/<env>.toml`, the config of a method or a variant of one on
+/// `env`.
+pub fn config_path(row: &Row, env: &str, configs_dir: &Path) -> PathBuf {
     configs_dir
         .join("experiments")
-        .join(method.as_str())
+        .join(row.as_str())
         .join(format!("{env}.toml"))
 }
 
@@ -263,7 +268,19 @@ impl ExperimentConfig {
     }
 
     /// Checks every field; the error names the first bad one by its dotted path.
+    /// The table row the config makes: its method, or `<method>-<variant>`.
+    pub fn row(&self) -> Row {
+        // `validate` refuses a variant that does not make a row of this method
+        Row::new(self.method, self.variant.as_deref()).unwrap_or_else(|_| Row::of(self.method))
+    }
+
     pub fn validate(&self) -> Result<(), FieldError> {
+        if let Some(v) = &self.variant {
+            match Row::new(self.method, Some(v)) {
+                Ok(_) => {}
+                Err(e) => return Err(FieldError::new("variant", e.to_string())),
+            }
+        }
         for (section, present, owner) in [
             ("bmil", self.bmil.is_some(), Method::Bmil),
             ("bmil-fwd", self.bmil_fwd.is_some(), Method::BmilFwd),

@@ -178,9 +178,29 @@ rollout_length = { start = 1, end = 10, to_epoch = 800 }
             format!("{MINIMAL_BMIL}[policy]\nlr = 1e-3\n"),
             MINIMAL_BMIL.replace("episodes = 20", "episodes = 20\nseed = 7"),
             MINIMAL_BMIL.replace("episodes = 20", "episodes = 20\nexpert = \"experts/x\""),
+            MINIMAL_BMIL.replace("method = \"bmil\"", "method = \"bmil\"\nvariant = \"ref\""),
         ] {
             assert_ne!(parse(&other).identity(), base.identity(), "{other}");
         }
         assert_eq!(base.identity().len(), 16);
+    }
+
+    #[test]
+    fn a_variant_names_the_row_and_a_bad_one_is_refused() {
+        let v = parse(
+            &MINIMAL_BMIL.replace("method = \"bmil\"", "method = \"bmil\"\nvariant = \"ref\""),
+        );
+        assert_eq!(v.row().as_str(), "bmil-ref");
+        assert_eq!(parse(&v.to_toml()).row().as_str(), "bmil-ref");
+        assert_eq!(parse(MINIMAL_BMIL).row().as_str(), "bmil");
+        for bad in ["fwd", "Ref", "", "a b"] {
+            let text = MINIMAL_BMIL.replace(
+                "method = \"bmil\"",
+                &format!("method = \"bmil\"\nvariant = \"{bad}\""),
+            );
+            let e = ExperimentConfig::parse(&text, Path::new("t.toml")).expect_err(bad);
+            let chain = funnel_core::error_chain(&e);
+            assert!(chain.contains("variant"), "{chain}");
+        }
     }
 }

@@ -29,7 +29,7 @@ pub use error::{ConfigError, FieldError};
 pub use experiment::{
     BmilConfig, DemoConfig, EvalSection, ExperimentConfig, ForwardConfig, PolicyConfig, PolicyHead,
 };
-pub use method::Method;
+pub use method::{Method, Row};
 pub use model::{LogvarBound, ModelTrainConfig};
 pub use schedule::LengthSchedule;
 pub use trace::{ActionStrategy, PerturbSteps, TraceNoise};

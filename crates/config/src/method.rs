@@ -69,6 +69,112 @@ pub fn parse_all<S: AsRef<str>>(names: &[S]) -> Result<Vec<Method>, UnknownMetho
     names.iter().map(|n| n.as_ref().parse()).collect()
 }
 
+/// A row of a table: a method (`bmil`) or a named variant of one (`bmil-ref`, `bmil-resample`),
+/// whose configs are `configs/experiments/<row>/<env>.toml`. Sweep files list rows, the store
+/// keeps the row in `jobs.method`, and a variant's configs name its method in `method`.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Row {
+    name: String,
+    method: Method,
+}
+
+/// A name that is neither a method nor `<method>-<variant>`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "'{name}' is neither a method ({}) nor a variant of one (<method>-<variant>, the variant of \
+     lowercase letters, digits and '-')",
+    Method::known()
+)]
+pub struct UnknownRow {
+    pub name: String,
+}
+
+impl Row {
+    /// The method's own row.
+    pub fn of(method: Method) -> Self {
+        Row {
+            name: method.as_str().to_string(),
+            method,
+        }
+    }
+
+    /// `method`'s row, or that of its variant `variant`; refused when `<method>-<variant>`
+    /// would not read back as this method's variant (`bmil` with `fwd` reads as `bmil-fwd`).
+    pub fn new(method: Method, variant: Option<&str>) -> Result<Self, UnknownRow> {
+        let Some(v) = variant else {
+            return Ok(Row::of(method));
+        };
+        let name = format!("{method}-{v}");
+        match name.parse::<Row>() {
+            Ok(row) if row.method == method && row.variant() == Some(v) => Ok(row),
+            _ => Err(UnknownRow { name }),
+        }
+    }
+
+    /// The row as sweep files, directories and the store spell it.
+    pub fn as_str(&self) -> &str {
+        &self.name
+    }
+
+    /// The method the row runs.
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    /// The variant's name (`ref` of `bmil-ref`); `None` for a method's own row.
+    pub fn variant(&self) -> Option<&str> {
+        self.name
+            .strip_prefix(self.method.as_str())
+            .and_then(|rest| rest.strip_prefix('-'))
+    }
+}
+
+impl fmt::Display for Row {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.name)
+    }
+}
+
+impl FromStr for Row {
+    type Err = UnknownRow;
+
+    /// A method's name, or the longest method name followed by `-` and a variant
+    /// (`bmil-fwd-x` is a variant of `bmil-fwd`).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if let Ok(method) = s.parse::<Method>() {
+            return Ok(Row::of(method));
+        }
+        let variant_ok = |v: &str| {
+            !v.is_empty()
+                && v.len() <= 32
+                && !v.starts_with('-')
+                && !v.ends_with('-')
+                && v.chars()
+                    .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-')
+        };
+        Method::ALL
+            .into_iter()
+            .filter(|m| {
+                s.strip_prefix(m.as_str())
+                    .and_then(|rest| rest.strip_prefix('-'))
+                    .is_some_and(variant_ok)
+            })
+            .max_by_key(|m| m.as_str().len())
+            .map(|method| Row {
+                name: s.to_string(),
+                method,
+            })
+            .ok_or_else(|| UnknownRow {
+                name: s.to_string(),
+            })
+    }
+}
+
+/// Parses every row name; the error names the first that is not one.
+pub fn parse_rows<S: AsRef<str>>(names: &[S]) -> Result<Vec<Row>, UnknownRow> {
+    names.iter().map(|n| n.as_ref().parse()).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -84,6 +190,35 @@ mod tests {
         let e = "bmil_fwd".parse::<Method>().expect_err("not a method");
         assert!(e.to_string().contains("bmil-fwd"), "{e}");
         assert_eq!(parse_all(&["bc", "nope"]).expect_err("nope").name, "nope");
+    }
+
+    #[test]
+    fn rows_are_methods_or_their_named_variants() {
+        let r: Row = "bmil".parse().expect("a method is a row");
+        assert_eq!((r.method(), r.variant()), (Method::Bmil, None));
+        let r: Row = "bmil-ref".parse().expect("a variant");
+        assert_eq!((r.method(), r.variant()), (Method::Bmil, Some("ref")));
+        assert_eq!(r.as_str(), "bmil-ref");
+        let r: Row = "bmil-fwd".parse().expect("a method, not a variant of bmil");
+        assert_eq!((r.method(), r.variant()), (Method::BmilFwd, None));
+        let r: Row = "bmil-fwd-long-10".parse().expect("a variant of bmil-fwd");
+        assert_eq!(
+            (r.method(), r.variant()),
+            (Method::BmilFwd, Some("long-10"))
+        );
+        for bad in [
+            "", "bmil-", "bmil--x", "bmil-Ref", "bmil_ref", "gail-x", "bmilx", "bc-a/b",
+        ] {
+            let e = bad.parse::<Row>().expect_err(bad);
+            assert_eq!(e.name, bad);
+            assert!(e.to_string().contains("<method>-<variant>"), "{e}");
+        }
+        assert_eq!(
+            parse_rows(&["bc", "vins-x", "nope"])
+                .expect_err("nope")
+                .name,
+            "nope"
+        );
     }
 
     fn serde_json_like(quoted: &str) -> Method {

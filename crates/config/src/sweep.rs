@@ -18,9 +18,10 @@
 //! bmil.action_strategy = { kind = "none" }  # another `kind` replaces the whole table
 //! ```
 //!
-//! Each job's config is `configs/experiments/<method>/<env>.toml` with the overrides merged
-//! in, validated as an experiment config, then scaled by `budget`. Nothing is queued unless
-//! every job resolves.
+//! `methods` lists the table's rows: a method (`bmil`) or a named variant of one (`bmil-ref`).
+//! Each job's config is `configs/experiments/<row>/<env>.toml` (a variant's configs name its
+//! method) with the overrides merged in, validated as an experiment config, then scaled by
+//! `budget`; `method_overrides` is keyed by row. Nothing is queued unless every job resolves.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -30,7 +31,7 @@ use serde::Deserialize;
 
 use crate::error::FieldError;
 use crate::experiment::ExperimentConfig;
-use crate::method::Method;
+use crate::method::Row;
 
 /// Most jobs one sweep may hold.
 pub const MAX_JOBS: usize = 10_000;
@@ -80,7 +81,8 @@ fn five_minutes() -> i64 {
 /// One job of a sweep, ready to queue.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobPlan {
-    pub method: Method,
+    /// The row (a method or a variant of one) the job belongs to; the store's `jobs.method`.
+    pub row: Row,
     pub env: String,
     pub seed: u64,
     pub config_toml: String,
@@ -168,9 +170,9 @@ pub fn plan(text: &str, source: &str, configs_dir: &Path) -> Result<SweepPlan, S
                 ),
             ));
         }
-        for (mi, &method) in methods.iter().enumerate() {
+        for (mi, row) in methods.iter().enumerate() {
             let (config_toml, config_hash) =
-                resolve_job(&file, method, env, configs_dir).map_err(|(field, message)| {
+                resolve_job(&file, row, env, configs_dir).map_err(|(field, message)| {
                     err(
                         field.as_deref().unwrap_or(&format!("methods[{mi}]")),
                         message,
@@ -179,7 +181,7 @@ pub fn plan(text: &str, source: &str, configs_dir: &Path) -> Result<SweepPlan, S
             hash_input.push_str(&config_hash);
             for &seed in &seeds {
                 jobs.push(JobPlan {
-                    method,
+                    row: row.clone(),
                     env: env.clone(),
                     seed,
                     config_toml: config_toml.clone(),
@@ -234,7 +236,7 @@ fn parse_file(text: &str) -> Result<SweepFile, FieldError> {
 
 /// Every field of the file that needs no config to check: the name, the lists, the counts.
 /// Returns the methods and the seeds.
-fn check_fields(file: &SweepFile) -> Result<(Vec<Method>, Vec<u64>), FieldError> {
+fn check_fields(file: &SweepFile) -> Result<(Vec<Row>, Vec<u64>), FieldError> {
     let name_ok = !file.name.is_empty()
         && file.name.len() <= 64
         && file
@@ -258,7 +260,7 @@ fn check_fields(file: &SweepFile) -> Result<(Vec<Method>, Vec<u64>), FieldError>
     }
     let mut methods = Vec::with_capacity(file.methods.len());
     for (i, name) in file.methods.iter().enumerate() {
-        let m: Method = name.parse().map_err(|e: crate::method::UnknownMethod| {
+        let m: Row = name.parse().map_err(|e: crate::method::UnknownRow| {
             FieldError::new(format!("methods[{i}]"), e.to_string())
         })?;
         methods.push(m);
@@ -323,16 +325,17 @@ fn check_fields(file: &SweepFile) -> Result<(Vec<Method>, Vec<u64>), FieldError>
 /// the field `None` when it is the method's entry in `methods`.
 fn resolve_job(
     file: &SweepFile,
-    method: Method,
+    row: &Row,
     env: &str,
     configs_dir: &Path,
 ) -> Result<(String, String), (Option<String>, String)> {
-    let path = crate::experiment::config_path(method, env, configs_dir);
+    let path = crate::experiment::config_path(row, env, configs_dir);
+    let method = row.method();
     let base = std::fs::read_to_string(&path).map_err(|e| {
         (
             None,
             format!(
-                "no experiment config for '{method}' on '{env}': {}: {e}",
+                "no experiment config for '{row}' on '{env}': {}: {e}",
                 path.display()
             ),
         )
@@ -340,7 +343,7 @@ fn resolve_job(
     let mut table: toml::Table =
         toml::from_str(&base).map_err(|e| (None, format!("{}: {e}", path.display())))?;
     merge(&mut table, &file.overrides);
-    if let Some(o) = file.method_overrides.get(method.as_str()) {
+    if let Some(o) = file.method_overrides.get(row.as_str()) {
         merge(&mut table, o);
     }
     let overrides = Some("overrides".to_string());
@@ -353,14 +356,21 @@ fn resolve_job(
     let label = format!("{} with the sweep's overrides", path.display());
     let cfg = ExperimentConfig::parse(&merged, Path::new(&label))
         .map_err(|e| (overrides.clone(), funnel_core::error_chain(&e)))?;
-    if cfg.env != env || cfg.method != method {
+    if cfg.env != env || cfg.row() != *row {
         return Err((
             None,
             format!(
-                "{} says method '{}' env '{}', expected '{method}' on '{env}'",
+                "{} says method '{}'{} env '{}', expected '{row}' (method '{method}'{}) on '{env}'",
                 path.display(),
                 cfg.method,
-                cfg.env
+                cfg.variant
+                    .as_deref()
+                    .map(|v| format!(" variant '{v}'"))
+                    .unwrap_or_default(),
+                cfg.env,
+                row.variant()
+                    .map(|v| format!(" variant '{v}'"))
+                    .unwrap_or_default(),
             ),
         ));
     }
@@ -371,6 +381,7 @@ fn resolve_job(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Method;
 
     fn configs() -> std::path::PathBuf {
         funnel_core::paths::configs_dir()
@@ -422,8 +433,8 @@ eval.trials_per_group = 3
         let cfg = ExperimentConfig::parse(&p.jobs[0].config_toml, Path::new("job")).expect("cfg");
         assert_eq!(cfg.eval.trials_per_group, 3);
         assert_eq!(cfg.policy.epochs, 8); // 800 x 0.01
-        assert_eq!((p.jobs[0].method, p.jobs[0].seed), (Method::Bc, 0));
-        assert_eq!((p.jobs[3].method, p.jobs[3].seed), (Method::Bmil, 1));
+        assert_eq!((p.jobs[0].row.method(), p.jobs[0].seed), (Method::Bc, 0));
+        assert_eq!((p.jobs[3].row.method(), p.jobs[3].seed), (Method::Bmil, 1));
         // the same text gives the same hash; other overrides another one
         assert_eq!(plan(GOOD, "t.toml", &configs()).expect("plan").hash, p.hash);
         let other = GOOD.replace("= 3", "= 4");
@@ -447,15 +458,62 @@ eval.trials_per_group = 3
             (b.action_strategy, b.rollout_length)
         };
         use crate::trace::ActionStrategy;
-        // the shipped umaze config resamples with b = 2: scale's table replaces it whole
-        let (first, _) = bmil("bmil.action_strategy = { kind = \"scale\", c = 3.0 }");
-        assert_eq!(first, ActionStrategy::Scale { c: 3.0 });
-        // the same kind, or no kind, merges key by key
+        // the shipped umaze config scales with c = 40: resample's table replaces it whole
         let (first, _) = bmil("bmil.action_strategy = { kind = \"resample\", b = 1.0 }");
         assert_eq!(first, ActionStrategy::Resample { b: 1.0 });
-        let (first, length) = bmil("bmil.action_strategy.b = 0.5\nbmil.rollout_length.end = 5");
-        assert_eq!(first, ActionStrategy::Resample { b: 0.5 });
+        // the same kind, or no kind, merges key by key
+        let (first, _) = bmil("bmil.action_strategy = { kind = \"scale\", c = 3.0 }");
+        assert_eq!(first, ActionStrategy::Scale { c: 3.0 });
+        let (first, length) = bmil("bmil.action_strategy.c = 0.5\nbmil.rollout_length.end = 5");
+        assert_eq!(first, ActionStrategy::Scale { c: 0.5 });
         assert_eq!((length.start, length.end), (1, 5));
+    }
+
+    #[test]
+    fn variants_are_rows_of_their_own_with_their_own_configs_and_overrides() {
+        use crate::trace::{ActionStrategy, PerturbSteps, TraceNoise};
+        let text = "name = \"t\"\nenvs = [\"point-umaze\"]\n\
+                    methods = [\"bc\", \"bmil\", \"bmil-ref\", \"bmil-resample\"]\nseeds = [0, 1]\n\
+                    budget = 0.01\n[method_overrides.bmil-ref]\npolicy.lr = 1e-3\n";
+        let p = plan(text, "t.toml", &configs()).expect("plan");
+        assert_eq!(p.jobs.len(), 8);
+        let job = |row: &str| {
+            let j = p.jobs.iter().find(|j| j.row.as_str() == row).expect(row);
+            let cfg = ExperimentConfig::parse(&j.config_toml, Path::new("job")).expect("config");
+            assert_eq!(cfg.row(), j.row);
+            (j.row.method(), cfg)
+        };
+        let (method, paper) = job("bmil");
+        assert_eq!(method, Method::Bmil);
+        let b = paper.bmil.as_ref().expect("bmil");
+        assert_eq!(b.action_strategy, ActionStrategy::Scale { c: 40.0 });
+        assert_eq!(
+            (b.perturb, b.trace_noise),
+            (PerturbSteps::First, TraceNoise::Std)
+        );
+        let (method, reference) = job("bmil-ref");
+        assert_eq!(method, Method::Bmil);
+        let b = reference.bmil.as_ref().expect("bmil");
+        assert_eq!(b.action_strategy, ActionStrategy::Scale { c: 40.0 });
+        assert_eq!(
+            (b.perturb, b.trace_noise),
+            (PerturbSteps::Every, TraceNoise::Reference)
+        );
+        assert!(b.model.clamp_in_training);
+        // the override is the row's only
+        assert_eq!((reference.policy.lr, paper.policy.lr), (1e-3, 3e-4));
+        let (_, resample) = job("bmil-resample");
+        let b = resample.bmil.as_ref().expect("bmil");
+        assert_eq!(b.action_strategy, ActionStrategy::Resample { b: 2.0 });
+        // each row its own identity, the same seeds
+        let hashes: BTreeSet<&str> = p.jobs.iter().map(|j| j.config_hash.as_str()).collect();
+        assert_eq!(hashes.len(), 4);
+        // a variant without configs names the path it looked for
+        let e = refused(&text.replace("\"bmil-resample\"]", "\"bmil-nope\"]"));
+        assert_eq!(e.field, "methods[3]");
+        assert!(e.message.contains("bmil-nope/point-umaze.toml"), "{e}");
+        let e = refused(&text.replace("\"bmil-resample\"]", "\"gail\"]"));
+        assert!(e.message.contains("<method>-<variant>"), "{e}");
     }
 
     fn refused(text: &str) -> SweepError {

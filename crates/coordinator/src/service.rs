@@ -91,7 +91,7 @@ impl Coordinator for CoordinatorService {
     ) -> Result<Response<v1::LeaseJobResponse>, Status> {
         let r = req.into_inner();
         required("worker_id", &r.worker_id)?;
-        funnel_config::method::parse_all(&r.methods)
+        funnel_config::method::parse_rows(&r.methods)
             .map_err(|e| Status::invalid_argument(format!("methods: {e}")))?;
         // known names only, each once: at most as many binds as there are methods
         let mut methods = r.methods;

@@ -208,7 +208,7 @@ impl Store {
                  VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             )
             .bind(id)
-            .bind(j.method.as_str())
+            .bind(j.row.as_str())
             .bind(&j.env)
             .bind(j.seed as i64)
             .bind(plan.budget)
@@ -245,7 +245,7 @@ impl Store {
         .await?;
         Ok(rows.len() == plan.jobs.len()
             && rows.iter().zip(&plan.jobs).all(|(row, j)| {
-                row.method == j.method.as_str()
+                row.method == j.row.as_str()
                     && row.env == j.env
                     && row.seed == j.seed as i64
                     && row.budget == plan.budget

@@ -180,6 +180,9 @@ pub struct TrainSummary {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct JobResult {
     pub method: Method,
+    /// The config's variant of the method (the row `<method>-<variant>` of a table).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub variant: Option<String>,
     pub env: String,
     pub seed: u64,
     /// Hash of the resolved config text below.
@@ -193,6 +196,16 @@ pub struct JobResult {
     /// The expert on the same start states (the upper bound).
     pub expert: EvalReport,
     pub seconds: f64,
+}
+
+impl JobResult {
+    /// The table row of the run: its method, or `<method>-<variant>`.
+    pub fn row(&self) -> String {
+        match &self.variant {
+            Some(v) => format!("{}-{v}", self.method),
+            None => self.method.to_string(),
+        }
+    }
 }
 
 fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), JobError> {
@@ -524,6 +537,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     // 5. the result
     let result = JobResult {
         method: cfg.method,
+        variant: cfg.variant.clone(),
         env: cfg.env.clone(),
         seed: spec.seed,
         config_hash: id.config_hash,

@@ -34,7 +34,8 @@ enum Command {
         /// Worker id (default: <host>-<pid>).
         #[arg(long)]
         id: Option<String>,
-        /// Only take jobs of these methods, e.g. `--methods bc,bmil` (default: any method).
+        /// Only take jobs of these rows (methods or variants), e.g. `--methods bc,bmil,bmil-ref`
+        /// (default: any).
         #[arg(long, value_delimiter = ',')]
         methods: Vec<String>,
         /// Exit when the coordinator has nothing queued or running (of --methods).
@@ -117,7 +118,7 @@ fn run() -> Result<()> {
             poll_seconds,
             configs,
         } => {
-            funnel_config::method::parse_all(&methods).context("--methods")?;
+            funnel_config::method::parse_rows(&methods).context("--methods")?;
             anyhow::ensure!(
                 poll_seconds.is_finite() && poll_seconds > 0.0,
                 "--poll-seconds must be positive"

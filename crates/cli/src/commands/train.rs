@@ -61,9 +61,8 @@ impl Args {
             anyhow::ensure!(t > 0, "--in-dist-trials must be at least 1");
             cfg.eval.in_distribution_trials = t;
         }
-        let out = out.unwrap_or_else(|| {
-            PathBuf::from(format!("runs/{}-{}-seed{seed}", cfg.method, cfg.env))
-        });
+        let out = out
+            .unwrap_or_else(|| PathBuf::from(format!("runs/{}-{}-seed{seed}", cfg.row(), cfg.env)));
         info!(config = %config.display(), method = %cfg.method, env = %cfg.env, seed, budget, epochs = cfg.policy.epochs, policy_steps = cfg.policy_steps(), "training");
         let bars = Bars::new();
         let spec = funnel_worker::job::JobSpec {

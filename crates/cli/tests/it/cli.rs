@@ -435,17 +435,19 @@ fn sweep_plan_lists_the_jobs_and_estimates_them_from_a_store() {
     let out = run(args(true));
     assert!(out.status.success(), "{}", text(&out));
     let t = text(&out);
-    assert!(t.starts_with("sweep 'default': 6 jobs"), "{t}");
-    let bmil: Vec<&str> = t
-        .lines()
-        .find(|l| l.starts_with("point-umaze") && l.contains("bmil"))
-        .unwrap_or_else(|| panic!("{t}"))
-        .split_whitespace()
-        .collect();
-    // env, method, jobs, epochs (800 x 0.05), trials (100 + 13 cells x 100), core-hours
-    assert_eq!(bmil[..5], ["point-umaze", "bmil", "3", "40", "1400"], "{t}");
-    let hours: f64 = bmil[5].parse().expect("core-hours");
-    assert!(hours > 0.0, "{t}");
+    assert!(t.starts_with("sweep 'default': 9 jobs"), "{t}");
+    // env, row, jobs, epochs (800 x 0.05), trials (100 + 13 cells x 100), core-hours; the
+    // variant without runs in the store is estimated from its method's
+    for row in ["bmil", "bmil-resample"] {
+        let line: Vec<&str> = t
+            .lines()
+            .map(|l| l.split_whitespace().collect::<Vec<_>>())
+            .find(|l| l.len() > 5 && l[0] == "point-umaze" && l[1] == row)
+            .unwrap_or_else(|| panic!("{row}: {t}"));
+        assert_eq!(line[..5], ["point-umaze", row, "3", "40", "1400"], "{t}");
+        let hours: f64 = line[5].parse().expect("core-hours");
+        assert!(hours > 0.0, "{t}");
+    }
     assert!(t.contains("core-hours, about"), "{t}");
     // without a store: the jobs, no estimate
     let out = run(args(false));

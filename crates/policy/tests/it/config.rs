@@ -23,9 +23,10 @@ fn every_shipped_config_loads() {
             .flatten()
         {
             let cfg = ExperimentConfig::load(&file.path()).unwrap_or_else(|e| panic!("{e}"));
+            // the directory is the row: the method, or `<method>-<variant>`
             assert_eq!(
                 method.file_name().to_string_lossy(),
-                cfg.method.as_str(),
+                cfg.row().as_str(),
                 "{}",
                 file.path().display()
             );
@@ -47,7 +48,7 @@ fn every_shipped_config_loads() {
 #[test]
 fn equal_policy_steps_across_methods() {
     for env in ["point-umaze", "point-room5x11", "point-corridor7x7"] {
-        let steps: Vec<usize> = ["bc", "bmil", "bmil-fwd"]
+        let steps: Vec<usize> = ["bc", "bmil", "bmil-ref", "bmil-resample", "bmil-fwd"]
             .iter()
             .map(|m| {
                 ExperimentConfig::load(&experiments().join(m).join(format!("{env}.toml")))
@@ -59,7 +60,14 @@ fn equal_policy_steps_across_methods() {
     }
     // Fetch: 200 epochs x 100 steps, batch 64, for all four (VINS's BC prior included)
     for env in ["fetch-push", "fetch-pick-and-place"] {
-        for m in ["bc", "bmil", "bmil-fwd", "vins"] {
+        for m in [
+            "bc",
+            "bmil",
+            "bmil-ref",
+            "bmil-resample",
+            "bmil-fwd",
+            "vins",
+        ] {
             let c = ExperimentConfig::load(&experiments().join(m).join(format!("{env}.toml")))
                 .expect("config");
             assert_eq!(c.policy_steps(), 20_000, "{m} {env}");
@@ -107,18 +115,46 @@ fn methods_md_defaults() {
         (256, 800, 250)
     );
     assert_eq!(b.demo_ratio, 0.8);
-    // the one departure: methods.md's scale(c) on the first action (c = 40 on umaze, 1 on the
-    // other two) leaves a fitted B_A's traces on the demos; every point maze resamples every
-    // action instead (the configs say why)
-    for env in ["point-umaze", "point-room5x11", "point-corridor7x7"] {
-        let c = ExperimentConfig::load(&experiments().join(format!("bmil/{env}.toml")))
-            .expect("config");
-        let b = c.bmil.expect("bmil section");
+    // the rows of BMIL: the paper (SC with methods.md's c on the first action), the reference
+    // code (SC with its c on every action, the variance as the std), the resample ablation
+    use funnel_config::{ActionStrategy, PerturbSteps, TraceNoise};
+    for (env, c) in [
+        ("point-umaze", 40.0),
+        ("point-room5x11", 1.0),
+        ("point-corridor7x7", 1.0),
+        ("fetch-push", 3.0),
+        ("fetch-pick-and-place", 30.0),
+    ] {
+        let row = |row: &str| {
+            let cfg = ExperimentConfig::load(&experiments().join(format!("{row}/{env}.toml")))
+                .expect("config");
+            let b = cfg.bmil.expect("bmil section");
+            (b.action_strategy, b.perturb, b.trace_noise)
+        };
         assert_eq!(
-            (b.action_strategy, b.perturb),
+            row("bmil"),
             (
-                funnel_config::ActionStrategy::Resample { b: 2.0 },
-                funnel_config::PerturbSteps::Every
+                ActionStrategy::Scale { c },
+                PerturbSteps::First,
+                TraceNoise::Std
+            ),
+            "{env}"
+        );
+        assert_eq!(
+            row("bmil-ref"),
+            (
+                ActionStrategy::Scale { c },
+                PerturbSteps::Every,
+                TraceNoise::Reference
+            ),
+            "{env}"
+        );
+        assert_eq!(
+            row("bmil-resample"),
+            (
+                ActionStrategy::Resample { b: 2.0 },
+                PerturbSteps::Every,
+                TraceNoise::Std
             ),
             "{env}"
         );
@@ -132,16 +168,6 @@ fn methods_md_defaults() {
         (1, 10, 100)
     );
     assert_eq!(b.model.hidden, vec![256, 256, 256, 256]);
-    // Fetch keeps methods.md's scale(c) on the first action
-    let push = ExperimentConfig::load(&experiments().join("bmil/fetch-push.toml")).expect("config");
-    let b = push.bmil.expect("bmil");
-    assert_eq!(
-        (b.action_strategy, b.perturb),
-        (
-            funnel_config::ActionStrategy::Scale { c: 3.0 },
-            funnel_config::PerturbSteps::First
-        )
-    );
 }
 
 #[test]
@@ -245,7 +271,10 @@ fn bad_configs_name_file_and_field() {
 #[test]
 fn trace_noise_defaults_to_the_std_and_takes_the_reference_rule() {
     let path = experiments().join("bmil/point-room5x11.toml");
-    let text = std::fs::read_to_string(&path).expect("config text");
+    // the shipped file spells the default out; this test leaves it out
+    let text = std::fs::read_to_string(&path)
+        .expect("config text")
+        .replace("trace_noise = \"std\"\n", "");
     let c = ExperimentConfig::parse(&text, &path).expect("config");
     let b = c.bmil.as_ref().expect("bmil");
     assert_eq!(b.trace_noise, funnel_config::TraceNoise::Std);
