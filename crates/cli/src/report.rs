@@ -414,7 +414,7 @@ pub async fn store_runs(
 }
 
 /// The order methods are listed in: BC first, then the baselines, then BMIL's rows.
-/// Where a row stands in a table: BC, VINS, BMIL, BMIL-fwd, then anything else; a method's
+/// Where a row stands in a table: BC, VINS, BMIL, BMIL-fwd, DAgger, then anything else; a method's
 /// variants share its rank and so follow it, by name.
 fn method_rank(row: &str) -> usize {
     let rank = |method: Method| match method {
@@ -422,10 +422,11 @@ fn method_rank(row: &str) -> usize {
         Method::Vins => 1,
         Method::Bmil => 2,
         Method::BmilFwd => 3,
+        Method::Dagger => 4,
     };
     match row.parse::<Row>() {
         Ok(r) => rank(r.method()),
-        Err(_) => 4,
+        Err(_) => 5,
     }
 }
 

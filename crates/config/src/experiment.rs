@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::dagger::DaggerConfig;
 use crate::error::{ConfigError, FieldError};
 use crate::method::{Method, Row};
 use crate::model::ModelTrainConfig;
@@ -37,6 +38,8 @@ pub struct ExperimentConfig {
     pub bmil_fwd: Option<ForwardConfig>,
     /// Only for `vins` (its defaults apply when absent).
     pub vins: Option<VinsConfig>,
+    /// Only for `dagger` (its defaults apply when absent).
+    pub dagger: Option<DaggerConfig>,
     #[serde(default)]
     pub eval: EvalSection,
 }
@@ -267,13 +270,13 @@ impl ExperimentConfig {
         c
     }
 
-    /// Checks every field; the error names the first bad one by its dotted path.
     /// The table row the config makes: its method, or `<method>-<variant>`.
     pub fn row(&self) -> Row {
         // `validate` refuses a variant that does not make a row of this method
         Row::new(self.method, self.variant.as_deref()).unwrap_or_else(|_| Row::of(self.method))
     }
 
+    /// Checks every field; the error names the first bad one by its dotted path.
     pub fn validate(&self) -> Result<(), FieldError> {
         if let Some(v) = &self.variant {
             match Row::new(self.method, Some(v)) {
@@ -312,6 +315,18 @@ impl ExperimentConfig {
         }
         if let Some(v) = &self.vins {
             v.validate(None).map_err(|e| e.under("vins"))?;
+        }
+        if self.dagger.is_some() && self.method != Method::Dagger {
+            return Err(FieldError::new(
+                "dagger",
+                format!(
+                    "method '{}' does not use a [dagger] section; remove it",
+                    self.method
+                ),
+            ));
+        }
+        if let Some(d) = &self.dagger {
+            d.validate().map_err(|e| e.under("dagger"))?;
         }
         if self.demos.episodes == 0 {
             return Err(FieldError::new("demos.episodes", "must be at least 1"));

@@ -5,6 +5,7 @@
 
 use serde_json::{Map, Value, json};
 
+use crate::dagger::DaggerConfig;
 use crate::experiment::{EvalSection, ExperimentConfig, PolicyConfig};
 use crate::model::ModelTrainConfig;
 use crate::trace::{PerturbSteps, TraceNoise};
@@ -33,6 +34,7 @@ fn defaults() -> Value {
             "model": model,
         },
         "vins": to_value(&VinsConfig::default()),
+        "dagger": to_value(&DaggerConfig::default()),
         "eval": to_value(&EvalSection::default()),
     })
 }

@@ -13,6 +13,7 @@
 //! the coordinator plans sweeps without them; the crates that act on a config (models,
 //! traces, trainers) depend on it, never the other way round.
 
+pub mod dagger;
 pub mod envs;
 pub mod error;
 pub mod experiment;
@@ -25,6 +26,7 @@ pub mod sweep;
 pub mod trace;
 pub mod vins;
 
+pub use dagger::{BetaSchedule, DaggerConfig};
 pub use error::{ConfigError, FieldError};
 pub use experiment::{
     BmilConfig, DemoConfig, EvalSection, ExperimentConfig, ForwardConfig, PolicyConfig, PolicyHead,

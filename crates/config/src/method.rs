@@ -17,11 +17,20 @@ pub enum Method {
     BmilFwd,
     /// VINS (Luo et al. 2020), the value-based baseline.
     Vins,
+    /// DAgger (Ross et al. 2011): the expert labels the states the learner visits. Interactive:
+    /// it queries the env and the expert while training.
+    Dagger,
 }
 
 impl Method {
     /// Every method, in the order tables list them.
-    pub const ALL: [Method; 4] = [Method::Bc, Method::Bmil, Method::BmilFwd, Method::Vins];
+    pub const ALL: [Method; 5] = [
+        Method::Bc,
+        Method::Bmil,
+        Method::BmilFwd,
+        Method::Vins,
+        Method::Dagger,
+    ];
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -29,6 +38,7 @@ impl Method {
             Method::Bmil => "bmil",
             Method::BmilFwd => "bmil-fwd",
             Method::Vins => "vins",
+            Method::Dagger => "dagger",
         }
     }
 

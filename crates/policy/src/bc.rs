@@ -73,9 +73,10 @@ pub(crate) fn clone_demos(
     log: &mut TrainLog,
 ) -> Result<(), TrainError> {
     let mut rng = seed::rng(seed::derive(seed_value, "batches"));
+    let pairs = demos.pairs();
     for epoch in 0..cfg.epochs {
         let t = Instant::now();
-        let loss = policy_epoch(net, opt, demos, None, 1.0, cfg, &mut rng, epoch)?;
+        let loss = policy_epoch(net, opt, &pairs, None, 1.0, cfg, &mut rng, epoch)?;
         let e = EpochLog {
             epoch,
             epochs: cfg.epochs,

@@ -34,12 +34,41 @@ impl DemoTensors {
         }
     }
 
+    /// The (state, action) rows for policy training.
+    pub fn pairs(&self) -> Pairs {
+        Pairs {
+            obs: self.obs.shallow_clone(),
+            act: self.act.shallow_clone(),
+            n: self.n,
+        }
+    }
+
     /// Per-dimension std of the demo actions (population std, floored at 1e-6).
     pub fn act_std(&self) -> Tensor {
         self.act
             .std_dim([0i64].as_slice(), false, true)
             .clamp_min(1e-6)
             .to_kind(Kind::Float)
+    }
+}
+
+/// Rows of (state, action label) a policy is trained on: the demos, or DAgger's aggregate of
+/// demos and expert-labelled states.
+pub struct Pairs {
+    pub obs: Tensor,
+    pub act: Tensor,
+    pub n: usize,
+}
+
+impl Pairs {
+    /// `obs` (rows x `obs_dim`) and `act` (rows x `act_dim`), row-major.
+    pub fn new(obs: &[f32], act: &[f32], obs_dim: usize, act_dim: usize) -> Self {
+        let n = obs.len() / obs_dim.max(1);
+        Self {
+            obs: matrix(obs, n, obs_dim),
+            act: matrix(act, n, act_dim),
+            n,
+        }
     }
 }
 

@@ -5,6 +5,7 @@
 //! * [`bmil`]: BMIL, Algorithm 1 of the paper (backwards model + backwards traces).
 //! * [`bmil_fwd`]: the forwards-model ablation (paper Table 2).
 //! * [`vins`]: VINS (Luo et al. 2020), the value-based baseline.
+//! * [`dagger`]: DAgger (Ross et al. 2011), interactive: the expert labels the learner's states.
 //!
 //! Every method trains the same policy network for the same number of gradient steps
 //! (`policy.epochs * policy.steps_per_epoch`) on batches of `policy.batch_size` (VINS: its
@@ -12,13 +13,16 @@
 //! Adding a method = one file with a `Trainer`, one variant of `funnel_config::Method` and
 //! one arm in [`trainer`].
 //!
-//! Invariant: trainers see only demonstrations (no env interaction) and never compute
-//! evaluation statistics.
+//! Invariant: trainers never compute evaluation statistics, and [`Trainer::fit`] sees only
+//! demonstrations. The env and an expert reach a trainer only through
+//! [`Trainer::fit_interactive`], which the job calls only for a trainer that says it is
+//! [`Trainer::interactive`] (DAgger); BC, BMIL, BMIL-fwd and VINS are not.
 
 pub mod actor;
 pub mod bc;
 pub mod bmil;
 pub mod bmil_fwd;
+pub mod dagger;
 pub mod data;
 pub mod inspect;
 pub mod vins;
@@ -92,6 +96,24 @@ pub struct PhaseLog {
     pub seconds: f64,
 }
 
+/// One round of an interactive method (DAgger): what it collected and how much data it then
+/// trained on.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RoundLog {
+    /// 0 = the demos alone.
+    pub round: usize,
+    /// The probability of executing the expert's action at each step of the round's episodes.
+    pub beta: f64,
+    pub episodes: usize,
+    /// Of them, those that succeeded.
+    pub successes: usize,
+    /// States visited and labelled with the expert's action this round.
+    pub labels: usize,
+    /// Rows of the aggregate after the round (demo transitions + every label so far).
+    pub data: usize,
+    pub seconds: f64,
+}
+
 /// The whole training log.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrainLog {
@@ -99,6 +121,12 @@ pub struct TrainLog {
     pub epochs: Vec<EpochLog>,
     #[serde(default)]
     pub phases: Vec<PhaseLog>,
+    /// Interactive methods' rounds (empty for the others).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub rounds: Vec<RoundLog>,
+    /// States the expert labelled during training (interactive methods; 0 for the others).
+    #[serde(default)]
+    pub expert_labels: usize,
     pub policy_steps: usize,
     pub model_steps: usize,
     pub seconds: f64,
@@ -171,6 +199,12 @@ pub enum TrainError {
         "the report needs at least one fit and traces of at least one step (got {fits} fits, length {length})"
     )]
     EmptyReport { fits: usize, length: usize },
+    #[error(
+        "method '{method}' trains interactively: it needs the env and an expert (`funnel train` and the worker give them)"
+    )]
+    NeedsInteraction { method: &'static str },
+    #[error("interaction with the env")]
+    Rollout(#[from] funnel_envs::RolloutError),
     #[error("invalid [{section}] for these demos")]
     Config {
         section: &'static str,
@@ -195,6 +229,13 @@ pub struct Trained {
     pub log: TrainLog,
 }
 
+/// What an interactive method may use beyond the demos: the env to roll out in and the
+/// expert to label the states it visits. Only [`Trainer::fit_interactive`] receives it.
+pub struct Interaction<'a> {
+    pub world: &'a dyn funnel_envs::World,
+    pub expert: &'a mut dyn Actor,
+}
+
 /// A learning method.
 pub trait Trainer {
     /// The method's name (`bc`, `bmil`, ...).
@@ -206,6 +247,24 @@ pub trait Trainer {
         input: &TrainInput,
         progress: &mut dyn FnMut(&EpochLog),
     ) -> Result<Trained, TrainError>;
+
+    /// Whether the method trains with the env and an expert ([`Trainer::fit_interactive`])
+    /// rather than from the demos alone.
+    fn interactive(&self) -> bool {
+        false
+    }
+
+    /// Trains with the env and an expert besides the demos. Only an [`Trainer::interactive`]
+    /// method implements it; the others train from the demos alone, as [`Trainer::fit`].
+    fn fit_interactive(
+        &self,
+        input: &TrainInput,
+        interaction: &mut Interaction,
+        progress: &mut dyn FnMut(&EpochLog),
+    ) -> Result<Trained, TrainError> {
+        let _ = interaction;
+        self.fit(input, progress)
+    }
 
     /// The policy a previous `fit` of the same config saved at `path` (its `Policy::save`),
     /// ready to act exactly as the freshly trained one did: same parameters, same action
@@ -224,6 +283,7 @@ pub fn trainer(cfg: &ExperimentConfig) -> Box<dyn Trainer> {
         Method::Bmil => Box::new(bmil::Bmil::new(cfg)),
         Method::BmilFwd => Box::new(bmil_fwd::BmilForward::new(cfg)),
         Method::Vins => Box::new(vins::Vins::new(cfg)),
+        Method::Dagger => Box::new(dagger::Dagger::new(cfg)),
     }
 }
 
@@ -237,7 +297,7 @@ pub(crate) fn elapsed(t: Instant) -> f64 {
 pub(crate) fn policy_epoch(
     net: &funnel_models::policy::PolicyNet,
     opt: &mut funnel_models::adam::Adam,
-    demos: &data::DemoTensors,
+    demos: &data::Pairs,
     model: Option<&funnel_rollout_gen::Traces>,
     p_d: f64,
     cfg: &funnel_config::PolicyConfig,
@@ -290,6 +350,7 @@ pub(crate) fn model_based_loop(
     let (policy, mut opt) = new_policy(name, cfg, input)?;
     let mut batches = funnel_core::seed::rng(funnel_core::seed::derive(input.seed, "batches"));
     let mut log = TrainLog::new(name);
+    let pairs = demos.pairs();
     for epoch in 0..cfg.epochs {
         let t = Instant::now();
         let length = mixing.rollout_length.at(epoch);
@@ -298,7 +359,7 @@ pub(crate) fn model_based_loop(
         let loss = policy_epoch(
             &policy.net,
             &mut opt,
-            demos,
+            &pairs,
             Some(&traces),
             mixing.demo_ratio,
             cfg,

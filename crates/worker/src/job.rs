@@ -169,6 +169,10 @@ pub struct TrainSummary {
     pub epochs: usize,
     pub policy_steps: usize,
     pub model_steps: usize,
+    /// States the expert labelled while training (interactive methods: DAgger); 0 for the
+    /// methods that learn from the demos alone.
+    #[serde(default)]
+    pub expert_labels: usize,
     pub final_policy_loss: Option<f64>,
     pub seconds: f64,
     /// Set when training was skipped (`resume`): the code version that trained the checkpoint.
@@ -368,6 +372,7 @@ struct Policy {
 /// training, then the checkpoint and its log written.
 fn train_or_restore(
     spec: &JobSpec,
+    world: &Arc<dyn World>,
     input: &TrainInput,
     id: &Identity,
     progress: &dyn Progress,
@@ -427,10 +432,21 @@ fn train_or_restore(
         _ => {}
     }
     progress.phase("train", cfg.policy.epochs as u64);
-    let trained = trainer.fit(input, &mut |e| {
+    let mut on_epoch = |e: &funnel_policy::EpochLog| {
         progress.epoch(e);
         progress.advance(1);
-    })?;
+    };
+    // the env and the expert reach only a method that trains interactively (DAgger)
+    let trained = if trainer.interactive() {
+        let mut expert = make_expert(world, &cfg.demos.expert)?;
+        let mut interaction = funnel_policy::Interaction {
+            world: world.as_ref(),
+            expert: expert.as_mut(),
+        };
+        trainer.fit_interactive(input, &mut interaction, &mut on_epoch)?
+    } else {
+        trainer.fit(input, &mut on_epoch)?
+    };
     progress.done();
     trained
         .policy
@@ -529,7 +545,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         mut policy,
         log,
         resumed_from,
-    } = train_or_restore(spec, &input, &id, progress)?;
+    } = train_or_restore(spec, &world, &input, &id, progress)?;
 
     // 4. evaluate the policy and the expert on the same starts
     let (policy_report, expert_report) = evaluate_paired(spec, &world, policy.as_mut(), progress)?;
@@ -554,6 +570,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
             epochs: log.epochs.len(),
             policy_steps: log.policy_steps,
             model_steps: log.model_steps,
+            expert_labels: log.expert_labels,
             final_policy_loss: log.final_policy_loss(),
             seconds: log.seconds,
             resumed_from,

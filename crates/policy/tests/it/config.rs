@@ -48,14 +48,21 @@ fn every_shipped_config_loads() {
 #[test]
 fn equal_policy_steps_across_methods() {
     for env in ["point-umaze", "point-room5x11", "point-corridor7x7"] {
-        let steps: Vec<usize> = ["bc", "bmil", "bmil-ref", "bmil-resample", "bmil-fwd"]
-            .iter()
-            .map(|m| {
-                ExperimentConfig::load(&experiments().join(m).join(format!("{env}.toml")))
-                    .expect("config")
-                    .policy_steps()
-            })
-            .collect();
+        let steps: Vec<usize> = [
+            "bc",
+            "bmil",
+            "bmil-ref",
+            "bmil-resample",
+            "bmil-fwd",
+            "dagger",
+        ]
+        .iter()
+        .map(|m| {
+            ExperimentConfig::load(&experiments().join(m).join(format!("{env}.toml")))
+                .expect("config")
+                .policy_steps()
+        })
+        .collect();
         assert!(steps.iter().all(|&s| s == 200_000), "{env}: {steps:?}");
     }
     // Fetch: 200 epochs x 100 steps, batch 64, for all four (VINS's BC prior included)

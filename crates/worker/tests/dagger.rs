@@ -1,0 +1,142 @@
+//! DAgger end to end on a real maze: the aggregate grows by the expert's labels every round,
+//! the demos-only methods never get the env, a DAgger job reports its expert-labelled states.
+
+use std::path::PathBuf;
+
+use funnel_config::{BetaSchedule, DaggerConfig, Method};
+use funnel_envs::{World, load_world};
+use funnel_experts::{demos, make_expert};
+use funnel_policy::{ExperimentConfig, Interaction, TrainError, TrainInput, trainer};
+use funnel_worker::job::{self, JobSpec, Quiet, Resume};
+
+fn root() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."))
+}
+
+fn tiny(method: &str) -> ExperimentConfig {
+    let mut c = ExperimentConfig::load(
+        &root().join(format!("configs/experiments/{method}/point-umaze.toml")),
+    )
+    .expect("config");
+    c.policy.epochs = 6;
+    c.policy.steps_per_epoch = 10;
+    c.policy.hidden = vec![32, 32];
+    c.demos.episodes = 2;
+    c.eval.trials_per_group = 2;
+    c.eval.in_distribution_trials = 4;
+    c
+}
+
+fn tiny_dagger() -> ExperimentConfig {
+    let mut c = tiny("dagger");
+    c.dagger = Some(DaggerConfig {
+        rounds: 3,
+        episodes_per_round: 2,
+        beta: BetaSchedule::Squared { start: 0.5 },
+    });
+    c
+}
+
+fn world() -> std::sync::Arc<dyn World> {
+    load_world("point-umaze", &root().join("configs")).expect("world")
+}
+
+#[test]
+fn the_aggregate_grows_by_the_experts_labels_every_round() {
+    let w = world();
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    let d = demos::collect(
+        w.as_ref(),
+        expert.as_mut(),
+        2,
+        5,
+        demos::CollectOptions::default(),
+        &|_| {},
+    )
+    .expect("demos");
+    let (obs_low, obs_high) = w.obs_bounds();
+    let input = TrainInput {
+        demos: &d,
+        obs_low,
+        obs_high,
+        seed: 1,
+    };
+    let cfg = tiny_dagger();
+    let t = trainer(&cfg);
+    assert!(t.interactive());
+    // without the env and an expert it cannot train
+    match t.fit(&input, &mut |_| {}) {
+        Err(TrainError::NeedsInteraction { method: "dagger" }) => {}
+        Err(e) => panic!("expected NeedsInteraction, got {e}"),
+        Ok(_) => panic!("expected NeedsInteraction, got a policy"),
+    }
+    let mut epochs = 0;
+    let mut interaction = Interaction {
+        world: w.as_ref(),
+        expert: expert.as_mut(),
+    };
+    let log = t
+        .fit_interactive(&input, &mut interaction, &mut |_| epochs += 1)
+        .expect("train")
+        .log;
+    // every method's gradient steps: 6 epochs x 10 steps, split over the rounds
+    assert_eq!((epochs, log.policy_steps), (6, 60));
+    let r = &log.rounds;
+    assert_eq!(r.len(), 3);
+    assert_eq!((r[0].labels, r[0].data, r[0].beta), (0, d.len(), 1.0));
+    assert_eq!((r[1].beta, r[2].beta), (0.5, 0.25));
+    for i in 1..3 {
+        assert_eq!(r[i].episodes, 2);
+        assert!(r[i].labels > 0, "round {i} labelled nothing");
+        assert_eq!(r[i].data, r[i - 1].data + r[i].labels, "round {i}");
+    }
+    assert_eq!(log.expert_labels, r[1].labels + r[2].labels);
+    // the same seed, the same rounds
+    let mut again = Interaction {
+        world: w.as_ref(),
+        expert: expert.as_mut(),
+    };
+    let log2 = t
+        .fit_interactive(&input, &mut again, &mut |_| {})
+        .expect("train");
+    let labels =
+        |l: &funnel_policy::TrainLog| l.rounds.iter().map(|r| r.labels).collect::<Vec<_>>();
+    assert_eq!(labels(&log2.log), labels(&log));
+    assert_eq!(
+        log2.log.final_policy_loss(),
+        log.final_policy_loss(),
+        "same seed, same losses"
+    );
+}
+
+#[test]
+fn only_dagger_trains_interactively() {
+    for m in Method::ALL {
+        let cfg = match m {
+            Method::Dagger => tiny_dagger(),
+            _ => tiny(m.as_str()),
+        };
+        assert_eq!(trainer(&cfg).interactive(), m == Method::Dagger, "{m}");
+    }
+}
+
+#[test]
+fn a_dagger_job_reports_its_expert_labelled_states() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cfg = tiny_dagger();
+    let configs = root().join("configs");
+    let spec = JobSpec {
+        config: &cfg,
+        seed: 3,
+        configs_dir: &configs,
+        out_dir: dir.path(),
+        resume: Resume::Never,
+    };
+    let r = job::run(&spec, &Quiet).expect("job");
+    assert_eq!(r.method, Method::Dagger);
+    assert!(r.train.expert_labels > 0, "{:?}", r.train);
+    let text = std::fs::read_to_string(dir.path().join("result.json")).expect("result.json");
+    assert!(text.contains("\"expert_labels\""), "{text}");
+    let log = std::fs::read_to_string(dir.path().join("train_log.json")).expect("train_log");
+    assert!(log.contains("\"rounds\""), "{log}");
+}
