@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::dagger::DaggerConfig;
+use crate::dart::DartConfig;
 use crate::error::{ConfigError, FieldError};
 use crate::method::{Method, Row};
 use crate::model::ModelTrainConfig;
@@ -40,6 +41,8 @@ pub struct ExperimentConfig {
     pub vins: Option<VinsConfig>,
     /// Only for `dagger` (its defaults apply when absent).
     pub dagger: Option<DaggerConfig>,
+    /// Only for `dart` (its defaults apply when absent).
+    pub dart: Option<DartConfig>,
     #[serde(default)]
     pub eval: EvalSection,
 }
@@ -316,17 +319,25 @@ impl ExperimentConfig {
         if let Some(v) = &self.vins {
             v.validate(None).map_err(|e| e.under("vins"))?;
         }
-        if self.dagger.is_some() && self.method != Method::Dagger {
-            return Err(FieldError::new(
-                "dagger",
-                format!(
-                    "method '{}' does not use a [dagger] section; remove it",
-                    self.method
-                ),
-            ));
+        for (section, present, owner) in [
+            ("dagger", self.dagger.is_some(), Method::Dagger),
+            ("dart", self.dart.is_some(), Method::Dart),
+        ] {
+            if present && self.method != owner {
+                return Err(FieldError::new(
+                    section,
+                    format!(
+                        "method '{}' does not use a [{section}] section; remove it",
+                        self.method
+                    ),
+                ));
+            }
         }
         if let Some(d) = &self.dagger {
             d.validate().map_err(|e| e.under("dagger"))?;
+        }
+        if let Some(d) = &self.dart {
+            d.validate().map_err(|e| e.under("dart"))?;
         }
         if self.demos.episodes == 0 {
             return Err(FieldError::new("demos.episodes", "must be at least 1"));

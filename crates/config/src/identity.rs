@@ -6,6 +6,7 @@
 use serde_json::{Map, Value, json};
 
 use crate::dagger::DaggerConfig;
+use crate::dart::DartConfig;
 use crate::experiment::{EvalSection, ExperimentConfig, PolicyConfig};
 use crate::model::ModelTrainConfig;
 use crate::trace::{PerturbSteps, TraceNoise};
@@ -35,6 +36,7 @@ fn defaults() -> Value {
         },
         "vins": to_value(&VinsConfig::default()),
         "dagger": to_value(&DaggerConfig::default()),
+        "dart": to_value(&DartConfig::default()),
         "eval": to_value(&EvalSection::default()),
     })
 }

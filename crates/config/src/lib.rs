@@ -14,6 +14,7 @@
 //! traces, trainers) depend on it, never the other way round.
 
 pub mod dagger;
+pub mod dart;
 pub mod envs;
 pub mod error;
 pub mod experiment;
@@ -27,6 +28,7 @@ pub mod trace;
 pub mod vins;
 
 pub use dagger::{BetaSchedule, DaggerConfig};
+pub use dart::DartConfig;
 pub use error::{ConfigError, FieldError};
 pub use experiment::{
     BmilConfig, DemoConfig, EvalSection, ExperimentConfig, ForwardConfig, PolicyConfig, PolicyHead,

@@ -20,16 +20,20 @@ pub enum Method {
     /// DAgger (Ross et al. 2011): the expert labels the states the learner visits. Interactive:
     /// it queries the env and the expert while training.
     Dagger,
+    /// DART (Laskey et al. 2017): the demonstrator's actions are noised, the labels are its
+    /// intended actions. Interactive: it runs the expert while training.
+    Dart,
 }
 
 impl Method {
     /// Every method, in the order tables list them.
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 6] = [
         Method::Bc,
         Method::Bmil,
         Method::BmilFwd,
         Method::Vins,
         Method::Dagger,
+        Method::Dart,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -39,6 +43,7 @@ impl Method {
             Method::BmilFwd => "bmil-fwd",
             Method::Vins => "vins",
             Method::Dagger => "dagger",
+            Method::Dart => "dart",
         }
     }
 

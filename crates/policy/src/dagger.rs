@@ -136,7 +136,8 @@ impl Trainer for Dagger {
             log.expert_labels += labels;
             let r = RoundLog {
                 round,
-                beta,
+                beta: Some(beta),
+                noise_cov: Vec::new(),
                 episodes,
                 successes,
                 labels,

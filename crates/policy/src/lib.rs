@@ -6,6 +6,7 @@
 //! * [`bmil_fwd`]: the forwards-model ablation (paper Table 2).
 //! * [`vins`]: VINS (Luo et al. 2020), the value-based baseline.
 //! * [`dagger`]: DAgger (Ross et al. 2011), interactive: the expert labels the learner's states.
+//! * [`dart`]: DART (Laskey et al. 2017), interactive: a noised demonstrator, intended labels.
 //!
 //! Every method trains the same policy network for the same number of gradient steps
 //! (`policy.epochs * policy.steps_per_epoch`) on batches of `policy.batch_size` (VINS: its
@@ -16,13 +17,14 @@
 //! Invariant: trainers never compute evaluation statistics, and [`Trainer::fit`] sees only
 //! demonstrations. The env and an expert reach a trainer only through
 //! [`Trainer::fit_interactive`], which the job calls only for a trainer that says it is
-//! [`Trainer::interactive`] (DAgger); BC, BMIL, BMIL-fwd and VINS are not.
+//! [`Trainer::interactive`] (DAgger, DART); BC, BMIL, BMIL-fwd and VINS are not.
 
 pub mod actor;
 pub mod bc;
 pub mod bmil;
 pub mod bmil_fwd;
 pub mod dagger;
+pub mod dart;
 pub mod data;
 pub mod inspect;
 pub mod vins;
@@ -96,14 +98,19 @@ pub struct PhaseLog {
     pub seconds: f64,
 }
 
-/// One round of an interactive method (DAgger): what it collected and how much data it then
-/// trained on.
+/// One round of an interactive method (DAgger, DART): what it collected and how much data it
+/// then had.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RoundLog {
-    /// 0 = the demos alone.
+    /// 0 = DAgger's demos alone, DART's noise-free iteration.
     pub round: usize,
-    /// The probability of executing the expert's action at each step of the round's episodes.
-    pub beta: f64,
+    /// DAgger: the probability of executing the expert's action at each step of the round.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub beta: Option<f64>,
+    /// DART: the covariance of the noise on the demonstrator's actions (row-major,
+    /// act_dim x act_dim).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub noise_cov: Vec<f64>,
     pub episodes: usize,
     /// Of them, those that succeeded.
     pub successes: usize,
@@ -284,6 +291,7 @@ pub fn trainer(cfg: &ExperimentConfig) -> Box<dyn Trainer> {
         Method::BmilFwd => Box::new(bmil_fwd::BmilForward::new(cfg)),
         Method::Vins => Box::new(vins::Vins::new(cfg)),
         Method::Dagger => Box::new(dagger::Dagger::new(cfg)),
+        Method::Dart => Box::new(dart::Dart::new(cfg)),
     }
 }
 

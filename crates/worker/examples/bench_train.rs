@@ -113,8 +113,8 @@ fn parts(
         flops: 2.0 * samples as f64 * macs,
     };
     match cfg.method {
-        // DAgger trains interactively: the bench times the methods that learn from demos
-        Method::Bc | Method::Dagger => {}
+        // DAgger and DART train interactively: the bench times the methods that learn from demos
+        Method::Bc | Method::Dagger | Method::Dart => {}
         Method::Bmil => {
             let b = cfg.bmil.as_ref().expect("validated: [bmil]");
             let h = &b.model.hidden;

@@ -1,9 +1,11 @@
-//! DAgger end to end on a real maze: the aggregate grows by the expert's labels every round,
-//! the demos-only methods never get the env, a DAgger job reports its expert-labelled states.
+//! The interactive methods end to end on a real maze: DAgger's aggregate grows by the expert's
+//! labels every round, DART's labels are the intended actions and its noise is estimated from
+//! held-out episodes, the demos-only methods never get the env, jobs report their
+//! expert-labelled states.
 
 use std::path::PathBuf;
 
-use funnel_config::{BetaSchedule, DaggerConfig, Method};
+use funnel_config::{BetaSchedule, DaggerConfig, DartConfig, Method};
 use funnel_envs::{World, load_world};
 use funnel_experts::{demos, make_expert};
 use funnel_policy::{ExperimentConfig, Interaction, TrainError, TrainInput, trainer};
@@ -83,8 +85,8 @@ fn the_aggregate_grows_by_the_experts_labels_every_round() {
     assert_eq!((epochs, log.policy_steps), (6, 60));
     let r = &log.rounds;
     assert_eq!(r.len(), 3);
-    assert_eq!((r[0].labels, r[0].data, r[0].beta), (0, d.len(), 1.0));
-    assert_eq!((r[1].beta, r[2].beta), (0.5, 0.25));
+    assert_eq!((r[0].labels, r[0].data, r[0].beta), (0, d.len(), Some(1.0)));
+    assert_eq!((r[1].beta, r[2].beta), (Some(0.5), Some(0.25)));
     for i in 1..3 {
         assert_eq!(r[i].episodes, 2);
         assert!(r[i].labels > 0, "round {i} labelled nothing");
@@ -109,15 +111,121 @@ fn the_aggregate_grows_by_the_experts_labels_every_round() {
     );
 }
 
+fn tiny_dart() -> ExperimentConfig {
+    let mut c = tiny("dart");
+    c.dart = Some(DartConfig {
+        iterations: 4,
+        episodes_per_iteration: 2,
+        update_at: vec![2],
+        holdout: 1,
+        scale: 1.0,
+        estimate_fraction: 0.5,
+    });
+    c
+}
+
 #[test]
-fn only_dagger_trains_interactively() {
+fn only_dagger_and_dart_train_interactively() {
     for m in Method::ALL {
         let cfg = match m {
             Method::Dagger => tiny_dagger(),
+            Method::Dart => tiny_dart(),
             _ => tiny(m.as_str()),
         };
-        assert_eq!(trainer(&cfg).interactive(), m == Method::Dagger, "{m}");
+        let interactive = matches!(m, Method::Dagger | Method::Dart);
+        assert_eq!(trainer(&cfg).interactive(), interactive, "{m}");
     }
+}
+
+#[test]
+fn darts_labels_are_the_intended_actions_of_the_noised_expert() {
+    let w = world();
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    let starts: Vec<_> = (0..3)
+        .map(|i| w.sample_train_start(&mut funnel_core::seed::rng(i)))
+        .collect();
+    // std 0.3 on each action dimension, correlated
+    let chol = [0.3, 0.0, 0.15, 0.26];
+    let mut rng = funnel_core::seed::rng(4);
+    let c = funnel_policy::dart::collect(w.as_ref(), expert.as_mut(), &starts, &chol, &mut rng)
+        .expect("collect");
+    let rows: usize = c.lengths.iter().sum();
+    assert!(rows > 10, "{rows}");
+    let again = expert
+        .act(&funnel_envs::Batch {
+            rows,
+            cols: w.spec().obs_dim,
+            data: c.obs.clone(),
+        })
+        .expect("act");
+    assert_eq!(
+        c.intended, again.data,
+        "the labels are the expert's own actions"
+    );
+    let moved = c
+        .executed
+        .iter()
+        .zip(&c.intended)
+        .filter(|(e, i)| (*e - *i).abs() > 1e-6)
+        .count();
+    assert!(
+        moved > rows,
+        "the executed actions are noised: {moved} of {}",
+        2 * rows
+    );
+    // without noise the demonstrator executes what it intends
+    let c0 =
+        funnel_policy::dart::collect(w.as_ref(), expert.as_mut(), &starts, &[0.0; 4], &mut rng)
+            .expect("collect");
+    assert_eq!(c0.executed, c0.intended);
+}
+
+#[test]
+fn dart_estimates_its_noise_from_held_out_episodes() {
+    let w = world();
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    let d = demos::collect(
+        w.as_ref(),
+        expert.as_mut(),
+        2,
+        5,
+        demos::CollectOptions::default(),
+        &|_| {},
+    )
+    .expect("demos");
+    let (obs_low, obs_high) = w.obs_bounds();
+    let input = TrainInput {
+        demos: &d,
+        obs_low,
+        obs_high,
+        seed: 2,
+    };
+    let t = trainer(&tiny_dart());
+    let mut interaction = Interaction {
+        world: w.as_ref(),
+        expert: expert.as_mut(),
+    };
+    let log = t
+        .fit_interactive(&input, &mut interaction, &mut |_| {})
+        .expect("train")
+        .log;
+    assert_eq!(log.policy_steps, 60);
+    let r = &log.rounds;
+    assert_eq!(r.len(), 4);
+    // noise-free until the update before iteration 2, then a covariance: symmetric, positive
+    // on the diagonal
+    for round in &r[..2] {
+        assert!(round.noise_cov.iter().all(|&c| c == 0.0), "{round:?}");
+    }
+    for round in &r[2..] {
+        let c = &round.noise_cov;
+        assert_eq!(c.len(), 4);
+        assert!(c[0] > 0.0 && c[3] > 0.0, "{c:?}");
+        assert!((c[1] - c[2]).abs() < 1e-9, "{c:?}");
+    }
+    assert_eq!(r[3].noise_cov, r[2].noise_cov);
+    assert_eq!(log.expert_labels, r.iter().map(|x| x.labels).sum::<usize>());
+    assert_eq!(r[3].data, log.expert_labels);
 }
 
 #[test]
