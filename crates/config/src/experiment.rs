@@ -92,6 +92,29 @@ pub enum PolicyHead {
     /// `f(s) = [m, log_std]`, mean `tanh(m)`, loss the negative log-likelihood of the demo
     /// action (the paper's Eq. 2). Acting uses the mean.
     Gaussian,
+    /// A Gaussian mixture (robomimic's GMM head): `[policy.gmm] modes` components with tanh
+    /// means, softplus stds plus `min_std` and mixture logits; loss the mixture's negative
+    /// log-likelihood. Acting draws a component by its weight and takes its mean
+    /// (robomimic's low-noise evaluation).
+    Gmm,
+}
+
+/// The GMM head's parameters (`[policy.gmm]`, robomimic's defaults); only read by `head =
+/// "gmm"`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GmmConfig {
+    pub modes: usize,
+    pub min_std: f64,
+}
+
+impl Default for GmmConfig {
+    fn default() -> Self {
+        Self {
+            modes: 5,
+            min_std: 1e-4,
+        }
+    }
 }
 
 /// The policy and its optimisation (shared by every method).
@@ -100,6 +123,8 @@ pub enum PolicyHead {
 pub struct PolicyConfig {
     pub hidden: Vec<i64>,
     pub head: PolicyHead,
+    /// The GMM head's modes and std floor (`head = "gmm"` only).
+    pub gmm: GmmConfig,
     pub lr: f64,
     pub batch_size: usize,
     pub epochs: usize,
@@ -111,6 +136,7 @@ impl Default for PolicyConfig {
         Self {
             hidden: vec![256, 256, 256],
             head: PolicyHead::Deterministic,
+            gmm: GmmConfig::default(),
             lr: 3e-4,
             batch_size: 256,
             epochs: 800,
@@ -356,6 +382,27 @@ impl ExperimentConfig {
                 format!(
                     "must be a non-empty list of positive widths, got {:?}",
                     p.hidden
+                ),
+            ));
+        }
+        if !(1..=64).contains(&p.gmm.modes) {
+            return Err(FieldError::new(
+                "policy.gmm.modes",
+                format!("must be 1..=64, got {}", p.gmm.modes),
+            ));
+        }
+        if !(p.gmm.min_std.is_finite() && p.gmm.min_std > 0.0) {
+            return Err(FieldError::new(
+                "policy.gmm.min_std",
+                format!("must be a positive number, got {}", p.gmm.min_std),
+            ));
+        }
+        if p.head != PolicyHead::Gmm && p.gmm != GmmConfig::default() {
+            return Err(FieldError::new(
+                "policy.gmm",
+                format!(
+                    "is read by head = \"gmm\" only, and the head is {:?}; remove it",
+                    p.head
                 ),
             ));
         }

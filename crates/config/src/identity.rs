@@ -190,6 +190,32 @@ rollout_length = { start = 1, end = 10, to_epoch = 800 }
     }
 
     #[test]
+    fn the_gmm_section_is_the_gmm_heads_only() {
+        let with = |policy: &str| {
+            ExperimentConfig::parse(
+                &MINIMAL_BMIL.replace("[bmil]", &format!("[policy]\n{policy}\n[bmil]")),
+                Path::new("t.toml"),
+            )
+        };
+        let ok = with("head = \"gmm\"\ngmm = { modes = 3 }").expect("gmm head");
+        assert_eq!((ok.policy.gmm.modes, ok.policy.gmm.min_std), (3, 1e-4));
+        // the defaults written out change nothing, with any head
+        let plain = with("gmm = { modes = 5, min_std = 1e-4 }").expect("defaults");
+        assert_eq!(plain.identity(), parse(MINIMAL_BMIL).identity());
+        for (policy, field) in [
+            ("gmm = { modes = 3 }", "policy.gmm"),
+            ("head = \"gmm\"\ngmm = { modes = 0 }", "policy.gmm.modes"),
+            (
+                "head = \"gmm\"\ngmm = { min_std = 0.0 }",
+                "policy.gmm.min_std",
+            ),
+        ] {
+            let e = funnel_core::error_chain(&with(policy).expect_err(policy));
+            assert!(e.contains(field), "{policy}: {e}");
+        }
+    }
+
+    #[test]
     fn a_variant_names_the_row_and_a_bad_one_is_refused() {
         let v = parse(
             &MINIMAL_BMIL.replace("method = \"bmil\"", "method = \"bmil\"\nvariant = \"ref\""),

@@ -6,19 +6,21 @@ use std::path::Path;
 use funnel_core::seed::Rng;
 use funnel_envs::{ActError, Actor, Batch};
 use funnel_models::checkpoint::{self, CheckpointError};
-use funnel_models::policy::{PolicyHead, PolicyNet};
+use funnel_models::policy::{Head, PolicyHead, PolicyNet};
 use funnel_models::random::init_var_store;
 use funnel_models::tensor::{matrix, to_vec};
 use tch::Device;
 use tch::nn::VarStore;
 
-/// A policy network and its parameters.
+/// A policy network and its parameters. A GMM head acts with a mode drawn by its weight from
+/// the stream set by [`TorchPolicy::seed_acting`] (its most probable mode without one).
 pub struct TorchPolicy {
     name: String,
     pub vs: VarStore,
     pub net: PolicyNet,
     obs_dim: usize,
     act_dim: usize,
+    acting: Option<Rng>,
 }
 
 impl TorchPolicy {
@@ -28,7 +30,7 @@ impl TorchPolicy {
         obs_dim: usize,
         act_dim: usize,
         hidden: &[i64],
-        head: PolicyHead,
+        head: impl Into<Head>,
         rng: &mut Rng,
     ) -> Self {
         let vs = VarStore::new(Device::Cpu);
@@ -46,7 +48,13 @@ impl TorchPolicy {
             net,
             obs_dim,
             act_dim,
+            acting: None,
         }
+    }
+
+    /// Starts the stream a GMM head draws its modes from (the other heads ignore it).
+    pub fn seed_acting(&mut self, seed: u64) {
+        self.acting = Some(funnel_core::seed::rng(seed));
     }
 
     pub fn save(
@@ -86,7 +94,15 @@ impl Actor for TorchPolicy {
             .into());
         }
         let x = matrix(&obs.data, obs.rows, obs.cols);
-        let a = tch::no_grad(|| self.net.act(&x));
+        let a = match (&mut self.acting, self.net.head()) {
+            (Some(rng), PolicyHead::Gmm) => {
+                use rand::Rng as _;
+                let u: Vec<f32> = (0..obs.rows).map(|_| rng.random::<f32>()).collect();
+                let u = tch::Tensor::from_slice(&u);
+                tch::no_grad(|| self.net.act_drawn(&x, &u))
+            }
+            _ => tch::no_grad(|| self.net.act(&x)),
+        };
         Ok(Batch {
             rows: obs.rows,
             cols: self.act_dim,

@@ -155,6 +155,8 @@ impl Trainer for Dagger {
             );
             log.rounds.push(r);
         }
+        // the learner acted in the rounds: start its acting stream as a restored checkpoint's
+        policy.seed_acting(crate::acting_seed(input.seed));
         Ok(Trained {
             policy: Box::new(policy),
             log,

@@ -404,8 +404,10 @@ pub(crate) fn restore_policy(
     // the initial weights are overwritten by the checkpoint's
     let mut rng = funnel_core::seed::rng(0);
     let (obs, act) = (shape.obs_dim, shape.act_dim);
-    let mut policy = TorchPolicy::new(name, obs, act, &cfg.hidden, cfg.head, &mut rng);
+    let head = funnel_models::policy::Head::of(cfg);
+    let mut policy = TorchPolicy::new(name, obs, act, &cfg.hidden, head, &mut rng);
     policy.load(path)?;
+    policy.seed_acting(acting_seed(shape.seed));
     Ok(Box::new(policy))
 }
 
@@ -417,9 +419,17 @@ pub(crate) fn new_policy(
 ) -> Result<(TorchPolicy, funnel_models::adam::Adam), TrainError> {
     let m = &input.demos.meta;
     let mut rng = funnel_core::seed::rng(funnel_core::seed::derive(input.seed, "policy-init"));
-    let policy = TorchPolicy::new(name, m.obs_dim, m.act_dim, &cfg.hidden, cfg.head, &mut rng);
+    let head = funnel_models::policy::Head::of(cfg);
+    let mut policy = TorchPolicy::new(name, m.obs_dim, m.act_dim, &cfg.hidden, head, &mut rng);
+    policy.seed_acting(acting_seed(input.seed));
     let opt = funnel_models::adam::Adam::new(&policy.vs, cfg.lr, 0.0);
     Ok((policy, opt))
+}
+
+/// The seed of a policy's acting stream (a GMM head's mode draws) in a run of `seed`: a
+/// trained policy and its restored checkpoint start it alike.
+pub(crate) fn acting_seed(seed: u64) -> u64 {
+    funnel_core::seed::derive(seed, "policy-act")
 }
 
 /// A policy a job saved (its `policy.safetensors`), ready to act as it did at the end of its

@@ -292,7 +292,7 @@ impl Vins {
             obs_dim,
             act_dim,
             &self.policy.hidden,
-            self.policy.head,
+            funnel_models::policy::Head::of(&self.policy),
         );
         let delta_vs = VarStore::new(Device::Cpu);
         let delta = DeltaNet::new(

@@ -90,6 +90,7 @@ fn parts(
     let out = match p.head {
         funnel_config::PolicyHead::Deterministic => act,
         funnel_config::PolicyHead::Gaussian => 2 * act,
+        funnel_config::PolicyHead::Gmm => p.gmm.modes as i64 * (2 * act + 1),
     };
     let policy_macs = funnel_models::speed::mlp_macs(obs, &p.hidden, out);
     let model_seconds: f64 = log

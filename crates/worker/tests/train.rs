@@ -494,7 +494,9 @@ fn every_method_restores_the_policy_it_saved_bit_for_bit() {
     let mut bc = tiny_bmil();
     bc.method = Method::Bc;
     bc.bmil = None;
-    let configs = vec![tiny_bmil(), tiny_vins(), bc, tiny_bmil_fwd()];
+    let mut bc_gmm = bc.clone();
+    bc_gmm.policy.head = funnel_config::PolicyHead::Gmm;
+    let configs = vec![tiny_bmil(), tiny_vins(), bc, bc_gmm, tiny_bmil_fwd()];
     let n = 64;
     let obs = Batch {
         rows: n,
