@@ -77,6 +77,23 @@ pub struct DemoConfig {
     /// step 50). Not used with `file`.
     #[serde(default)]
     pub stop_at_success: bool,
+    /// The actions the policy learns: `executed` (default: the actions the demos took, noise
+    /// included, as the reference's demos recorded them) or `intended` (the expert's own
+    /// actions at those states, DART-style; needs demos collected with `action_noise`, which
+    /// keep both). The dynamics models always learn the executed actions.
+    #[serde(default)]
+    pub labels: DemoLabels,
+}
+
+/// Which of a demo's actions a policy is trained on (see [`DemoConfig::labels`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DemoLabels {
+    /// The action executed (expert + noise).
+    #[default]
+    Executed,
+    /// The expert's intended action.
+    Intended,
 }
 
 fn default_expert() -> String {
@@ -373,6 +390,13 @@ impl ExperimentConfig {
             return Err(FieldError::new(
                 "demos.action_noise",
                 format!("must be a finite std >= 0, got {noise}"),
+            ));
+        }
+        if self.demos.labels == DemoLabels::Intended && noise == 0.0 && self.demos.file.is_none() {
+            return Err(FieldError::new(
+                "demos.labels",
+                "\"intended\" needs demos with noise on the executed actions: set \
+                 demos.action_noise > 0 (or a demos.file that keeps the intended actions)",
             ));
         }
         let p = &self.policy;

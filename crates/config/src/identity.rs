@@ -20,7 +20,12 @@ fn defaults() -> Value {
     let model = to_value(&ModelTrainConfig::default());
     json!({
         "description": "",
-        "demos": { "action_noise": 0.0, "stop_at_success": false, "expert": "expert" },
+        "demos": {
+            "action_noise": 0.0,
+            "stop_at_success": false,
+            "expert": "expert",
+            "labels": "executed",
+        },
         "policy": to_value(&PolicyConfig::default()),
         "bmil": {
             "traces_per_state": 1,
@@ -187,6 +192,31 @@ rollout_length = { start = 1, end = 10, to_epoch = 800 }
             assert_ne!(parse(&other).identity(), base.identity(), "{other}");
         }
         assert_eq!(base.identity().len(), 16);
+    }
+
+    #[test]
+    fn intended_labels_need_noisy_demos() {
+        let with = |demos: &str| {
+            ExperimentConfig::parse(
+                &MINIMAL_BMIL.replace("episodes = 20", &format!("episodes = 20\n{demos}")),
+                Path::new("t.toml"),
+            )
+        };
+        let e = funnel_core::error_chain(&with("labels = \"intended\"").expect_err("no noise"));
+        assert!(
+            e.contains("demos.labels") && e.contains("action_noise"),
+            "{e}"
+        );
+        let ok = with("labels = \"intended\"\naction_noise = 0.1").expect("noisy");
+        assert_eq!(ok.demos.labels, crate::DemoLabels::Intended);
+        assert_ne!(
+            ok.identity(),
+            with("action_noise = 0.1").expect("noisy").identity()
+        );
+        assert_eq!(
+            with("labels = \"executed\"").expect("default").identity(),
+            parse(MINIMAL_BMIL).identity()
+        );
     }
 
     #[test]

@@ -31,8 +31,8 @@ pub use dagger::{BetaSchedule, DaggerConfig};
 pub use dart::DartConfig;
 pub use error::{ConfigError, FieldError};
 pub use experiment::{
-    BmilConfig, DemoConfig, EvalSection, ExperimentConfig, ForwardConfig, GmmConfig, PolicyConfig,
-    PolicyHead,
+    BmilConfig, DemoConfig, DemoLabels, EvalSection, ExperimentConfig, ForwardConfig, GmmConfig,
+    PolicyConfig, PolicyHead,
 };
 pub use method::{Method, Row};
 pub use model::{LogvarBound, ModelTrainConfig};

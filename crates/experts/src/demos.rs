@@ -9,6 +9,7 @@
 //! | `next_obs` | F32   | `[n, obs_dim]`      |
 //! | `done`     | U8    | `[n]` (1 at the last transition of each episode) |
 //! | `episode`  | I64   | `[n]` (0-based episode index, non-decreasing)    |
+//! | `intended` | F32   | `[n, act_dim]`, optional: the expert's own action where `act` is the executed one (demos collected with action noise) |
 //!
 //! and string metadata `format`, `env`, `config_hash`, `seed`, `expert`, `code_version`,
 //! `episodes`, `obs_dim`, `act_dim`. Only successful episodes are stored.
@@ -51,6 +52,9 @@ pub struct DemoSet {
     pub done: Vec<bool>,
     /// `[n]`: episode index of each transition.
     pub episode: Vec<i64>,
+    /// `[n, act_dim]`: the expert's intended action at each state, when `act` holds the
+    /// action executed with noise on it (collected with action noise); `None` otherwise.
+    pub intended: Option<Vec<f32>>,
 }
 
 /// Why demos could not be collected, written or read.
@@ -130,6 +134,10 @@ pub enum DemoError {
         got: usize,
         tried: usize,
     },
+    #[error(
+        "`[demos] labels = \"intended\"` needs demos that keep the expert's intended actions (collected with `action_noise` > 0); these ({expert}) have none"
+    )]
+    NoIntended { expert: String },
     #[error(transparent)]
     Rollout(#[from] RolloutError),
 }
@@ -163,6 +171,21 @@ impl DemoSet {
 
     pub fn is_empty(&self) -> bool {
         self.done.is_empty()
+    }
+
+    /// The actions a policy learns by `labels`: the executed ones, or the expert's intended
+    /// ones (an error for demos that do not keep them).
+    pub fn labels(&self, labels: funnel_config::DemoLabels) -> Result<&[f32], DemoError> {
+        match labels {
+            funnel_config::DemoLabels::Executed => Ok(&self.act),
+            funnel_config::DemoLabels::Intended => {
+                self.intended
+                    .as_deref()
+                    .ok_or_else(|| DemoError::NoIntended {
+                        expert: self.meta.expert.clone(),
+                    })
+            }
+        }
     }
 
     /// Episode lengths and per-dimension action statistics (`funnel inspect-demos --stats`);
@@ -252,6 +275,7 @@ impl DemoSet {
         let next_obs = f32_bytes(&self.next_obs);
         let done: Vec<u8> = self.done.iter().map(|&d| u8::from(d)).collect();
         let episode: Vec<u8> = self.episode.iter().flat_map(|e| e.to_le_bytes()).collect();
+        let intended = self.intended.as_deref().map(f32_bytes);
         fn view(
             dtype: Dtype,
             shape: Vec<usize>,
@@ -259,7 +283,7 @@ impl DemoSet {
         ) -> Result<TensorView<'_>, std::io::Error> {
             TensorView::new(dtype, shape, data).map_err(|e| std::io::Error::other(e.to_string()))
         }
-        let tensors = vec![
+        let mut tensors = vec![
             (
                 "obs",
                 view(Dtype::F32, vec![n, m.obs_dim], &obs).map_err(werr)?,
@@ -278,6 +302,12 @@ impl DemoSet {
                 view(Dtype::I64, vec![n], &episode).map_err(werr)?,
             ),
         ];
+        if let Some(intended) = &intended {
+            tensors.push((
+                "intended",
+                view(Dtype::F32, vec![n, m.act_dim], intended).map_err(werr)?,
+            ));
+        }
         let info: HashMap<String, String> = [
             ("format", FORMAT.to_string()),
             ("env", m.env.clone()),
@@ -385,12 +415,20 @@ impl DemoSet {
         let (next_shape, next_obs) = tensor("next_obs", Dtype::F32, Some(meta.obs_dim))?;
         let (done_shape, done) = tensor("done", Dtype::U8, None)?;
         let (ep_shape, episode) = tensor("episode", Dtype::I64, None)?;
+        let intended = if st.names().contains(&"intended") {
+            Some(tensor("intended", Dtype::F32, Some(meta.act_dim))?)
+        } else {
+            None
+        };
+        let intended_shape = intended.as_ref().map(|(shape, _)| shape.clone());
         for (name, shape) in [
-            ("act", &act_shape),
-            ("next_obs", &next_shape),
-            ("done", &done_shape),
-            ("episode", &ep_shape),
+            ("act", Some(&act_shape)),
+            ("next_obs", Some(&next_shape)),
+            ("done", Some(&done_shape)),
+            ("episode", Some(&ep_shape)),
+            ("intended", intended_shape.as_ref()),
         ] {
+            let Some(shape) = shape else { continue };
             if shape[0] != n {
                 return Err(DemoError::WrongShape {
                     path: p(),
@@ -412,6 +450,7 @@ impl DemoSet {
             next_obs: f32s(&next_obs),
             done,
             episode,
+            intended: intended.map(|(_, bytes)| f32s(&bytes)),
         };
         set.check_consistent(path)?;
         Ok(set)
@@ -430,10 +469,11 @@ impl DemoSet {
             .iter()
             .chain(&self.act)
             .chain(&self.next_obs)
+            .chain(self.intended.iter().flatten())
             .position(|x| !x.is_finite())
         {
             return Err(bad(format!(
-                "non-finite value at flat index {i} of obs/act/next_obs"
+                "non-finite value at flat index {i} of obs/act/next_obs/intended"
             )));
         }
         let mut expected = 0i64;
@@ -553,6 +593,7 @@ pub fn collect(
         next_obs: Vec::new(),
         done: Vec::new(),
         episode: Vec::new(),
+        intended: None,
     };
     let mut tried = 0;
     while set.meta.episodes < episodes && tried < max_attempts {
@@ -598,6 +639,22 @@ pub fn collect(
             got: set.meta.episodes,
             tried,
         });
+    }
+    if action_noise > 0.0 {
+        // the expert's own action at every state it visited (funnel's experts act as a
+        // function of the state): the label a DART-style policy learns
+        let inner = &mut *noisy.inner;
+        let intended = inner
+            .act(&funnel_envs::Batch {
+                rows: set.len(),
+                cols: spec.obs_dim,
+                data: set.obs.clone(),
+            })
+            .map_err(|source| RolloutError::Actor {
+                actor: inner.name().to_string(),
+                source,
+            })?;
+        set.intended = Some(intended.data);
     }
     Ok(set)
 }

@@ -14,12 +14,15 @@ use funnel_config::{ExperimentConfig, PolicyConfig};
 
 pub struct Bc {
     policy: PolicyConfig,
+    /// The demo actions the policy learns (`[demos] labels`).
+    labels: funnel_config::DemoLabels,
 }
 
 impl Bc {
     pub fn new(cfg: &ExperimentConfig) -> Self {
         Self {
             policy: cfg.policy.clone(),
+            labels: cfg.demos.labels,
         }
     }
 }
@@ -34,7 +37,7 @@ impl Trainer for Bc {
         input: &TrainInput,
         progress: &mut dyn FnMut(&EpochLog),
     ) -> Result<Trained, TrainError> {
-        let demos = DemoTensors::new(input.demos);
+        let demos = DemoTensors::with_labels(input.demos, self.labels)?;
         let (policy, mut opt) = new_policy(self.name(), &self.policy, input)?;
         let mut log = TrainLog::new(self.name());
         clone_demos(

@@ -21,6 +21,8 @@ use funnel_config::{BmilConfig, ExperimentConfig, PolicyConfig};
 
 pub struct Bmil {
     policy: PolicyConfig,
+    /// The demo actions the policy learns (`[demos] labels`).
+    labels: funnel_config::DemoLabels,
     bmil: BmilConfig,
 }
 
@@ -30,6 +32,7 @@ impl Bmil {
     pub fn new(cfg: &ExperimentConfig) -> Self {
         Self {
             policy: cfg.policy.clone(),
+            labels: cfg.demos.labels,
             bmil: cfg.bmil.clone().expect("validated: bmil section present"),
         }
     }
@@ -46,7 +49,7 @@ impl Trainer for Bmil {
         progress: &mut dyn FnMut(&EpochLog),
     ) -> Result<Trained, TrainError> {
         let b = &self.bmil;
-        let demos = DemoTensors::new(input.demos);
+        let demos = DemoTensors::with_labels(input.demos, self.labels)?;
         let mut backwards = Backwards::new(input, &demos, b)?;
         model_based_loop(
             self.name(),

@@ -17,6 +17,8 @@ use funnel_config::{ExperimentConfig, ForwardConfig, PolicyConfig};
 
 pub struct BmilForward {
     policy: PolicyConfig,
+    /// The demo actions the policy learns (`[demos] labels`).
+    labels: funnel_config::DemoLabels,
     fwd: ForwardConfig,
 }
 
@@ -26,6 +28,7 @@ impl BmilForward {
     pub fn new(cfg: &ExperimentConfig) -> Self {
         Self {
             policy: cfg.policy.clone(),
+            labels: cfg.demos.labels,
             fwd: cfg
                 .bmil_fwd
                 .clone()
@@ -45,7 +48,7 @@ impl Trainer for BmilForward {
         progress: &mut dyn FnMut(&EpochLog),
     ) -> Result<Trained, TrainError> {
         let b = &self.fwd;
-        let demos = DemoTensors::new(input.demos);
+        let demos = DemoTensors::with_labels(input.demos, self.labels)?;
         let m = &input.demos.meta;
         let bounds = StateBounds::new(&input.obs_low, &input.obs_high);
         let mut init = seed::rng(seed::derive(input.seed, "model-init"));

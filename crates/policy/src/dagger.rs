@@ -24,6 +24,9 @@ use crate::{
 pub struct Dagger {
     policy: PolicyConfig,
     dagger: DaggerConfig,
+    /// The demo actions round 0 learns (`[demos] labels`); later rounds' labels are the
+    /// expert's actions.
+    labels: funnel_config::DemoLabels,
 }
 
 impl Dagger {
@@ -31,6 +34,7 @@ impl Dagger {
         Self {
             policy: cfg.policy.clone(),
             dagger: cfg.dagger.clone().unwrap_or_default(),
+            labels: cfg.demos.labels,
         }
     }
 }
@@ -69,7 +73,7 @@ impl Trainer for Dagger {
         let (mut policy, mut opt) = new_policy(self.name(), &self.policy, input)?;
         let mut log = TrainLog::new(self.name());
         let mut obs = input.demos.obs.clone();
-        let mut act = input.demos.act.clone();
+        let mut act = input.demos.labels(self.labels)?.to_vec();
         let mut batches = seed::rng(seed::derive(input.seed, "batches"));
         let mut mixing = seed::rng(seed::derive(input.seed, "dagger-mixing"));
         let (rounds, epochs) = (self.dagger.rounds, self.policy.epochs);

@@ -10,20 +10,39 @@ use tch::{Kind, Tensor};
 /// The demos as tensors.
 pub struct DemoTensors {
     pub obs: Tensor,
+    /// The actions executed (what the dynamics models learn).
     pub act: Tensor,
     pub next_obs: Tensor,
+    /// The actions the policy learns (`[demos] labels`): `act`, or the expert's intended ones.
+    pub labels: Tensor,
     pub n: usize,
 }
 
 impl DemoTensors {
+    /// The demos with the executed actions as the policy's labels.
     pub fn new(d: &DemoSet) -> Self {
         let n = d.len();
+        let act = matrix(&d.act, n, d.meta.act_dim);
         Self {
             obs: matrix(&d.obs, n, d.meta.obs_dim),
-            act: matrix(&d.act, n, d.meta.act_dim),
+            labels: act.shallow_clone(),
+            act,
             next_obs: matrix(&d.next_obs, n, d.meta.obs_dim),
             n,
         }
+    }
+
+    /// The demos with the policy's labels chosen by `labels`.
+    pub fn with_labels(
+        d: &DemoSet,
+        labels: funnel_config::DemoLabels,
+    ) -> Result<Self, funnel_experts::demos::DemoError> {
+        let chosen = d.labels(labels)?;
+        let mut t = Self::new(d);
+        if labels != funnel_config::DemoLabels::Executed {
+            t.labels = matrix(chosen, t.n, d.meta.act_dim);
+        }
+        Ok(t)
     }
 
     pub fn transitions(&self) -> Transitions {
@@ -34,11 +53,11 @@ impl DemoTensors {
         }
     }
 
-    /// The (state, action) rows for policy training.
+    /// The (state, label) rows for policy training.
     pub fn pairs(&self) -> Pairs {
         Pairs {
             obs: self.obs.shallow_clone(),
-            act: self.act.shallow_clone(),
+            act: self.labels.shallow_clone(),
             n: self.n,
         }
     }
@@ -134,6 +153,41 @@ pub fn mixed_indices(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_policy_learns_the_labels_asked_for_and_the_models_the_executed_actions() {
+        use funnel_config::DemoLabels;
+        use funnel_experts::demos::DemoMeta;
+        let set = DemoSet {
+            meta: DemoMeta {
+                env: "t".into(),
+                config_hash: "h".into(),
+                seed: 0,
+                expert: "x".into(),
+                code_version: "v".into(),
+                obs_dim: 1,
+                act_dim: 1,
+                episodes: 1,
+            },
+            obs: vec![0.0, 1.0],
+            act: vec![0.5, -0.5],
+            next_obs: vec![1.0, 2.0],
+            done: vec![false, true],
+            episode: vec![0, 0],
+            intended: Some(vec![0.4, -0.4]),
+        };
+        let values = |t: &Tensor| Vec::<f32>::try_from(t.view([-1])).expect("f32");
+        let t = DemoTensors::with_labels(&set, DemoLabels::Intended).expect("kept");
+        assert_eq!(values(&t.pairs().act), [0.4, -0.4]);
+        assert_eq!(values(&t.transitions().act), [0.5, -0.5]);
+        let t = DemoTensors::with_labels(&set, DemoLabels::Executed).expect("act");
+        assert_eq!(values(&t.pairs().act), [0.5, -0.5]);
+        let none = DemoSet {
+            intended: None,
+            ..set
+        };
+        assert!(DemoTensors::with_labels(&none, DemoLabels::Intended).is_err());
+    }
 
     /// Gathering in place lays the rows out as the concatenation of the gathered parts.
     #[test]

@@ -212,6 +212,8 @@ pub enum TrainError {
     NeedsInteraction { method: &'static str },
     #[error("interaction with the env")]
     Rollout(#[from] funnel_envs::RolloutError),
+    #[error("the demos")]
+    Demos(#[from] funnel_experts::demos::DemoError),
     #[error("invalid [{section}] for these demos")]
     Config {
         section: &'static str,

@@ -40,6 +40,8 @@ use funnel_config::{ExperimentConfig, PolicyConfig, VinsConfig};
 
 pub struct Vins {
     policy: PolicyConfig,
+    /// The demo actions the policy learns (`[demos] labels`).
+    labels: funnel_config::DemoLabels,
     vins: VinsConfig,
 }
 
@@ -47,6 +49,7 @@ impl Vins {
     pub fn new(cfg: &ExperimentConfig) -> Self {
         Self {
             policy: cfg.policy.clone(),
+            labels: cfg.demos.labels,
             vins: cfg.vins.clone().unwrap_or_default(),
         }
     }
@@ -349,7 +352,7 @@ impl Vins {
                 section: "vins",
                 source,
             })?;
-        let demos = DemoTensors::new(input.demos);
+        let demos = DemoTensors::with_labels(input.demos, self.labels)?;
         let n = demos.n;
         let done = Tensor::from_slice(
             &input

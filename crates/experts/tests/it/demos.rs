@@ -61,6 +61,55 @@ fn action_noise_varies_fetch_demos_reproducibly() {
 }
 
 #[test]
+fn noisy_demos_keep_the_experts_intended_actions_through_a_file() {
+    let noisy = noisy_demos("point-umaze", 2, 3, 0.2);
+    let intended = noisy
+        .intended
+        .clone()
+        .expect("noisy demos keep the intended actions");
+    assert_eq!(intended.len(), noisy.act.len());
+    // the expert's own actions at the demo states, not the executed ones
+    let w = world("point-umaze");
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    let again = expert
+        .act(&funnel_envs::Batch {
+            rows: noisy.len(),
+            cols: noisy.meta.obs_dim,
+            data: noisy.obs.clone(),
+        })
+        .expect("act");
+    assert_eq!(intended, again.data);
+    let moved = intended
+        .iter()
+        .zip(&noisy.act)
+        .filter(|(i, a)| i != a)
+        .count();
+    assert!(
+        moved > noisy.act.len() / 2,
+        "{moved} of {}",
+        noisy.act.len()
+    );
+    use funnel_config::DemoLabels;
+    assert_eq!(
+        noisy.labels(DemoLabels::Intended).expect("kept"),
+        &intended[..]
+    );
+    assert_eq!(
+        noisy.labels(DemoLabels::Executed).expect("act"),
+        &noisy.act[..]
+    );
+    let dir = tempfile::tempdir().expect("tmp");
+    let path = dir.path().join("noisy.safetensors");
+    noisy.save(&path).expect("save");
+    assert_eq!(DemoSet::load(&path).expect("load"), noisy);
+    // noise-free demos have nothing to keep, and say so when asked
+    let plain = demos("point-umaze", 1, 3);
+    assert!(plain.intended.is_none());
+    let e = plain.labels(DemoLabels::Intended).expect_err("none kept");
+    assert!(e.to_string().contains("action_noise"), "{e}");
+}
+
+#[test]
 fn stop_at_success_ends_a_fetch_demo_at_its_first_success() {
     let w = world("fetch-pick-and-place");
     let mut expert = make_expert(&w, "expert").expect("expert");
