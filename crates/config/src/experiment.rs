@@ -330,9 +330,13 @@ impl ExperimentConfig {
                 Err(e) => return Err(FieldError::new("variant", e.to_string())),
             }
         }
-        for (section, present, owner) in [
-            ("bmil", self.bmil.is_some(), Method::Bmil),
-            ("bmil-fwd", self.bmil_fwd.is_some(), Method::BmilFwd),
+        // each method's own section: refused elsewhere; BMIL's two are required
+        for (section, present, owner, required) in [
+            ("bmil", self.bmil.is_some(), Method::Bmil, true),
+            ("bmil-fwd", self.bmil_fwd.is_some(), Method::BmilFwd, true),
+            ("vins", self.vins.is_some(), Method::Vins, false),
+            ("dagger", self.dagger.is_some(), Method::Dagger, false),
+            ("dart", self.dart.is_some(), Method::Dart, false),
         ] {
             if present && self.method != owner {
                 return Err(FieldError::new(
@@ -343,38 +347,15 @@ impl ExperimentConfig {
                     ),
                 ));
             }
-            if !present && self.method == owner {
+            if required && !present && self.method == owner {
                 return Err(FieldError::new(
                     section,
                     format!("method '{}' needs a [{section}] section", self.method),
                 ));
             }
         }
-        if self.vins.is_some() && self.method != Method::Vins {
-            return Err(FieldError::new(
-                "vins",
-                format!(
-                    "method '{}' does not use a [vins] section; remove it",
-                    self.method
-                ),
-            ));
-        }
         if let Some(v) = &self.vins {
             v.validate(None).map_err(|e| e.under("vins"))?;
-        }
-        for (section, present, owner) in [
-            ("dagger", self.dagger.is_some(), Method::Dagger),
-            ("dart", self.dart.is_some(), Method::Dart),
-        ] {
-            if present && self.method != owner {
-                return Err(FieldError::new(
-                    section,
-                    format!(
-                        "method '{}' does not use a [{section}] section; remove it",
-                        self.method
-                    ),
-                ));
-            }
         }
         if let Some(d) = &self.dagger {
             d.validate().map_err(|e| e.under("dagger"))?;

@@ -1,15 +1,11 @@
 //! Behaviour cloning: supervised learning of the policy on the demo (s, a) pairs, with the
 //! same network, batch size and number of gradient steps as BMIL.
 
-use std::time::Instant;
-
 use funnel_core::seed;
 use funnel_models::policy::PolicyNet;
 
 use crate::data::DemoTensors;
-use crate::{
-    EpochLog, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed, new_policy, policy_epoch,
-};
+use crate::{EpochLog, TrainError, TrainInput, TrainLog, Trained, Trainer, new_policy};
 use funnel_config::{ExperimentConfig, PolicyConfig};
 
 pub struct Bc {
@@ -76,20 +72,15 @@ pub(crate) fn clone_demos(
     log: &mut TrainLog,
 ) -> Result<(), TrainError> {
     let mut rng = seed::rng(seed::derive(seed_value, "batches"));
-    let pairs = demos.pairs();
-    for epoch in 0..cfg.epochs {
-        let t = Instant::now();
-        let loss = policy_epoch(net, opt, &pairs, None, 1.0, cfg, &mut rng, epoch)?;
-        let e = EpochLog {
-            epoch,
-            epochs: cfg.epochs,
-            policy_loss: loss,
-            policy_steps: cfg.steps_per_epoch,
-            seconds: elapsed(t),
-            ..Default::default()
-        };
-        progress(&e);
-        log.push(e);
-    }
+    crate::supervised_epochs(
+        net,
+        opt,
+        &demos.pairs(),
+        cfg,
+        &mut rng,
+        0..cfg.epochs,
+        progress,
+        log,
+    )?;
     Ok(())
 }

@@ -18,7 +18,7 @@ use rand::Rng as _;
 use crate::data::Pairs;
 use crate::{
     EpochLog, Interaction, RoundLog, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed,
-    new_policy, policy_epoch,
+    new_policy,
 };
 
 pub struct Dagger {
@@ -82,15 +82,12 @@ impl Trainer for Dagger {
             let beta = self.dagger.beta.at(round);
             let (mut episodes, mut successes, mut labels) = (0, 0, 0);
             if round > 0 {
-                let label = format!("dagger-start/{round}");
-                let starts: Vec<_> =
-                    (0..self.dagger.episodes_per_round)
-                        .map(|i| {
-                            interaction.world.sample_train_start(&mut seed::rng(
-                                seed::derive_indexed(input.seed, &label, i as u64),
-                            ))
-                        })
-                        .collect();
+                let starts = crate::train_starts(
+                    interaction.world,
+                    input.seed,
+                    &format!("dagger-start/{round}"),
+                    self.dagger.episodes_per_round,
+                );
                 let mut mixture = Mixture {
                     learner: &mut policy,
                     expert: &mut *interaction.expert,
@@ -113,30 +110,16 @@ impl Trainer for Dagger {
                 act.extend_from_slice(&mixture.labels);
             }
             let data = Pairs::new(&obs, &act, obs_dim, act_dim);
-            for epoch in first_epoch(round, rounds, epochs)..first_epoch(round + 1, rounds, epochs)
-            {
-                let te = Instant::now();
-                let loss = policy_epoch(
-                    &policy.net,
-                    &mut opt,
-                    &data,
-                    None,
-                    1.0,
-                    &self.policy,
-                    &mut batches,
-                    epoch,
-                )?;
-                let e = EpochLog {
-                    epoch,
-                    epochs,
-                    policy_loss: loss,
-                    policy_steps: self.policy.steps_per_epoch,
-                    seconds: elapsed(te),
-                    ..Default::default()
-                };
-                progress(&e);
-                log.push(e);
-            }
+            crate::supervised_epochs(
+                &policy.net,
+                &mut opt,
+                &data,
+                &self.policy,
+                &mut batches,
+                first_epoch(round, rounds, epochs)..first_epoch(round + 1, rounds, epochs),
+                progress,
+                &mut log,
+            )?;
             log.expert_labels += labels;
             let r = RoundLog {
                 round,

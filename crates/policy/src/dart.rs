@@ -112,16 +112,12 @@ impl Trainer for Dart {
                 }
             }
             let chol = cholesky(&cov, act_dim);
-            let label = format!("dart-start/{it}");
-            let starts: Vec<_> = (0..self.dart.episodes_per_iteration)
-                .map(|i| {
-                    interaction
-                        .world
-                        .sample_train_start(&mut seed::rng(seed::derive_indexed(
-                            input.seed, &label, i as u64,
-                        )))
-                })
-                .collect();
+            let starts = crate::train_starts(
+                interaction.world,
+                input.seed,
+                &format!("dart-start/{it}"),
+                self.dart.episodes_per_iteration,
+            );
             let before = data.rows();
             let c = collect(
                 interaction.world,
@@ -163,29 +159,16 @@ impl Trainer for Dart {
         let (policy, mut opt) = new_policy(self.name(), &self.policy, input)?;
         let all = data.pairs(0, data.rows());
         let mut batches = seed::rng(seed::derive(input.seed, "batches"));
-        for epoch in 0..self.policy.epochs {
-            let t = Instant::now();
-            let loss = policy_epoch(
-                &policy.net,
-                &mut opt,
-                &all,
-                None,
-                1.0,
-                &self.policy,
-                &mut batches,
-                epoch,
-            )?;
-            let e = EpochLog {
-                epoch,
-                epochs: self.policy.epochs,
-                policy_loss: loss,
-                policy_steps: self.policy.steps_per_epoch,
-                seconds: elapsed(t),
-                ..Default::default()
-            };
-            progress(&e);
-            log.push(e);
-        }
+        crate::supervised_epochs(
+            &policy.net,
+            &mut opt,
+            &all,
+            &self.policy,
+            &mut batches,
+            0..self.policy.epochs,
+            progress,
+            &mut log,
+        )?;
         Ok(Trained {
             policy: Box::new(policy),
             log,

@@ -245,6 +245,23 @@ pub struct Interaction<'a> {
     pub expert: &'a mut dyn Actor,
 }
 
+/// `n` S_0 starts of `world` for an interactive method, start i drawn from
+/// `derive_indexed(seed, label, i)`.
+pub(crate) fn train_starts(
+    world: &dyn funnel_envs::World,
+    seed: u64,
+    label: &str,
+    n: usize,
+) -> Vec<funnel_envs::StartState> {
+    (0..n)
+        .map(|i| {
+            world.sample_train_start(&mut funnel_core::seed::rng(
+                funnel_core::seed::derive_indexed(seed, label, i as u64),
+            ))
+        })
+        .collect()
+}
+
 /// A learning method.
 pub trait Trainer {
     /// The method's name (`bc`, `bmil`, ...).
@@ -333,6 +350,36 @@ pub(crate) fn policy_epoch(
         total += value;
     }
     Ok(total / cfg.steps_per_epoch as f64)
+}
+
+/// Epochs `epochs` (of `cfg.epochs`) of plain supervised policy steps on `pairs`, each told to
+/// `progress` and kept in `log`: BC, VINS's prior, DAgger's rounds, DART's final fit.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn supervised_epochs(
+    net: &funnel_models::policy::PolicyNet,
+    opt: &mut funnel_models::adam::Adam,
+    pairs: &data::Pairs,
+    cfg: &funnel_config::PolicyConfig,
+    rng: &mut funnel_core::seed::Rng,
+    epochs: std::ops::Range<usize>,
+    progress: &mut dyn FnMut(&EpochLog),
+    log: &mut TrainLog,
+) -> Result<(), TrainError> {
+    for epoch in epochs {
+        let t = Instant::now();
+        let loss = policy_epoch(net, opt, pairs, None, 1.0, cfg, rng, epoch)?;
+        let e = EpochLog {
+            epoch,
+            epochs: cfg.epochs,
+            policy_loss: loss,
+            policy_steps: cfg.steps_per_epoch,
+            seconds: elapsed(t),
+            ..Default::default()
+        };
+        progress(&e);
+        log.push(e);
+    }
+    Ok(())
 }
 
 /// How a model-based method mixes its samples in: p_d and the trace length per epoch.

@@ -7,7 +7,8 @@ use std::path::PathBuf;
 
 use funnel_config::{BetaSchedule, DaggerConfig, DartConfig, Method};
 use funnel_envs::{World, load_world};
-use funnel_experts::{demos, make_expert};
+use funnel_experts::demos::{self, DemoSet};
+use funnel_experts::make_expert;
 use funnel_policy::{ExperimentConfig, Interaction, TrainError, TrainInput, trainer};
 use funnel_worker::job::{self, JobSpec, Quiet, Resume};
 
@@ -43,19 +44,24 @@ fn world() -> std::sync::Arc<dyn World> {
     load_world("point-umaze", &root().join("configs")).expect("world")
 }
 
-#[test]
-fn the_aggregate_grows_by_the_experts_labels_every_round() {
-    let w = world();
-    let mut expert = make_expert(&w, "expert").expect("expert");
-    let d = demos::collect(
+/// Two of the planner's demos.
+fn two_demos(w: &std::sync::Arc<dyn World>, expert: &mut dyn funnel_envs::Actor) -> DemoSet {
+    demos::collect(
         w.as_ref(),
-        expert.as_mut(),
+        expert,
         2,
         5,
         demos::CollectOptions::default(),
         &|_| {},
     )
-    .expect("demos");
+    .expect("demos")
+}
+
+#[test]
+fn the_aggregate_grows_by_the_experts_labels_every_round() {
+    let w = world();
+    let mut expert = make_expert(&w, "expert").expect("expert");
+    let d = two_demos(&w, expert.as_mut());
     let (obs_low, obs_high) = w.obs_bounds();
     let input = TrainInput {
         demos: &d,
@@ -184,15 +190,7 @@ fn darts_labels_are_the_intended_actions_of_the_noised_expert() {
 fn dart_estimates_its_noise_from_held_out_episodes() {
     let w = world();
     let mut expert = make_expert(&w, "expert").expect("expert");
-    let d = demos::collect(
-        w.as_ref(),
-        expert.as_mut(),
-        2,
-        5,
-        demos::CollectOptions::default(),
-        &|_| {},
-    )
-    .expect("demos");
+    let d = two_demos(&w, expert.as_mut());
     let (obs_low, obs_high) = w.obs_bounds();
     let input = TrainInput {
         demos: &d,
