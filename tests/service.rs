@@ -117,11 +117,11 @@ async fn a_worker_asking_for_some_methods_gets_only_those_and_unknown_ones_are_r
     };
     let e = c
         .clone()
-        .lease_job(ask(&["bmil", "dagger"]))
+        .lease_job(ask(&["bmil", "gail"]))
         .await
         .expect_err("unknown method");
     assert_eq!(e.code(), Code::InvalidArgument, "{}", e.message());
-    assert!(e.message().contains("'dagger'"), "{}", e.message());
+    assert!(e.message().contains("'gail'"), "{}", e.message());
     assert_eq!(
         scalar(
             &coord.db,
@@ -157,16 +157,13 @@ fn a_worker_asked_for_an_unknown_method_exits_naming_it() {
             "--coordinator",
             "http://127.0.0.1:9",
             "--methods",
-            "bc,dagger",
+            "bc,gail",
         ])
         .output()
         .expect("run worker");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");
-    assert!(
-        err.contains("--methods") && err.contains("'dagger'"),
-        "{err}"
-    );
+    assert!(err.contains("--methods") && err.contains("'gail'"), "{err}");
 }
 
 #[tokio::test]
@@ -182,7 +179,7 @@ async fn bad_sweep_files_are_refused_with_the_field_named_and_nothing_queued() {
             good.replace("max_attempts = 3", "max_attempts = 1000"),
             "max_attempts",
         ),
-        (good.replace("\"bc\"", "\"bc\", \"dagger\""), "methods[1]"),
+        (good.replace("\"bc\"", "\"bc\", \"gail\""), "methods[1]"),
         (
             good.replace("trials_per_group", "trials_per_grup"),
             "trials_per_grup",
