@@ -17,7 +17,7 @@
 //! position after that is the origin of the object, goal and S_R offsets.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 use funnel_core::seed::Rng;
@@ -25,7 +25,7 @@ use mujoco_rs::prelude::{MjData, MjModel, MjSpec, MjtBias, MjtEq, MjtObjBase as 
 use rand::Rng as _;
 use serde::Deserialize;
 
-use crate::build::{BuildContext, parse_toml};
+use crate::build::{BuildContext, id_of, invalid, parse_toml};
 use crate::types::clip_action;
 use crate::{
     EnvError, EnvSpec, EvalTrials, Landmark, StartGroup, StartState, Step, SuccessRule, World,
@@ -163,24 +163,6 @@ pub struct FetchWorld {
     shared: Arc<Shared>,
 }
 
-fn invalid(path: &Path, field: &str, message: impl Into<String>) -> EnvError {
-    EnvError::Invalid {
-        path: path.to_path_buf(),
-        field: field.to_string(),
-        message: message.into(),
-    }
-}
-
-fn id_of(model: &MjModel, path: &Path, kind: MjtObj, name: &str) -> Result<usize, EnvError> {
-    model.name_to_id(kind, name).ok_or_else(|| {
-        invalid(
-            path,
-            "model",
-            format!("the MJCF has no {kind:?} named '{name}'"),
-        )
-    })
-}
-
 /// The kind's builder (see [`crate::registry::KINDS`]).
 pub fn build(ctx: &BuildContext) -> Result<Arc<dyn World>, EnvError> {
     let cfg: FetchConfig = parse_toml(ctx.path, ctx.text)?;
@@ -233,17 +215,7 @@ impl FetchWorld {
                 ));
             }
         }
-        let xml: PathBuf = assets.join(&cfg.model);
-        if !xml.is_file() {
-            return Err(invalid(
-                path,
-                "model",
-                format!(
-                    "{} does not exist (run `just setup`, or set FUNNEL_DEPS_DIR)",
-                    xml.display()
-                ),
-            ));
-        }
+        let xml = crate::build::asset(path, assets, &cfg.model)?;
         let mujoco_error = |e: &dyn std::fmt::Debug| EnvError::Mujoco {
             id: ctx.id.to_string(),
             message: format!("{}: {e:?}", xml.display()),
@@ -530,6 +502,10 @@ impl World for FetchWorld {
     fn start_point(&self, start: &StartState) -> Option<[f64; 2]> {
         let p = self.gripper_position(start);
         Some([p[0], p[1]])
+    }
+
+    fn start_point_caption(&self) -> &str {
+        "gripper start xy"
     }
 
     fn landmarks(&self) -> Vec<Landmark> {

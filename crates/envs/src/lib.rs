@@ -14,6 +14,7 @@
 //! is fully determined by its config and the start state it is reset to; all randomness comes
 //! from the caller's [`funnel_core::seed::Rng`].
 
+pub mod adroit;
 pub mod build;
 pub mod fetch;
 pub mod locomotion;
@@ -27,8 +28,8 @@ mod types;
 
 pub use error::EnvError;
 pub use registry::{available_envs, load_shipped, load_world};
-pub use rollout::{EpisodeResult, RolloutError, RolloutOptions, run_episodes};
+pub use rollout::{EpisodeActions, EpisodeResult, RolloutError, RolloutOptions, run_episodes};
 pub use types::{
-    ActError, Actor, Batch, Env, EnvSpec, EvalTrials, Landmark, StartGroup, StartState, Step,
-    SuccessRule, World,
+    ActError, Actor, Batch, Env, EnvSpec, EpisodeRows, EvalTrials, Landmark, StartGroup,
+    StartState, Step, SuccessRule, World,
 };

@@ -24,7 +24,7 @@
 //! Dynamics variation: `gravity_scale` scales `opt.gravity`; `mass_scale` scales every
 //! `body_mass` and `body_inertia`, then `mj_setConst` recomputes what depends on them.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 use funnel_core::seed::Rng;
@@ -33,7 +33,7 @@ use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::Deserialize;
 
-use crate::build::{BuildContext, parse_toml};
+use crate::build::{BuildContext, invalid, parse_toml};
 use crate::types::clip_action;
 use crate::{Env, EnvError, EnvSpec, EvalTrials, StartGroup, StartState, Step, SuccessRule, World};
 
@@ -174,14 +174,6 @@ pub struct LocomotionWorld {
     shared: Arc<Shared>,
 }
 
-fn invalid(path: &Path, field: &str, message: impl Into<String>) -> EnvError {
-    EnvError::Invalid {
-        path: path.to_path_buf(),
-        field: field.to_string(),
-        message: message.into(),
-    }
-}
-
 /// The kind's builder (see [`crate::registry::KINDS`]).
 pub fn build(ctx: &BuildContext) -> Result<Arc<dyn World>, EnvError> {
     let cfg: LocomotionConfig = parse_toml(ctx.path, ctx.text)?;
@@ -253,17 +245,7 @@ impl LocomotionWorld {
         {
             return Err(invalid(path, "eval", "trial counts must be positive"));
         }
-        let xml: PathBuf = assets.join(&cfg.model);
-        if !xml.is_file() {
-            return Err(invalid(
-                path,
-                "model",
-                format!(
-                    "{} does not exist (run `just setup`, or set FUNNEL_DEPS_DIR)",
-                    xml.display()
-                ),
-            ));
-        }
+        let xml = crate::build::asset(path, assets, &cfg.model)?;
         let mut model = MjModel::from_xml(&xml).map_err(|e| EnvError::Mujoco {
             id: ctx.id.to_string(),
             message: format!("{}: {e}", xml.display()),

@@ -17,6 +17,7 @@ pub const KINDS: &[(&str, Builder)] = &[
     ("point-maze", crate::point_maze::build),
     ("fetch", crate::fetch::build),
     ("locomotion", crate::locomotion::build),
+    ("adroit-relocate", crate::adroit::build),
 ];
 
 #[derive(Deserialize)]

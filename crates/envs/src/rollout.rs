@@ -3,7 +3,7 @@
 
 use rayon::prelude::*;
 
-use crate::{ActError, Actor, Batch, Env, StartState, SuccessRule, World};
+use crate::{ActError, Actor, Batch, Env, EpisodeRows, StartState, SuccessRule, World};
 
 /// How a batch of episodes is run.
 #[derive(Debug, Clone, Copy)]
@@ -69,6 +69,65 @@ pub enum RolloutError {
     },
 }
 
+/// An actor's own actions, kept per episode of one [`run_episodes`] call as it acts: a wrapper
+/// that executes something else (its inner actor's action plus noise) records here what the
+/// inner actor chose, row by row, without asking it again on the recorded states.
+#[derive(Debug, Default)]
+pub struct EpisodeActions {
+    /// The episode of each row of the coming `act`.
+    rows: Vec<usize>,
+    by_episode: Vec<Vec<f32>>,
+}
+
+impl EpisodeActions {
+    /// What [`Actor::episodes`] was told: the episodes of the next rows (a first step starts
+    /// its episode's actions afresh).
+    pub fn episodes(&mut self, rows: &EpisodeRows<'_>) {
+        self.rows.clear();
+        self.rows.extend_from_slice(rows.episode);
+        for (&e, &first) in rows.episode.iter().zip(rows.first) {
+            if e >= self.by_episode.len() {
+                self.by_episode.resize_with(e + 1, Vec::new);
+            }
+            if first {
+                self.by_episode[e].clear();
+            }
+        }
+    }
+
+    /// Appends each row of `actions` to its episode's; an error if the rows are not those
+    /// that [`EpisodeActions::episodes`] announced.
+    pub fn record(&mut self, actions: &Batch) -> Result<(), ActError> {
+        if actions.rows != self.rows.len() {
+            return Err(format!(
+                "{} action rows for {} announced episodes (called outside run_episodes?)",
+                actions.rows,
+                self.rows.len()
+            )
+            .into());
+        }
+        for (r, &e) in self.rows.iter().enumerate() {
+            self.by_episode[e].extend_from_slice(actions.row(r));
+        }
+        self.rows.clear();
+        Ok(())
+    }
+
+    /// No rows announced since the last `record`: the coming `act` is outside
+    /// [`run_episodes`] (a batch of states to label), there is nothing to record.
+    pub fn is_idle(&self) -> bool {
+        self.rows.is_empty()
+    }
+
+    /// The actions recorded for `episode`, row-major (empty if none), leaving it empty.
+    pub fn take(&mut self, episode: usize) -> Vec<f32> {
+        self.by_episode
+            .get_mut(episode)
+            .map(std::mem::take)
+            .unwrap_or_default()
+    }
+}
+
 struct Slot {
     env: Box<dyn Env>,
     obs: Vec<f32>,
@@ -88,7 +147,8 @@ pub fn run_episodes(
     let spec = world.spec();
     let first_hit = spec.success_rule == SuccessRule::FirstHit || opts.stop_at_success;
     let mut out = Vec::with_capacity(starts.len());
-    for chunk in starts.chunks(opts.chunk.max(1)) {
+    for (c, chunk) in starts.chunks(opts.chunk.max(1)).enumerate() {
+        let offset = c * opts.chunk.max(1);
         let mut slots: Vec<Slot> = chunk
             .par_iter()
             .map(|start| {
@@ -119,6 +179,12 @@ pub fn run_episodes(
             for (row, &i) in live.iter().enumerate() {
                 obs.row_mut(row).copy_from_slice(&slots[i].obs);
             }
+            let episode: Vec<usize> = live.iter().map(|&i| offset + i).collect();
+            let first: Vec<bool> = live.iter().map(|&i| slots[i].result.steps == 0).collect();
+            actor.episodes(&EpisodeRows {
+                episode: &episode,
+                first: &first,
+            });
             let actions = actor.act(&obs).map_err(|source| RolloutError::Actor {
                 actor: actor.name().to_string(),
                 source,

@@ -154,6 +154,11 @@ pub trait World: Send + Sync {
         None
     }
 
+    /// What [`World::start_point`] measures, for the scatter's caption.
+    fn start_point_caption(&self) -> &str {
+        "start xy"
+    }
+
     /// Labelled points drawn on start scatter plots (e.g. the object and the goal).
     fn landmarks(&self) -> Vec<Landmark> {
         Vec::new()
@@ -243,6 +248,16 @@ impl Batch {
 /// Error an [`Actor`] may return (a network failure, a shape mismatch).
 pub type ActError = Box<dyn std::error::Error + Send + Sync>;
 
+/// Which episode each row of the next [`Actor::act`] belongs to: `episode[r]` identifies the
+/// episode of row `r` among those of one [`crate::run_episodes`] call (its index in the
+/// starts), `first[r]` says that the row is the episode's first step (so an id seen before
+/// is a new episode when `first` says so).
+#[derive(Debug, Clone, Copy)]
+pub struct EpisodeRows<'a> {
+    pub episode: &'a [usize],
+    pub first: &'a [bool],
+}
+
 /// Anything that maps a batch of observations to a batch of actions: experts, learned
 /// policies. Evaluation steps many envs and calls `act` ONCE per step for all of them.
 pub trait Actor: Send {
@@ -251,4 +266,13 @@ pub trait Actor: Send {
 
     /// Actions for each observation row; the result has one row per input row.
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError>;
+
+    /// Called by [`crate::run_episodes`] before every `act` with the episode of each row, for
+    /// actors with memory within an episode (a recurrent policy, a goal-conditioned expert
+    /// that tracks its waypoints). An `act` that follows no such call gets independent states
+    /// (a batch of recorded states to label). Actors that wrap another pass it on; the
+    /// default ignores it (the action is a function of the state).
+    fn episodes(&mut self, rows: &EpisodeRows<'_>) {
+        let _ = rows;
+    }
 }

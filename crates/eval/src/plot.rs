@@ -82,6 +82,7 @@ pub fn maze_heatmap(task: &MazeTask, report: &EvalReport, path: &Path) -> Result
 /// report's `points` (worlds with `World::start_point`).
 pub fn start_scatter(
     landmarks: &[Landmark],
+    caption: &str,
     report: &EvalReport,
     path: &Path,
 ) -> Result<(), PlotError> {
@@ -91,7 +92,7 @@ pub fn start_scatter(
             message: "the report has no trial start points to scatter".into(),
         });
     }
-    write_png(path, |tmp| draw_scatter(landmarks, report, tmp))
+    write_png(path, |tmp| draw_scatter(landmarks, caption, report, tmp))
 }
 
 /// The region-of-attraction picture of `report` for `world`, written into `dir` as
@@ -110,7 +111,12 @@ pub fn region_plot(
     }
     if !report.points.is_empty() {
         let path = dir.join(format!("scatter{suffix}.png"));
-        start_scatter(&world.landmarks(), report, &path)?;
+        start_scatter(
+            &world.landmarks(),
+            world.start_point_caption(),
+            report,
+            &path,
+        )?;
         return Ok(Some(path));
     }
     Ok(None)
@@ -147,7 +153,12 @@ fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<(), String>) -> Res
     }
 }
 
-fn draw_scatter(landmarks: &[Landmark], report: &EvalReport, file: &Path) -> Result<(), String> {
+fn draw_scatter(
+    landmarks: &[Landmark],
+    caption: &str,
+    report: &EvalReport,
+    file: &Path,
+) -> Result<(), String> {
     let (left, top, plot_px) = (70, 64, 560);
     let (width, height) = ((left + plot_px + 150) as u32, (top + plot_px + 60) as u32);
     let text = font_available();
@@ -259,7 +270,7 @@ fn draw_scatter(landmarks: &[Landmark], report: &EvalReport, file: &Path) -> Res
             y += 24;
         }
         let sub = format!(
-            "gripper start xy of {} S_R trials (eval seed {}), seen from above",
+            "{caption} of {} S_R trials (eval seed {}), seen from above",
             report.points.len(),
             report.eval_seed
         );
