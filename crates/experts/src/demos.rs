@@ -504,10 +504,13 @@ impl DemoSet {
 /// and a deterministic expert would all be the same episode. Drawn from `derive(seed,
 /// "demo-noise")` in call order, so the same seed and episode count give the same demos (a
 /// smaller set is not a prefix of a larger one: the stream runs over whole batches).
+/// With `std` 0 it acts as its inner actor. It keeps the inner actor's own actions (the
+/// intended ones) per episode.
 struct NoisyActor<'a> {
     inner: &'a mut dyn Actor,
     std: f64,
     rng: seed::Rng,
+    intended: funnel_envs::EpisodeActions,
 }
 
 impl Actor for NoisyActor<'_> {
@@ -515,11 +518,22 @@ impl Actor for NoisyActor<'_> {
         self.inner.name()
     }
 
+    fn episodes(&mut self, rows: &funnel_envs::EpisodeRows<'_>) {
+        self.intended.episodes(rows);
+        self.inner.episodes(rows);
+    }
+
     fn act(
         &mut self,
         obs: &funnel_envs::Batch,
     ) -> Result<funnel_envs::Batch, funnel_envs::ActError> {
         let mut out = self.inner.act(obs)?;
+        if self.std == 0.0 {
+            return Ok(out);
+        }
+        if !self.intended.is_idle() {
+            self.intended.record(&out)?;
+        }
         let normal = rand_distr::Normal::new(0.0, self.std)
             .map_err(|e| format!("action noise std {}: {e}", self.std))?;
         for a in &mut out.data {
@@ -570,11 +584,7 @@ pub fn collect(
         inner: expert,
         std: action_noise,
         rng: seed::rng(seed::derive(seed, "demo-noise")),
-    };
-    let expert: &mut dyn Actor = if action_noise > 0.0 {
-        &mut noisy
-    } else {
-        noisy.inner
+        intended: funnel_envs::EpisodeActions::default(),
     };
     let max_attempts = episodes.saturating_mul(10).max(1);
     let mut set = DemoSet {
@@ -610,7 +620,7 @@ pub fn collect(
         tried += batch;
         let results = run_episodes(
             world,
-            expert,
+            &mut noisy,
             &starts,
             RolloutOptions {
                 record: true,
@@ -619,10 +629,18 @@ pub fn collect(
             },
             &|_| {},
         )?;
-        for r in results {
+        for (e, r) in results.into_iter().enumerate() {
+            let intended = noisy.intended.take(e);
             let Some(trace) = r.trace.filter(|_| r.success && r.steps > 0) else {
                 continue;
             };
+            if action_noise > 0.0 {
+                // the expert's own action at every state it visited: the label a
+                // DART-style policy learns
+                set.intended
+                    .get_or_insert_with(Vec::new)
+                    .extend_from_slice(&intended);
+            }
             let idx = set.meta.episodes as i64;
             set.obs.extend_from_slice(&trace.obs);
             set.act.extend_from_slice(&trace.act);
@@ -639,22 +657,6 @@ pub fn collect(
             got: set.meta.episodes,
             tried,
         });
-    }
-    if action_noise > 0.0 {
-        // the expert's own action at every state it visited (funnel's experts act as a
-        // function of the state): the label a DART-style policy learns
-        let inner = &mut *noisy.inner;
-        let intended = inner
-            .act(&funnel_envs::Batch {
-                rows: set.len(),
-                cols: spec.obs_dim,
-                data: set.obs.clone(),
-            })
-            .map_err(|source| RolloutError::Actor {
-                actor: inner.name().to_string(),
-                source,
-            })?;
-        set.intended = Some(intended.data);
     }
     Ok(set)
 }

@@ -177,6 +177,11 @@ impl Actor for Mixture<'_> {
         "dagger-mixture"
     }
 
+    fn episodes(&mut self, rows: &funnel_envs::EpisodeRows<'_>) {
+        self.expert.episodes(rows);
+        self.learner.episodes(rows);
+    }
+
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
         let expert = self.expert.act(obs)?;
         self.obs.extend_from_slice(&obs.data);

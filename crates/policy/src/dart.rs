@@ -269,11 +269,11 @@ pub fn collect(
     chol: &[f64],
     rng: &mut Rng,
 ) -> Result<Collection, TrainError> {
-    let spec = world.spec();
     let mut noised = Noised {
         expert: &mut *expert,
         chol,
         rng,
+        intended: funnel_envs::EpisodeActions::default(),
     };
     let results = run_episodes(
         world,
@@ -292,34 +292,27 @@ pub fn collect(
         lengths: Vec::new(),
         successes: 0,
     };
-    for r in results {
+    for (e, r) in results.into_iter().enumerate() {
         c.successes += usize::from(r.success);
+        let intended = noised.intended.take(e);
         let Some(trace) = r.trace.filter(|_| r.steps > 0) else {
             continue;
         };
-        let intended = expert
-            .act(&Batch {
-                rows: r.steps,
-                cols: spec.obs_dim,
-                data: trace.obs.clone(),
-            })
-            .map_err(|source| funnel_envs::RolloutError::Actor {
-                actor: expert.name().to_string(),
-                source,
-            })?;
         c.obs.extend_from_slice(&trace.obs);
         c.executed.extend_from_slice(&trace.act);
-        c.intended.extend_from_slice(&intended.data);
+        c.intended.extend_from_slice(&intended);
         c.lengths.push(r.steps);
     }
     Ok(c)
 }
 
-/// The noised demonstrator: each row acts the expert's action plus L z.
+/// The noised demonstrator: each row acts the expert's action plus L z, and keeps the
+/// expert's own action per episode.
 struct Noised<'a> {
     expert: &'a mut dyn Actor,
     chol: &'a [f64],
     rng: &'a mut Rng,
+    intended: funnel_envs::EpisodeActions,
 }
 
 impl Actor for Noised<'_> {
@@ -327,8 +320,16 @@ impl Actor for Noised<'_> {
         "dart-demonstrator"
     }
 
+    fn episodes(&mut self, rows: &funnel_envs::EpisodeRows<'_>) {
+        self.intended.episodes(rows);
+        self.expert.episodes(rows);
+    }
+
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
         let mut out = self.expert.act(obs)?;
+        if !self.intended.is_idle() {
+            self.intended.record(&out)?;
+        }
         let d = out.cols;
         if self.chol.iter().all(|&c| c == 0.0) {
             return Ok(out);
@@ -374,6 +375,7 @@ mod tests {
             expert: &mut expert,
             chol: &chol,
             rng: &mut rng,
+            intended: funnel_envs::EpisodeActions::default(),
         };
         let rows = 40_000;
         let out = n
