@@ -6,6 +6,7 @@
 //! * [`fetch`]: scripted Push and PickAndPlace controllers for the Fetch tasks.
 //! * [`rl`]: a policy trained by `funnel rl train` (the point mazes' SAC demonstrators, the
 //!   locomotion experts) as an expert.
+//! * [`mjrl`]: the pretrained DAPG policy of Adroit Relocate, read at run time from a path.
 //! * [`demos`]: running an expert from S_0, keeping only successful episodes, and the
 //!   safetensors demo file (with metadata) that every method trains from.
 //!
@@ -14,6 +15,7 @@
 pub mod demos;
 pub mod fetch;
 pub mod maze;
+pub mod mjrl;
 pub mod rl;
 
 use std::sync::Arc;
@@ -31,6 +33,16 @@ pub enum ExpertError {
     },
     #[error("cannot plan in env '{env}': {message}")]
     Plan { env: String, message: String },
+    #[error("the DAPG expert of env '{env}' at {path}: {message}")]
+    Dapg {
+        env: String,
+        path: std::path::PathBuf,
+        message: String,
+    },
+    #[error(
+        "expert '{name}' of env '{env}' acts as a function of the state: it has no action distribution to sample (use demos.action_noise)"
+    )]
+    NoDistribution { env: String, name: String },
     #[error("cannot use the RL policy {path} as the expert of env '{env}'")]
     Policy {
         env: String,
@@ -52,17 +64,53 @@ pub fn expert_names(world: &dyn World) -> Vec<&'static str> {
     if fetch::FetchPickPlaceExpert::supports(world) {
         names.push(fetch::FetchPickPlaceExpert::NAME);
     }
+    if mjrl::DapgExpert::supports(world) {
+        names.push(mjrl::DapgExpert::NAME);
+    }
     names
+}
+
+/// How an expert acts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Acting {
+    /// Its action for the state (an RL or DAPG policy's mean).
+    #[default]
+    Mean,
+    /// Draws from its own action distribution with this seed (RL and DAPG policies; the
+    /// paper's Relocate demos).
+    Sample(u64),
 }
 
 /// Builds the expert `name` for `world`: `"expert"` picks the env's default expert, a
 /// built-in expert's name that one, and a path (see [`rl::RlExpert::is_path`]) a policy
 /// trained by `funnel rl train` on this env.
 pub fn make_expert(world: &Arc<dyn World>, name: &str) -> Result<Box<dyn Actor>, ExpertError> {
+    make_expert_acting(world, name, Acting::Mean)
+}
+
+/// [`make_expert`], acting as `acting` says: a name ending in `.pickle` is a DAPG policy file;
+/// sampling is refused for experts that act as a function of the state.
+pub fn make_expert_acting(
+    world: &Arc<dyn World>,
+    name: &str,
+    acting: Acting,
+) -> Result<Box<dyn Actor>, ExpertError> {
+    let sample_seed = match acting {
+        Acting::Mean => None,
+        Acting::Sample(seed) => Some(seed),
+    };
+    if mjrl::is_path(name) {
+        return Ok(Box::new(mjrl::DapgExpert::load(
+            world.as_ref(),
+            std::path::Path::new(name),
+            sample_seed,
+        )?));
+    }
     if rl::RlExpert::is_path(name) {
         return Ok(Box::new(rl::RlExpert::load(
             world.as_ref(),
             std::path::Path::new(name),
+            sample_seed,
         )?));
     }
     let names = expert_names(world.as_ref());
@@ -71,7 +119,20 @@ pub fn make_expert(world: &Arc<dyn World>, name: &str) -> Result<Box<dyn Actor>,
     } else {
         names.iter().copied().find(|n| *n == name)
     };
+    if let (Some(name), Some(_)) = (chosen, sample_seed)
+        && name != mjrl::DapgExpert::NAME
+    {
+        return Err(ExpertError::NoDistribution {
+            env: world.spec().id.clone(),
+            name: name.to_string(),
+        });
+    }
     match chosen {
+        Some(mjrl::DapgExpert::NAME) => Ok(Box::new(mjrl::DapgExpert::load(
+            world.as_ref(),
+            &mjrl::default_path(),
+            sample_seed,
+        )?)),
         Some(maze::PointMazeExpert::NAME) => {
             Ok(Box::new(maze::PointMazeExpert::new(world.as_ref())?))
         }

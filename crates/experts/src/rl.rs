@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use funnel_envs::{ActError, Actor, Batch, World};
-use funnel_rl::policy::RlPolicy;
+use funnel_envs::{ActError, Actor, Batch, EpisodeRows, World};
+use funnel_rl::policy::{ActMode, RlPolicy};
 
 use crate::ExpertError;
 
@@ -23,8 +23,13 @@ impl RlExpert {
             || name.ends_with(".safetensors")
     }
 
-    /// Opens the policy at `path` (a run directory or its `policy.safetensors`) for `world`.
-    pub fn load(world: &dyn World, path: &Path) -> Result<Self, ExpertError> {
+    /// Opens the policy at `path` (a run directory or its `policy.safetensors`) for `world`;
+    /// with `sample_seed` it draws from its Gaussian with that seed instead of taking the mean.
+    pub fn load(
+        world: &dyn World,
+        path: &Path,
+        sample_seed: Option<u64>,
+    ) -> Result<Self, ExpertError> {
         let file: PathBuf = if path.is_dir() {
             path.join(funnel_rl::run::POLICY_FILE)
         } else {
@@ -35,7 +40,10 @@ impl RlExpert {
             path: file.clone(),
             source: Box::new(source),
         };
-        let policy = funnel_rl::policy::load(&file).map_err(err)?;
+        let mut policy = funnel_rl::policy::load(&file).map_err(err)?;
+        if let Some(seed) = sample_seed {
+            policy = policy.with_mode(ActMode::Sample(Box::new(funnel_core::seed::rng(seed))));
+        }
         policy.check_env(world.spec(), &file).map_err(err)?;
         let bytes = std::fs::read(&file).map_err(|source| {
             err(funnel_rl::RlError::Io {
@@ -45,8 +53,13 @@ impl RlExpert {
         })?;
         let algorithm = policy.meta.get("algorithm").cloned().unwrap_or_default();
         // the file's content in the name: evaluation caches and demo files tell policies apart
+        let sampled = if sample_seed.is_some() {
+            "-sampled"
+        } else {
+            ""
+        };
         let name = format!(
-            "{algorithm}-{}",
+            "{algorithm}{sampled}-{}",
             &funnel_core::hash::short_hash(&bytes)[..8]
         );
         Ok(Self { policy, name })
@@ -60,5 +73,9 @@ impl Actor for RlExpert {
 
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
         self.policy.act(obs)
+    }
+
+    fn episodes(&mut self, rows: &EpisodeRows<'_>) {
+        self.policy.episodes(rows);
     }
 }

@@ -12,7 +12,7 @@ use funnel_eval::plot::{self, PlotError};
 use funnel_eval::robustness::evaluate_on;
 use funnel_eval::{EvalConfig, EvalError, EvalReport};
 use funnel_experts::demos::{self, DemoError, DemoSet};
-use funnel_experts::{ExpertError, make_expert};
+use funnel_experts::{Acting, ExpertError, make_expert, make_expert_acting};
 use funnel_models::checkpoint::CheckpointError;
 use funnel_policy::{
     EpochLog, ExperimentConfig, Method, TrainError, TrainInput, TrainLog, trainer,
@@ -299,7 +299,12 @@ pub fn demos_for(
             set
         }
         None => {
-            let mut expert = make_expert(world, &cfg.demos.expert)?;
+            let acting = if cfg.demos.sample {
+                Acting::Sample(seed::derive(demo_seed, "demo-sample"))
+            } else {
+                Acting::Mean
+            };
+            let mut expert = make_expert_acting(world, &cfg.demos.expert, acting)?;
             progress.phase("demos", cfg.demos.episodes as u64);
             let set = demos::collect(
                 world.as_ref(),

@@ -21,14 +21,19 @@ pub struct Args {
     /// Run seed (drives the start states).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Expert: `expert` (the env's default), an expert's name, or an RL policy trained on the env
-    /// (`funnel rl train`: its directory or policy.safetensors).
+    /// Expert: `expert` (the env's default), an expert's name, an RL policy trained on the env
+    /// (`funnel rl train`: its directory or policy.safetensors), or a DAPG policy file
+    /// (`*.pickle`, Relocate).
     #[arg(long, default_value = "expert")]
     expert: String,
     /// Std of Gaussian noise added to the expert's actions (varied demos from a single
     /// start state, e.g. 0.1 for Fetch).
     #[arg(long, default_value_t = 0.0)]
     action_noise: f64,
+    /// The expert draws its actions from its own Gaussian (RL and DAPG policies), with a stream
+    /// of the seed (the paper's Relocate demos).
+    #[arg(long)]
+    sample: bool,
     /// End every episode at its first success (Fetch judges success at the last step, so
     /// its demos otherwise hold the block at the goal until the horizon).
     #[arg(long)]
@@ -46,6 +51,7 @@ impl Args {
             seed,
             expert,
             action_noise,
+            sample,
             stop_at_success,
             out,
         } = self;
@@ -57,7 +63,12 @@ impl Args {
 
         anyhow::ensure!(episodes > 0, "--episodes must be at least 1");
         let world = ctx.load(env)?;
-        let mut actor = funnel_experts::make_expert(&world, expert)?;
+        let acting = if sample {
+            funnel_experts::Acting::Sample(funnel_core::seed::derive(seed, "demo-sample"))
+        } else {
+            funnel_experts::Acting::Mean
+        };
+        let mut actor = funnel_experts::make_expert_acting(&world, expert, acting)?;
         info!(
             env,
             expert = actor.name(),

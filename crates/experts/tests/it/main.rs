@@ -2,5 +2,6 @@
 
 mod demos;
 mod fetch;
+mod mjrl;
 mod planner;
 mod rl;
