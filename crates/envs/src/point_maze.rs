@@ -22,7 +22,7 @@ use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::Deserialize;
 
-use crate::build::{BuildContext, parse_toml};
+use crate::build::{BuildContext, invalid, parse_toml};
 use crate::maze::{GoalConfig, Maze, MazeTask, WallLines};
 use crate::types::clip_action;
 use crate::{Env, EnvError, EnvSpec, StartGroup, StartState, Step, SuccessRule, World};
@@ -46,6 +46,29 @@ pub struct PointMazeConfig {
     pub agent: PointAgentConfig,
     #[serde(default)]
     pub start: StartNoiseConfig,
+    /// How the maze's default expert (the BFS planner) plans.
+    #[serde(default)]
+    pub planner: PlannerConfig,
+}
+
+/// The planner expert's settings (`[planner]`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    pub ties: TieRule,
+}
+
+/// Which of several equally short next cells the planner takes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TieRule {
+    /// The first in the order up, down, left, right (one route for every start).
+    #[default]
+    First,
+    /// The one on the side of the cell the agent is on (the largest component of its offset
+    /// from the cell's centre along the move): S_0's position noise then sends the demos
+    /// down either route about equally, and the choice stays a function of the state.
+    Side,
 }
 
 fn default_horizon() -> usize {
@@ -122,16 +145,9 @@ struct Shared {
 pub struct PointMazeWorld {
     shared: Arc<Shared>,
     noise: StartNoiseConfig,
+    planner: PlannerConfig,
     groups: Vec<StartGroup>,
     cells: Vec<(usize, usize)>,
-}
-
-fn invalid(path: &Path, field: &str, message: impl Into<String>) -> EnvError {
-    EnvError::Invalid {
-        path: path.to_path_buf(),
-        field: field.to_string(),
-        message: message.into(),
-    }
 }
 
 /// Builds a point maze world from its config text (registry entry for `point-maze`).
@@ -248,6 +264,7 @@ impl PointMazeWorld {
                 model: Arc::new(model),
             }),
             noise: cfg.start.clone(),
+            planner: cfg.planner,
             groups,
             cells,
         })
@@ -256,6 +273,11 @@ impl PointMazeWorld {
     /// The agent's dynamics parameters.
     pub fn agent(&self) -> &PointAgentConfig {
         &self.shared.agent
+    }
+
+    /// The planner expert's settings.
+    pub fn planner(&self) -> PlannerConfig {
+        self.planner
     }
 
     /// The MuJoCo model shared by all episodes (for benchmarks and inspection).

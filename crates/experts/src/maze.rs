@@ -17,7 +17,7 @@ use std::collections::VecDeque;
 use std::f64::consts::PI;
 
 use funnel_envs::maze::{Maze, MazeTask};
-use funnel_envs::point_maze::{PointAgentConfig, PointMazeWorld};
+use funnel_envs::point_maze::{PointAgentConfig, PointMazeWorld, TieRule};
 use funnel_envs::{ActError, Actor, Batch, World};
 use rayon::prelude::*;
 
@@ -35,6 +35,7 @@ pub struct GridPlanner {
     dist: Vec<Option<u32>>,
     target: [f64; 2],
     lookahead: f64,
+    ties: TieRule,
 }
 
 impl GridPlanner {
@@ -87,7 +88,14 @@ impl GridPlanner {
             dist,
             target,
             lookahead,
+            ties: TieRule::First,
         })
+    }
+
+    /// The same planner breaking ties between equally short next cells by `ties`.
+    pub fn with_ties(mut self, ties: TieRule) -> Self {
+        self.ties = ties;
+        self
     }
 
     /// Grid distance (in cells) from `(row, col)` to the goal cell.
@@ -98,20 +106,36 @@ impl GridPlanner {
             .flatten()
     }
 
-    /// The cells from `(row, col)` (inclusive) to the goal cell along a shortest path.
-    pub fn path(&self, row: usize, col: usize) -> Vec<(usize, usize)> {
+    /// The cells from `(row, col)` (inclusive) to the goal cell along a shortest path, for an
+    /// agent at `xy` (which [`TieRule::Side`] reads).
+    pub fn path(&self, row: usize, col: usize, xy: [f64; 2]) -> Vec<(usize, usize)> {
         let mut path = vec![(row, col)];
         let Some(mut d) = self.distance(row, col) else {
             return path;
         };
         let (mut r, mut c) = (row as i64, col as i64);
         while d > 0 {
-            let next = [(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)]
-                .into_iter()
-                .find(|&(nr, nc)| {
-                    !self.maze.is_wall(nr, nc)
-                        && self.distance(nr as usize, nc as usize) == Some(d - 1)
-                });
+            let mut next = None;
+            let mut best = f64::NEG_INFINITY;
+            for (nr, nc) in [(r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)] {
+                if self.maze.is_wall(nr, nc)
+                    || self.distance(nr as usize, nc as usize) != Some(d - 1)
+                {
+                    continue;
+                }
+                let score = match self.ties {
+                    TieRule::First => 0.0,
+                    TieRule::Side => {
+                        // the agent's offset from this cell's centre along the move
+                        let centre = self.maze.cell_center(r as usize, c as usize);
+                        (nc - c) as f64 * (xy[0] - centre[0])
+                            + (nr - r) as f64 * (xy[1] - centre[1])
+                    }
+                };
+                if next.is_none() || score > best {
+                    (next, best) = (Some((nr, nc)), score);
+                }
+            }
             let Some((nr, nc)) = next else { break };
             (r, c, d) = (nr, nc, d - 1);
             path.push((r as usize, c as usize));
@@ -127,7 +151,7 @@ impl GridPlanner {
             return vec![self.target];
         }
         let mut line: Vec<[f64; 2]> = self
-            .path(r as usize, c as usize)
+            .path(r as usize, c as usize, xy)
             .iter()
             .map(|&(r, c)| self.maze.cell_center(r, c))
             .collect();
@@ -234,7 +258,7 @@ impl PointMazeExpert {
             message: "no maze".into(),
         })?;
         Ok(Self {
-            planner: GridPlanner::new(task, &env)?,
+            planner: GridPlanner::new(task, &env)?.with_ties(point.planner().ties),
             agent: point.agent().clone(),
         })
     }

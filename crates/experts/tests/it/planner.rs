@@ -15,7 +15,7 @@ fn bfs_distances_on_umaze() {
     assert_eq!(p.distance(3, 3), Some(4));
     assert_eq!(p.distance(1, 1), Some(8));
     assert_eq!(p.distance(0, 0), None);
-    let path = p.path(1, 1);
+    let path = p.path(1, 1, [0.0, 0.0]);
     assert_eq!(path.len(), 9);
     assert_eq!(path.first(), Some(&(1, 1)));
     assert_eq!(path.last(), Some(&(5, 1)));
@@ -37,4 +37,43 @@ fn expert_lookup() {
     assert!(make_expert(&w, "planner").is_ok());
     let err = make_expert(&w, "oracle").err().expect("unknown expert");
     assert!(err.to_string().contains("planner"), "{err}");
+}
+
+#[test]
+fn the_two_route_maze_sends_the_demos_down_both_routes() {
+    use funnel_envs::point_maze::TieRule;
+    let w = load_world("point-tworoutes", &funnel_core::paths::configs_dir()).expect("maze");
+    let task = w.maze_task().expect("maze");
+    let first = GridPlanner::new(task, "point-tworoutes").expect("planner");
+    let side = first.clone().with_ties(TieRule::Side);
+    // from the start cell (4, 2) both (4, 1) and (4, 3) are 5 cells from the goal (1, 2)
+    assert_eq!(first.distance(4, 1), first.distance(4, 3));
+    let next = |p: &GridPlanner, x: f64| p.path(4, 2, [x, 0.0])[1];
+    assert_eq!(next(&first, -0.05), next(&first, 0.05));
+    assert_eq!(next(&side, -0.05), (4, 1));
+    assert_eq!(next(&side, 0.05), (4, 3));
+    // where the next cell is unique, both rules agree
+    assert_eq!(
+        first.path(2, 1, [-4.0, -8.0]),
+        side.path(2, 1, [-4.0, -8.0])
+    );
+    // the expert's demos from S_0 take both routes
+    let mut expert = make_expert(&w, "expert").expect("planner");
+    let set = funnel_experts::demos::collect(
+        w.as_ref(),
+        expert.as_mut(),
+        20,
+        0,
+        Default::default(),
+        &|_| {},
+    )
+    .expect("demos");
+    let mut left = 0;
+    for e in 0..20i64 {
+        // the x of the episode's step 30: about one cell to the side
+        let rows: Vec<usize> = (0..set.len()).filter(|&i| set.episode[i] == e).collect();
+        let x = set.obs[rows[30] * 7];
+        left += usize::from(x < 0.0);
+    }
+    assert!((5..=15).contains(&left), "{left} of 20 demos went left");
 }
