@@ -53,9 +53,11 @@ pub struct RlConfig {
     pub task: Option<TaskConfig>,
 }
 
-/// A shaped task: minus the distance to the next waypoint (then to the goal) per step,
-/// divided by `distance_scale`; `reach_reward` on coming within `radius` of it; the episode
-/// ends within `radius` of `goal` once every waypoint was passed in order.
+/// A shaped task (the reference's point-maze training tasks): the agent aims at the next
+/// waypoint, passed within `radius`, then at the goal; the reward per step is minus the path
+/// still to go (to the point aimed at, then along the later waypoints to the goal) divided by
+/// `distance_scale`, and `goal_reward` on reaching the goal within `radius`, which ends the
+/// episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TaskConfig {
@@ -67,8 +69,17 @@ pub struct TaskConfig {
     pub radius: f64,
     #[serde(default = "default_distance_scale")]
     pub distance_scale: f64,
-    #[serde(default = "default_reach_reward")]
-    pub reach_reward: f64,
+    #[serde(default = "default_goal_reward")]
+    pub goal_reward: f64,
+    /// The learner also sees the point aimed at and its own position (the reference's
+    /// goal-conditioned input: `desired_goal`, `achieved_goal`); without it the reward
+    /// depends on waypoints passed, which the observation does not show.
+    #[serde(default = "default_goal_input")]
+    pub goal_input: bool,
+}
+
+fn default_goal_input() -> bool {
+    true
 }
 
 fn default_task_radius() -> f64 {
@@ -79,8 +90,8 @@ fn default_distance_scale() -> f64 {
     1.0
 }
 
-fn default_reach_reward() -> f64 {
-    100.0
+fn default_goal_reward() -> f64 {
+    1000.0
 }
 
 impl TaskConfig {
@@ -93,8 +104,8 @@ impl TaskConfig {
                 return Err(FieldError::new(field, format!("must be positive, got {v}")));
             }
         }
-        if !self.reach_reward.is_finite() {
-            return Err(FieldError::new("reach_reward", "must be a number"));
+        if !self.goal_reward.is_finite() {
+            return Err(FieldError::new("goal_reward", "must be a number"));
         }
         for (i, p) in self.waypoints.iter().chain([&self.goal]).enumerate() {
             if !p.iter().all(|v| v.is_finite()) {
@@ -541,8 +552,8 @@ mod tests {
         let t = c.task.expect("task");
         assert_eq!((t.waypoints, t.goal), (vec![[12.0, 8.0]], [-2.0, 34.0]));
         assert_eq!(
-            (t.radius, t.distance_scale, t.reach_reward),
-            (0.6, 1.0, 100.0)
+            (t.radius, t.distance_scale, t.goal_reward, t.goal_input),
+            (0.6, 1.0, 1000.0, true)
         );
         let e = parse(&format!("{base}goal = [1.0, 2.0]\nradius = 0.0\n")).expect_err("refused");
         assert!(e.contains("`task.radius`"), "{e}");

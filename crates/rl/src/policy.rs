@@ -5,8 +5,9 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use funnel_config::rl::RlConfig;
 use funnel_core::seed::Rng;
-use funnel_envs::{ActError, Actor, Batch, EnvSpec};
+use funnel_envs::{ActError, Actor, Batch, EnvSpec, EpisodeRows};
 use rand::Rng as _;
 use rand_distr::StandardNormal;
 
@@ -14,6 +15,7 @@ use crate::RlError;
 use crate::agent::ActorCritic;
 use crate::normalize::ObsNormalizer;
 use crate::sac::SacActor;
+use crate::task::{GOAL_LABELS, GoalTracker, Shaping};
 
 /// How a policy acts.
 #[derive(Debug)]
@@ -49,12 +51,19 @@ impl PolicyNet {
     }
 }
 
+/// Metadata key of a goal-conditioned policy (trained with a `[task]` with `goal_input`):
+/// the observation components of the agent's position, `[x, y]`.
+pub const GOAL_XY: &str = "goal_xy";
+
 /// A trained policy: normalise, then the mean (or a draw) of its distribution.
 pub struct RlPolicy {
     pub net: PolicyNet,
     pub obs_norm: ObsNormalizer,
     pub mode: ActMode,
     pub meta: BTreeMap<String, String>,
+    /// A goal-conditioned policy's waypoints, followed per episode: its input is the env's
+    /// observation with the point aimed at and the position appended.
+    pub goal: Option<GoalTracker>,
 }
 
 impl RlPolicy {
@@ -89,10 +98,21 @@ impl RlPolicy {
             )));
         }
         let (od, ad) = (self.net.obs_dim(), self.net.act_dim());
-        if (od, ad) != (spec.obs_dim, spec.act_dim) {
+        let goal = if self.goal.is_some() {
+            GOAL_LABELS.len()
+        } else {
+            0
+        };
+        if (od, ad) != (spec.obs_dim + goal, spec.act_dim) {
             return Err(mismatch(format!(
-                "widths {od}/{ad} differ from the env's {}/{}",
-                spec.obs_dim, spec.act_dim
+                "widths {od}/{ad} differ from the env's {}/{}{}",
+                spec.obs_dim + goal,
+                spec.act_dim,
+                if goal > 0 {
+                    " (its observation with the goal and position)"
+                } else {
+                    ""
+                }
             )));
         }
         Ok(())
@@ -107,8 +127,22 @@ impl Actor for RlPolicy {
         }
     }
 
+    fn episodes(&mut self, rows: &EpisodeRows<'_>) {
+        if let Some(goal) = &mut self.goal {
+            goal.episodes(rows);
+        }
+    }
+
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
         let (od, ad) = (self.net.obs_dim(), self.net.act_dim());
+        let with_goal;
+        let obs = match &mut self.goal {
+            Some(goal) => {
+                with_goal = goal.input(obs)?;
+                &with_goal
+            }
+            None => obs,
+        };
         if obs.cols != od {
             return Err(
                 format!("observations of width {}, the policy takes {od}", obs.cols).into(),
@@ -251,10 +285,32 @@ pub fn load(path: &Path) -> Result<RlPolicy, RlError> {
         }
         other => return Err(bad(format!("`algorithm` = '{other}' is not ppo or sac"))),
     };
+    let goal = match meta.get(GOAL_XY) {
+        Some(text) => {
+            let [x, y]: [usize; 2] = serde_json::from_str(text)
+                .map_err(|e| bad(format!("`{GOAL_XY}` = '{text}': {e}")))?;
+            let config = meta
+                .get("config")
+                .ok_or_else(|| bad(format!("`{GOAL_XY}` without the `config` of its task")))?;
+            let cfg =
+                RlConfig::parse(config, path).map_err(|e| bad(format!("its `config`: {e}")))?;
+            let task = cfg
+                .task
+                .ok_or_else(|| bad(format!("`{GOAL_XY}` but its `config` has no [task]")))?;
+            if obs_dim < GOAL_LABELS.len() || x.max(y) >= obs_dim - GOAL_LABELS.len() {
+                return Err(bad(format!(
+                    "`{GOAL_XY}` = {text} for an input of width {obs_dim}"
+                )));
+            }
+            Some(GoalTracker::new(Shaping::at(&task, x, y)))
+        }
+        None => None,
+    };
     Ok(RlPolicy {
         net,
         obs_norm,
         mode: ActMode::Mean,
         meta,
+        goal,
     })
 }

@@ -26,7 +26,7 @@ use crate::RlError;
 use crate::policy::{self, RlPolicy};
 use crate::ppo::Ppo;
 use crate::sac::Sac;
-use crate::task::ShapedWorld;
+use crate::task::{ShapedWorld, Shaping};
 use crate::vec_env::Episode;
 
 pub const POLICY_FILE: &str = "policy.safetensors";
@@ -208,11 +208,23 @@ pub fn train(
         Some(task) => Arc::new(ShapedWorld::new(world.clone(), task)?),
         None => world.clone(),
     };
+    // what a goal-conditioned policy needs to rebuild its input on the env itself (the task
+    // is in the config)
+    let goal_meta = match cfg.task.as_ref().filter(|t| t.goal_input) {
+        Some(task) => {
+            let [x, y] = Shaping::new(task, &spec.id, &spec.obs_labels)?.position();
+            Some(format!("[{x}, {y}]"))
+        }
+        None => None,
+    };
     std::fs::create_dir_all(&opts.out).map_err(|source| RlError::Io {
         path: opts.out.clone(),
         source,
     })?;
     let mut meta = BTreeMap::new();
+    if let Some(xy) = goal_meta {
+        meta.insert(crate::policy::GOAL_XY.into(), xy);
+    }
     meta.insert("algorithm".into(), cfg.algorithm.to_string());
     meta.insert("env".into(), spec.id.clone());
     meta.insert("env_config_hash".into(), spec.config_hash.clone());

@@ -122,3 +122,29 @@ fn a_stopped_sac_run_resumes_with_its_buffer_and_its_checkpoint_acts_as_trained(
     assert!(a.data.iter().all(|x| x.abs() <= 1.0), "{:?}", a.data);
     assert_eq!(a.row(0), a.row(1));
 }
+
+#[test]
+fn a_goal_conditioned_policy_follows_its_waypoints_on_the_env_itself() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("maze");
+    let text = "env = \"point-umaze\"\nalgorithm = \"sac\"\ntotal_steps = 1000\neval_episodes = 2\n\
+        [task]\nwaypoints = [[12.0, 8.0]]\ngoal = [16.0, 16.0]\ndistance_scale = 8.0\n\
+        [sac]\nhidden = [32]\nbatch_size = 32\nlearning_starts = 500\nsteps_per_update = 500\n";
+    let cfg = RlConfig::parse(text, Path::new("maze.toml")).expect("config");
+    let maze = funnel_envs::load_shipped("point-umaze").expect("maze");
+    let done = run::train(maze.clone(), &options(cfg, 1, &out), &mut go).expect("trained");
+    // the learner saw the observation, the point aimed at and the position
+    let mut p = funnel_rl::policy::load(&out.join(run::POLICY_FILE)).expect("load");
+    assert_eq!(p.net.obs_dim(), maze.spec().obs_dim + 4);
+    assert!(p.goal.is_some());
+    p.check_env(maze.spec(), &out)
+        .expect("made for the plain maze");
+    // on the maze itself it rebuilds that input per episode: the final evaluation again
+    let again = run::evaluate(maze.as_ref(), &mut p, 2, 1).expect("eval");
+    assert_eq!(again, done.log.eval);
+    // separate states have no waypoints passed to follow
+    let e = p
+        .act(&Batch::zeros(2, maze.spec().obs_dim))
+        .expect_err("outside an episode");
+    assert!(e.to_string().contains("run_episodes"), "{e}");
+}

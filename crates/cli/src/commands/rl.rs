@@ -32,9 +32,14 @@ struct TrainArgs {
     /// Run seed: drives initialisation, actions, minibatches, starts and the final episodes.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Output directory (default: runs/rl/<config name>-seed<seed>).
+    /// Output directory (default: runs/rl/<config name>-seed<seed>, or
+    /// runs/rl/<config name>-<env>-seed<seed> with --env).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Env of the run instead of the config's `env`: one of its dynamics variants, e.g.
+    /// `hopper-mass1.5` (configs/envs/hopper-mass1.5.toml) for configs/rl/hopper-ppo.toml.
+    #[arg(long)]
+    env: Option<String>,
     /// Env steps of the run instead of the config's `total_steps` (a short run).
     #[arg(long)]
     steps: Option<u64>,
@@ -72,6 +77,14 @@ impl TrainArgs {
             anyhow::ensure!(steps > 0, "--steps must be at least 1");
             config.total_steps = steps;
         }
+        let env_stem = match self.env {
+            Some(env) => {
+                anyhow::ensure!(!env.is_empty(), "--env must name an env");
+                config.env = env.clone();
+                format!("-{env}")
+            }
+            None => String::new(),
+        };
         anyhow::ensure!(
             self.checkpoint_every > 0,
             "--checkpoint-every must be at least 1"
@@ -81,9 +94,9 @@ impl TrainArgs {
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "rl".into());
-        let out = self
-            .out
-            .unwrap_or_else(|| PathBuf::from(format!("runs/rl/{stem}-seed{}", self.seed)));
+        let out = self.out.unwrap_or_else(|| {
+            PathBuf::from(format!("runs/rl/{stem}{env_stem}-seed{}", self.seed))
+        });
         let world = ctx.load(&config.env)?;
         let total = config.total_steps;
         let opts = RunOptions {
