@@ -72,6 +72,12 @@ pub struct DemoConfig {
     /// file's `expert` metadata names the noise it was made with).
     #[serde(default)]
     pub action_noise: f64,
+    /// The expert draws its actions from its own distribution (an RL or DAPG policy: its mean
+    /// plus its learned std times N(0, 1)), with a stream of the demo seed: the paper's
+    /// Relocate demos were 20 such episodes of the DAPG policy. Refused by experts that act as
+    /// a function of the state (use `action_noise`). Not used with `file`.
+    #[serde(default)]
+    pub sample: bool,
     /// End every demo episode at its first success (the reference's Fetch demos were recorded
     /// with `terminate_on_success`; without it a Fetch demo holds the block at the goal until
     /// step 50). Not used with `file`.
@@ -134,6 +140,39 @@ impl Default for GmmConfig {
     }
 }
 
+/// The recurrent layers of a recurrent policy (`[policy.recurrent]`, robomimic's BC-RNN).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum RecurrentCell {
+    #[default]
+    Lstm,
+    Gru,
+}
+
+/// A recurrent policy: `layers` x `hidden` recurrent layers over the observations before the
+/// MLP (`policy.hidden`) and the head. Trained on windows of `sequence` consecutive demo steps
+/// from a zero state; acting, each episode keeps its own state and starts it afresh every
+/// `sequence` steps (robomimic's defaults: LSTM, 2 x 400, 10). BC only.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecurrentConfig {
+    pub cell: RecurrentCell,
+    pub layers: usize,
+    pub hidden: usize,
+    pub sequence: usize,
+}
+
+impl Default for RecurrentConfig {
+    fn default() -> Self {
+        Self {
+            cell: RecurrentCell::Lstm,
+            layers: 2,
+            hidden: 400,
+            sequence: 10,
+        }
+    }
+}
+
 /// The policy and its optimisation (shared by every method).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -142,6 +181,9 @@ pub struct PolicyConfig {
     pub head: PolicyHead,
     /// The GMM head's modes and std floor (`head = "gmm"` only).
     pub gmm: GmmConfig,
+    /// Recurrent layers before the MLP (BC only); none: a memoryless MLP policy.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recurrent: Option<RecurrentConfig>,
     pub lr: f64,
     pub batch_size: usize,
     pub epochs: usize,
@@ -154,6 +196,7 @@ impl Default for PolicyConfig {
             hidden: vec![256, 256, 256],
             head: PolicyHead::Deterministic,
             gmm: GmmConfig::default(),
+            recurrent: None,
             lr: 3e-4,
             batch_size: 256,
             epochs: 800,
@@ -381,11 +424,13 @@ impl ExperimentConfig {
             ));
         }
         let p = &self.policy;
-        if p.hidden.is_empty() || p.hidden.iter().any(|&h| h <= 0) {
+        // a recurrent policy's MLP may be a single linear layer on the recurrent features
+        if (p.hidden.is_empty() && p.recurrent.is_none()) || p.hidden.iter().any(|&h| h <= 0) {
             return Err(FieldError::new(
                 "policy.hidden",
                 format!(
-                    "must be a non-empty list of positive widths, got {:?}",
+                    "must be a non-empty list of positive widths (empty only with \
+                     [policy.recurrent]), got {:?}",
                     p.hidden
                 ),
             ));
@@ -410,6 +455,29 @@ impl ExperimentConfig {
                     p.head
                 ),
             ));
+        }
+        if let Some(r) = &p.recurrent {
+            if self.method != Method::Bc {
+                return Err(FieldError::new(
+                    "policy.recurrent",
+                    format!(
+                        "only bc trains a recurrent policy, the method is '{}'",
+                        self.method
+                    ),
+                ));
+            }
+            for (field, v) in [
+                ("layers", r.layers),
+                ("hidden", r.hidden),
+                ("sequence", r.sequence),
+            ] {
+                if v == 0 {
+                    return Err(FieldError::new(
+                        format!("policy.recurrent.{field}"),
+                        "must be at least 1",
+                    ));
+                }
+            }
         }
         if !(p.lr.is_finite() && p.lr > 0.0) {
             return Err(FieldError::new(

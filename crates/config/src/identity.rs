@@ -23,6 +23,7 @@ fn defaults() -> Value {
         "demos": {
             "action_noise": 0.0,
             "stop_at_success": false,
+            "sample": false,
             "expert": "expert",
             "labels": "executed",
         },
@@ -243,6 +244,42 @@ rollout_length = { start = 1, end = 10, to_epoch = 800 }
             let e = funnel_core::error_chain(&with(policy).expect_err(policy));
             assert!(e.contains(field), "{policy}: {e}");
         }
+    }
+
+    #[test]
+    fn a_recurrent_policy_is_bcs_only_and_its_fields_are_checked() {
+        let bc = |policy: &str| {
+            ExperimentConfig::parse(
+                &format!(
+                    "method = \"bc\"\nenv = \"point-umaze\"\n[demos]\nepisodes = 2\n[policy]\n{policy}\n"
+                ),
+                Path::new("t.toml"),
+            )
+        };
+        let ok = bc("hidden = []\nrecurrent = { cell = \"gru\" }").expect("bc-rnn");
+        let r = ok.policy.recurrent.expect("recurrent");
+        assert_eq!(
+            (r.cell, r.layers, r.hidden, r.sequence),
+            (crate::RecurrentCell::Gru, 2, 400, 10)
+        );
+        // an empty MLP only on top of recurrent layers
+        for (policy, field) in [
+            ("hidden = []", "policy.hidden"),
+            ("recurrent = { layers = 0 }", "policy.recurrent.layers"),
+            ("recurrent = { sequence = 0 }", "policy.recurrent.sequence"),
+        ] {
+            let e = funnel_core::error_chain(&bc(policy).expect_err(policy));
+            assert!(e.contains(field), "{policy}: {e}");
+        }
+        let e = ExperimentConfig::parse(
+            &MINIMAL_BMIL.replace("[bmil]", "[policy.recurrent]\n[bmil]"),
+            Path::new("t.toml"),
+        )
+        .expect_err("bmil has no recurrent policy");
+        assert!(
+            funnel_core::error_chain(&e).contains("policy.recurrent"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -21,6 +21,7 @@ pub mod dynamics;
 pub mod policy;
 pub mod prob;
 pub mod random;
+pub mod recurrent;
 pub mod speed;
 pub mod tensor;
 pub mod vins;

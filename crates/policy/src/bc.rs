@@ -1,5 +1,6 @@
 //! Behaviour cloning: supervised learning of the policy on the demo (s, a) pairs, with the
-//! same network, batch size and number of gradient steps as BMIL.
+//! same network, batch size and number of gradient steps as BMIL; with `[policy.recurrent]`
+//! a recurrent policy on windows of demo steps ([`crate::recurrent`]).
 
 use funnel_core::seed;
 use funnel_models::policy::PolicyNet;
@@ -33,6 +34,16 @@ impl Trainer for Bc {
         input: &TrainInput,
         progress: &mut dyn FnMut(&EpochLog),
     ) -> Result<Trained, TrainError> {
+        if let Some(r) = self.policy.recurrent {
+            return crate::recurrent::fit(
+                self.name(),
+                &self.policy,
+                r,
+                self.labels,
+                input,
+                progress,
+            );
+        }
         let demos = DemoTensors::with_labels(input.demos, self.labels)?;
         let (policy, mut opt) = new_policy(self.name(), &self.policy, input)?;
         let mut log = TrainLog::new(self.name());
@@ -56,6 +67,9 @@ impl Trainer for Bc {
         shape: &crate::PolicyShape,
         path: &std::path::Path,
     ) -> Result<Box<dyn crate::Policy>, TrainError> {
+        if let Some(r) = self.policy.recurrent {
+            return crate::recurrent::restore(self.name(), &self.policy, r, shape, path);
+        }
         crate::restore_policy(self.name(), &self.policy, shape, path)
     }
 }

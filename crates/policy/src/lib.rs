@@ -27,6 +27,7 @@ pub mod dagger;
 pub mod dart;
 pub mod data;
 pub mod inspect;
+pub mod recurrent;
 pub mod vins;
 
 use std::time::Instant;

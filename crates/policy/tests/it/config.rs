@@ -94,6 +94,48 @@ fn equal_policy_steps_across_methods() {
 }
 
 #[test]
+fn relocate_configs_follow_methods_md() {
+    // 600 epochs x 50 steps at batch 64, 20 sampled demos, 1,000 trials, for every method
+    for m in [
+        "bc",
+        "bmil",
+        "bmil-ref",
+        "bmil-resample",
+        "bmil-fwd",
+        "vins",
+        "dagger",
+        "dart",
+    ] {
+        let c = ExperimentConfig::load(&experiments().join(m).join("adroit-relocate.toml"))
+            .expect("config");
+        assert_eq!(c.policy_steps(), 30_000, "{m}");
+        assert_eq!(c.policy.batch_size, 64, "{m}");
+        assert_eq!((c.demos.episodes, c.demos.sample), (20, true), "{m}");
+        assert_eq!(
+            (c.eval.trials_per_group, c.eval.in_distribution_trials),
+            (1_000, 1_000),
+            "{m}"
+        );
+    }
+    let b = ExperimentConfig::load(&experiments().join("bmil").join("adroit-relocate.toml"))
+        .expect("bmil");
+    let bmil = b.bmil.expect("[bmil]");
+    assert_eq!(bmil.demo_ratio, 0.8);
+    assert_eq!(
+        bmil.action_strategy,
+        funnel_config::ActionStrategy::Scale { c: 3.0 }
+    );
+    assert_eq!(
+        (
+            bmil.rollout_length.start,
+            bmil.rollout_length.end,
+            bmil.rollout_length.from_epoch
+        ),
+        (1, 10, 100)
+    );
+}
+
+#[test]
 fn fetch_bmil_defaults_follow_methods_md() {
     for (env, demos, c) in [("fetch-push", 5, 3.0), ("fetch-pick-and-place", 10, 30.0)] {
         let cfg = ExperimentConfig::load(&experiments().join(format!("bmil/{env}.toml")))
