@@ -282,3 +282,87 @@ pub fn sweep_with_budget(
         s.join(", ")
     )
 }
+
+/// A link between workers and a coordinator that a test can cut: a TCP relay on 127.0.0.1
+/// that carries bytes both ways until [`Link::cut`], then holds them (nothing crosses, nothing
+/// is refused or reset: a pulled cable, as a peer sees it) until [`Link::restore`]. Only the
+/// connections through it are affected; traffic stays on this machine.
+pub struct Link {
+    pub addr: std::net::SocketAddr,
+    up: tokio::sync::watch::Sender<bool>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Link {
+    /// A relay to `upstream` (`host:port`), carrying.
+    pub async fn to(upstream: &str) -> Self {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+            .await
+            .expect("bind relay");
+        let addr = listener.local_addr().expect("relay addr");
+        let (up, rx) = tokio::sync::watch::channel(true);
+        let upstream = upstream.to_string();
+        let task = tokio::spawn(async move {
+            while let Ok((inbound, _)) = listener.accept().await {
+                let (upstream, rx) = (upstream.clone(), rx.clone());
+                tokio::spawn(async move {
+                    // a connection opened during a cut goes nowhere until it is restored
+                    wait_up(&mut rx.clone()).await;
+                    let Ok(outbound) = tokio::net::TcpStream::connect(&upstream).await else {
+                        return;
+                    };
+                    let (ri, wi) = inbound.into_split();
+                    let (ro, wo) = outbound.into_split();
+                    tokio::join!(carry(ri, wo, rx.clone()), carry(ro, wi, rx));
+                });
+            }
+        });
+        Self { addr, up, task }
+    }
+
+    pub fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// Stops carrying bytes, in both directions, on every connection.
+    pub fn cut(&self) {
+        self.up.send_replace(false);
+    }
+
+    /// Carries again: what was held goes through.
+    pub fn restore(&self) {
+        self.up.send_replace(true);
+    }
+}
+
+impl Drop for Link {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+async fn wait_up(rx: &mut tokio::sync::watch::Receiver<bool>) {
+    let _ = rx.wait_for(|up| *up).await;
+}
+
+/// Copies `from` to `to`, holding each chunk while the link is cut.
+async fn carry(
+    mut from: tokio::net::tcp::OwnedReadHalf,
+    mut to: tokio::net::tcp::OwnedWriteHalf,
+    mut rx: tokio::sync::watch::Receiver<bool>,
+) {
+    use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
+    let mut buf = vec![0u8; 64 * 1024];
+    loop {
+        wait_up(&mut rx).await;
+        let n = match from.read(&mut buf).await {
+            Ok(0) | Err(_) => break,
+            Ok(n) => n,
+        };
+        wait_up(&mut rx).await;
+        if to.write_all(&buf[..n]).await.is_err() {
+            break;
+        }
+    }
+    let _ = to.shutdown().await;
+}

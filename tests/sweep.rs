@@ -336,3 +336,124 @@ async fn a_job_dir_with_its_own_checkpoint_is_evaluated_without_training_again()
         assert!(work.join(d).join("result.json").is_file(), "{d}");
     }
 }
+
+/// The link between a worker and the coordinator cut mid-job for longer than the lease (a
+/// relay that stops carrying bytes; traffic stays on this machine): the lease expires, a
+/// second worker does the job, the cut-off worker's job process runs to its end, and its
+/// report, which gets through once the link is back, is refused. One run, the live lease's.
+#[tokio::test]
+async fn a_worker_cut_off_mid_job_has_its_late_report_refused_and_the_job_done_once() {
+    let _heavy = HEAVY.lock().await;
+    let dir = tempfile::tempdir().expect("tmp");
+    let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
+    let c = client(&coord.url());
+    let s = submit(&c, &sweep_with_budget("cut", &["bmil"], &[0], 2, 0.02)).await;
+    let link = Link::to(&coord.addr).await;
+    let work = dir.path().join("work");
+    let a = Worker::start(&link.url(), "cut-off", &work, false);
+    wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(120),
+        "the job training on worker 'cut-off'",
+        &[&a.log, &coord.log],
+        |s| s.jobs[0].state == "leased" && s.jobs[0].progress.starts_with("train"),
+    )
+    .await;
+    link.cut();
+    wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(30),
+        "the cut-off worker's lease expired",
+        &[&a.log, &coord.log],
+        |s| s.jobs[0].state == "queued",
+    )
+    .await;
+    let b = Worker::start(&coord.url(), "rescuer", &work, true);
+    wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(300),
+        "the job done by the second worker",
+        &[&b.log, &coord.log],
+        |s| s.done == 1,
+    )
+    .await;
+    // the cut-off worker knows nothing yet: its job process finishes and writes its result
+    let result = job_dir_of(&work.join("cut-off")).join("result.json");
+    let t = std::time::Instant::now();
+    while !result.is_file() {
+        assert!(
+            t.elapsed() < Duration::from_secs(300),
+            "the cut-off worker's job did not finish:\n{}",
+            std::fs::read_to_string(&a.log).unwrap_or_default()
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    link.restore();
+    let t = std::time::Instant::now();
+    loop {
+        let log = std::fs::read_to_string(&a.log).unwrap_or_default();
+        if log.contains("result refused") {
+            assert!(log.contains("lease"), "{log}");
+            break;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "the late report was not refused:\n{log}"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let db = &coord.db;
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM runs").await, 1);
+    assert_eq!(scalar(db, NO_DUPLICATES).await, 0);
+    assert_eq!(
+        scalar(db, "SELECT COUNT(*) FROM runs WHERE worker_id = 'rescuer'").await,
+        1
+    );
+    assert_eq!(
+        scalar(
+            db,
+            "SELECT COUNT(*) FROM leases WHERE worker_id = 'cut-off' AND outcome = 'expired'"
+        )
+        .await,
+        1
+    );
+    // the run is the live lease's
+    assert_eq!(
+        scalar(
+            db,
+            "SELECT COUNT(*) FROM runs r JOIN leases l ON l.lease_id = r.lease_id \
+             WHERE l.worker_id = 'rescuer' AND l.outcome = 'done'"
+        )
+        .await,
+        1
+    );
+}
+
+/// The one job directory under a worker's work dir.
+fn job_dir_of(work: &Path) -> std::path::PathBuf {
+    let t = std::time::Instant::now();
+    loop {
+        if let Some(d) = std::fs::read_dir(work)
+            .into_iter()
+            .flatten()
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .find(|p| {
+                p.is_dir()
+                    && p.file_name()
+                        .is_some_and(|n| n.to_string_lossy().starts_with("job"))
+            })
+        {
+            return d;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(30),
+            "no job dir in {}",
+            work.display()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}

@@ -8,14 +8,18 @@
 //!          newest earlier attempt there; start `worker exec --reuse-own-checkpoint` (a child:
 //!          a crash or a kill takes only it; a checkpoint this code saved for this job is
 //!          evaluated instead of trained again)
-//!          every lease_seconds/3: Heartbeat; keep_going = false -> kill the child, drop the job
+//!          every lease_seconds/3: Heartbeat (beside the wait, its deadline one interval);
+//!          keep_going = false -> kill the child, drop the job
 //!          child done -> ReportResult (its result.json) | child failed -> ReportFailure
 //!   SIGTERM -> kill the child, ReportFailure(give_back), exit
 //! ```
 //!
 //! The child watches its stdin: when this process dies (even by SIGKILL) the pipe closes and
 //! the child exits, so no orphan keeps training. The lease then expires at the coordinator and
-//! the job is queued again.
+//! the job is queued again. Every call has a deadline (a heartbeat one interval, the others
+//! `CALL_TIMEOUT`): on a link that has gone silent calls fail and are retried rather than
+//! hang, and a result waits in the report's retries until the link is back (then it is
+//! stored, or refused if the lease expired meanwhile).
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -144,6 +148,17 @@ where
     }
 }
 
+/// How long one lease or report call may take before it counts as lost (then retried): a
+/// link that has gone silent fails the call rather than holding the worker for the channel's
+/// 60 s.
+const CALL_TIMEOUT: Duration = Duration::from_secs(15);
+
+fn call<T>(message: T) -> tonic::Request<T> {
+    let mut r = tonic::Request::new(message);
+    r.set_timeout(CALL_TIMEOUT);
+    r
+}
+
 fn fatal(s: Status) -> Option<RunnerError> {
     (s.code() == Code::Unauthenticated).then(|| RunnerError::Unauthenticated(s.message().into()))
 }
@@ -161,7 +176,7 @@ pub async fn run(client: Client, opts: RunnerOptions, stop: Stop) -> Result<(), 
         let out = match with_retry("LeaseJob", Some(&stop), || {
             let mut c = client.clone();
             let r = req.clone();
-            async move { c.lease_job(r).await.map(tonic::Response::into_inner) }
+            async move { c.lease_job(call(r)).await.map(tonic::Response::into_inner) }
         })
         .await
         {
@@ -326,7 +341,10 @@ fn spawn_exec(
 }
 
 /// Waits for the child, heartbeating a third of the lease apart (at least every 10 s, so
-/// status shows fresh progress) with the latest progress line it printed.
+/// status shows fresh progress) with the latest progress line it printed. A heartbeat runs
+/// beside the wait, with its own deadline of one interval: on a link that has gone silent the
+/// child's end is still seen at once (its result then waits in `report_result`), and the next
+/// heartbeat is not held up behind a hung one.
 async fn supervise(
     client: &Client,
     opts: &RunnerOptions,
@@ -346,6 +364,8 @@ async fn supervise(
     }
     let interval =
         Duration::from_millis((u64::from(job.lease_seconds) * 1000 / 3).clamp(200, 10_000));
+    let mut beat: Option<std::pin::Pin<Box<Beat>>> = None;
+    let mut next_beat = tokio::time::Instant::now() + interval;
     loop {
         tokio::select! {
             status = child.wait() => {
@@ -355,17 +375,29 @@ async fn supervise(
                 });
             }
             () = stop.cancelled() => return Ok(Ending::Stopped),
-            () = tokio::time::sleep(interval) => {
-                let req = v1::HeartbeatRequest {
+            () = tokio::time::sleep_until(next_beat), if beat.is_none() => {
+                next_beat += interval;
+                let mut req = tonic::Request::new(v1::HeartbeatRequest {
                     lease_id: job.lease_id.clone(),
                     worker_id: opts.worker_id.clone(),
                     progress: progress.lock().await.clone(),
-                };
+                });
+                req.set_timeout(interval);
                 let mut c = client.clone();
-                match c.heartbeat(req).await {
-                    Ok(r) if !r.get_ref().keep_going => {
-                        return Ok(Ending::LeaseLost(r.into_inner().reason));
-                    }
+                beat = Some(Box::pin(async move { c.heartbeat(req).await.map(tonic::Response::into_inner) }));
+            }
+            r = async {
+                match beat.as_mut() {
+                    Some(b) => b.await,
+                    None => std::future::pending().await,
+                }
+            } => {
+                beat = None;
+                if next_beat < tokio::time::Instant::now() {
+                    next_beat = tokio::time::Instant::now();
+                }
+                match r {
+                    Ok(r) if !r.keep_going => return Ok(Ending::LeaseLost(r.reason)),
                     Ok(_) => {}
                     Err(s) if fatal(s.clone()).is_some() => {
                         let _ = child.kill().await;
@@ -378,6 +410,9 @@ async fn supervise(
         }
     }
 }
+
+/// A heartbeat in flight.
+type Beat = dyn std::future::Future<Output = Result<v1::HeartbeatResponse, Status>> + Send;
 
 /// The directory of `attempt` of `job` in `work_dir`:
 /// `job<id>-<method>-<env>-seed<seed>-<config hash, 8 digits>-attempt<n>`. Job ids count from
@@ -518,7 +553,11 @@ async fn report_result(
     match with_retry("ReportResult", None, || {
         let mut c = client.clone();
         let r = req.clone();
-        async move { c.report_result(r).await.map(tonic::Response::into_inner) }
+        async move {
+            c.report_result(call(r))
+                .await
+                .map(tonic::Response::into_inner)
+        }
     })
     .await
     {
@@ -559,7 +598,11 @@ async fn report_failure(
     let call = with_retry("ReportFailure", None, || {
         let mut c = client.clone();
         let r = req.clone();
-        async move { c.report_failure(r).await.map(tonic::Response::into_inner) }
+        async move {
+            c.report_failure(call(r))
+                .await
+                .map(tonic::Response::into_inner)
+        }
     });
     let outcome = if give_back {
         match tokio::time::timeout(Duration::from_secs(10), call).await {
