@@ -150,6 +150,19 @@ bench-fetch: setup
     cargo build --release -p funnel-envs --example fetch_steps
     .venv-fetch/bin/python crates/envs/benches/compare_fetch_step.py target/release/examples/fetch_steps 5 2000
 
+# Load on one coordinator: `workers` in-process clients, each on its own connection, lease tiny
+# jobs, heartbeat and report for `seconds`: leases/s, p50/p99 latency per call; fails unless
+# 0 leases were lost and 0 results duplicated. `just bench-load 64 20`
+bench-load workers="64" seconds="20": setup
+    cargo build --release -p funnel-coordinator --bin coordinator
+    cargo bench -p funnel-system-tests --bench load -- {{workers}} {{seconds}}
+
+# deploy/slurm/workers.sbatch, unchanged, under a real single-node Slurm on this machine (needs
+# root; installs slurm-wlm and munge): every job done once, a task cancelled mid-job gives its
+# job back to the other. Not part of `just test` (daemons, root).
+test-slurm: build
+    bash scripts/test_slurm.sh
+
 # Remove build outputs and run results (keeps .deps/).
 clean:
     cargo clean
