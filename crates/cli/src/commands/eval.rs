@@ -22,6 +22,10 @@ pub struct Args {
     /// on the env (its directory or policy.safetensors).
     #[arg(long, default_value = "expert", conflicts_with = "policy")]
     actor: String,
+    /// The expert draws its actions from its own Gaussian (RL and DAPG policies), with a stream
+    /// of the seed, instead of acting with its mean.
+    #[arg(long, conflicts_with = "policy")]
+    sample: bool,
     /// A trained policy instead of an expert: the policy.safetensors of any method's run
     /// (`funnel train` or a sweep worker). Its env, config and shape are checked against the
     /// env as it is configured now.
@@ -52,8 +56,14 @@ impl Args {
                     .as_deref()
                     .context("--env is required without --policy")?;
                 let world = ctx.load(env)?;
-                let actor = funnel_experts::make_expert(&world, &self.actor)?;
-                (world, actor, self.seed.unwrap_or(0))
+                let seed = self.seed.unwrap_or(0);
+                let acting = if self.sample {
+                    funnel_experts::Acting::Sample(funnel_core::seed::derive(seed, "eval-sample"))
+                } else {
+                    funnel_experts::Acting::Mean
+                };
+                let actor = funnel_experts::make_expert_acting(&world, &self.actor, acting)?;
+                (world, actor, seed)
             }
             Some(path) => {
                 let (world, saved) = open_policy(ctx, path, self.env.as_deref())?;
