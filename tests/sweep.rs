@@ -90,22 +90,10 @@ async fn two_workers_store_every_result_exactly_once() {
 async fn a_worker_killed_mid_job_has_its_job_leased_again_and_done_once() {
     let _heavy = HEAVY.lock().await;
     let dir = tempfile::tempdir().expect("tmp");
-    let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
-    let c = client(&coord.url());
-    // BMIL (16 epochs: still training at a heartbeat) with a 2 s lease: long enough to
-    // heartbeat, short enough to expire quickly
-    let s = submit(&c, &sweep_with_budget("kill", &["bmil"], &[0], 2, 0.02)).await;
+    let (coord, c) = one_job_sweep(dir.path(), "kill").await;
     let work = dir.path().join("work");
     let mut a = Worker::start(&coord.url(), "doomed", &work, false);
-    wait_for(
-        &c,
-        s.sweep_id,
-        Duration::from_secs(120),
-        "the job training on worker 'doomed'",
-        &[&a.log, &coord.log],
-        |s| s.jobs[0].state == "leased" && s.jobs[0].progress.starts_with("train"),
-    )
-    .await;
+    wait_training(&c, &coord, &a, "doomed").await;
     a.kill9();
     // its job process notices and exits too: no orphan keeps training
     let needle = work.join("doomed").display().to_string();
@@ -118,30 +106,62 @@ async fn a_worker_killed_mid_job_has_its_job_leased_again_and_done_once() {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     let b = Worker::start(&coord.url(), "rescuer", &work, true);
-    let st = wait_for(
-        &c,
-        s.sweep_id,
-        Duration::from_secs(300),
-        "the job done by the second worker",
-        &[&b.log, &coord.log],
-        |s| s.done == 1,
+    let st = wait_rescued(&c, &coord, &b).await;
+    assert_eq!(st.jobs[0].attempts, 2);
+    assert_done_once_by_rescuer(&coord.db, "doomed").await;
+}
+
+/// A store with one BMIL job (16 epochs: still training at a heartbeat) and a 2 s lease:
+/// long enough to heartbeat, short enough to expire quickly.
+async fn one_job_sweep(dir: &Path, name: &str) -> (Coordinator, funnel_proto::Client) {
+    let coord = Coordinator::start(&dir.join("f.db"), 0, &[]);
+    let c = client(&coord.url());
+    let s = submit(&c, &sweep_with_budget(name, &["bmil"], &[0], 2, 0.02)).await;
+    assert_eq!(s.sweep_id, 1);
+    (coord, c)
+}
+
+/// Until the job trains on `worker`.
+async fn wait_training(c: &funnel_proto::Client, coord: &Coordinator, w: &Worker, worker: &str) {
+    wait_for(
+        c,
+        1,
+        Duration::from_secs(120),
+        &format!("the job training on worker '{worker}'"),
+        &[&w.log, &coord.log],
+        |s| s.jobs[0].state == "leased" && s.jobs[0].progress.starts_with("train"),
     )
     .await;
-    assert_eq!(st.jobs[0].attempts, 2);
-    let db = &coord.db;
+}
+
+/// Until the job is done (by the second worker `w`).
+async fn wait_rescued(
+    c: &funnel_proto::Client,
+    coord: &Coordinator,
+    w: &Worker,
+) -> funnel_proto::v1::SweepSummary {
+    wait_for(
+        c,
+        1,
+        Duration::from_secs(300),
+        "the job done by the second worker",
+        &[&w.log, &coord.log],
+        |s| s.done == 1,
+    )
+    .await
+}
+
+/// One run, by 'rescuer'; the lease of `lost` expired.
+async fn assert_done_once_by_rescuer(db: &Path, lost: &str) {
     assert_eq!(scalar(db, "SELECT COUNT(*) FROM runs").await, 1);
+    assert_eq!(scalar(db, NO_DUPLICATES).await, 0);
     assert_eq!(
         scalar(db, "SELECT COUNT(*) FROM runs WHERE worker_id = 'rescuer'").await,
         1
     );
-    assert_eq!(
-        scalar(
-            db,
-            "SELECT COUNT(*) FROM leases WHERE worker_id = 'doomed' AND outcome = 'expired'"
-        )
-        .await,
-        1
-    );
+    let expired =
+        format!("SELECT COUNT(*) FROM leases WHERE worker_id = '{lost}' AND outcome = 'expired'");
+    assert_eq!(scalar(db, &expired).await, 1);
 }
 
 #[tokio::test]
@@ -345,25 +365,15 @@ async fn a_job_dir_with_its_own_checkpoint_is_evaluated_without_training_again()
 async fn a_worker_cut_off_mid_job_has_its_late_report_refused_and_the_job_done_once() {
     let _heavy = HEAVY.lock().await;
     let dir = tempfile::tempdir().expect("tmp");
-    let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
-    let c = client(&coord.url());
-    let s = submit(&c, &sweep_with_budget("cut", &["bmil"], &[0], 2, 0.02)).await;
+    let (coord, c) = one_job_sweep(dir.path(), "cut").await;
     let link = Link::to(&coord.addr).await;
     let work = dir.path().join("work");
     let a = Worker::start(&link.url(), "cut-off", &work, false);
-    wait_for(
-        &c,
-        s.sweep_id,
-        Duration::from_secs(120),
-        "the job training on worker 'cut-off'",
-        &[&a.log, &coord.log],
-        |s| s.jobs[0].state == "leased" && s.jobs[0].progress.starts_with("train"),
-    )
-    .await;
+    wait_training(&c, &coord, &a, "cut-off").await;
     link.cut();
     wait_for(
         &c,
-        s.sweep_id,
+        1,
         Duration::from_secs(30),
         "the cut-off worker's lease expired",
         &[&a.log, &coord.log],
@@ -371,15 +381,7 @@ async fn a_worker_cut_off_mid_job_has_its_late_report_refused_and_the_job_done_o
     )
     .await;
     let b = Worker::start(&coord.url(), "rescuer", &work, true);
-    wait_for(
-        &c,
-        s.sweep_id,
-        Duration::from_secs(300),
-        "the job done by the second worker",
-        &[&b.log, &coord.log],
-        |s| s.done == 1,
-    )
-    .await;
+    wait_rescued(&c, &coord, &b).await;
     // the cut-off worker knows nothing yet: its job process finishes and writes its result
     let result = job_dir_of(&work.join("cut-off")).join("result.json");
     let t = std::time::Instant::now();
@@ -406,20 +408,7 @@ async fn a_worker_cut_off_mid_job_has_its_late_report_refused_and_the_job_done_o
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
     let db = &coord.db;
-    assert_eq!(scalar(db, "SELECT COUNT(*) FROM runs").await, 1);
-    assert_eq!(scalar(db, NO_DUPLICATES).await, 0);
-    assert_eq!(
-        scalar(db, "SELECT COUNT(*) FROM runs WHERE worker_id = 'rescuer'").await,
-        1
-    );
-    assert_eq!(
-        scalar(
-            db,
-            "SELECT COUNT(*) FROM leases WHERE worker_id = 'cut-off' AND outcome = 'expired'"
-        )
-        .await,
-        1
-    );
+    assert_done_once_by_rescuer(db, "cut-off").await;
     // the run is the live lease's
     assert_eq!(
         scalar(
