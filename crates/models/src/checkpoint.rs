@@ -58,14 +58,6 @@ pub fn save_many(
     path: &Path,
     metadata: &BTreeMap<String, String>,
 ) -> Result<(), CheckpointError> {
-    let werr = |source| CheckpointError::Write {
-        path: path.to_path_buf(),
-        source,
-    };
-    let encode = |source| CheckpointError::Encode {
-        path: path.to_path_buf(),
-        source,
-    };
     let mut vars: BTreeMap<String, tch::Tensor> = BTreeMap::new();
     for vs in stores {
         for (name, t) in vs.variables() {
@@ -77,7 +69,24 @@ pub fn save_many(
             }
         }
     }
-    let data: Vec<(String, Vec<usize>, Vec<u8>)> = vars
+    save_named(&vars, path, metadata)
+}
+
+/// Saves named f32 tensors (any shape) with `metadata`, written to a temp file and renamed.
+pub fn save_named(
+    tensors: &BTreeMap<String, tch::Tensor>,
+    path: &Path,
+    metadata: &BTreeMap<String, String>,
+) -> Result<(), CheckpointError> {
+    let werr = |source| CheckpointError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    let encode = |source| CheckpointError::Encode {
+        path: path.to_path_buf(),
+        source,
+    };
+    let data: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
         .iter()
         .map(|(name, t)| {
             let shape = t.size().iter().map(|&d| d as usize).collect();
@@ -110,6 +119,48 @@ pub fn save_many(
             let _ = std::fs::remove_file(&tmp);
             werr(e)
         })
+}
+
+/// Every tensor of the checkpoint at `path` by name (F32 only), and its metadata.
+pub fn load_named(path: &Path) -> Result<Named, CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let metadata = header_metadata(&bytes, path)?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|source| CheckpointError::Decode {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut tensors = BTreeMap::new();
+    for (name, t) in st.tensors() {
+        if t.dtype() != Dtype::F32 {
+            return Err(CheckpointError::Mismatch {
+                path: path.to_path_buf(),
+                message: format!("`{name}` is {:?}, not F32", t.dtype()),
+            });
+        }
+        let shape: Vec<i64> = t.shape().iter().map(|&d| d as i64).collect();
+        tensors.insert(
+            name,
+            tch::Tensor::from_slice(&f32_values(t.data())).view(shape.as_slice()),
+        );
+    }
+    Ok(Named { tensors, metadata })
+}
+
+/// What [`load_named`] reads: the tensors by name and the metadata.
+#[derive(Debug)]
+pub struct Named {
+    pub tensors: BTreeMap<String, tch::Tensor>,
+    pub metadata: BTreeMap<String, String>,
+}
+
+fn f32_values(bytes: &[u8]) -> Vec<f32> {
+    bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 /// The metadata of the checkpoint at `path`, without loading its tensors.
@@ -164,11 +215,7 @@ pub fn load(vs: &mut VarStore, path: &Path) -> Result<BTreeMap<String, String>, 
                 t.shape()
             )));
         }
-        let values: Vec<f32> = t
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let values = f32_values(t.data());
         let src = tch::Tensor::from_slice(&values).view(var.size().as_slice());
         tch::no_grad(|| var.copy_(&src));
     }

@@ -248,6 +248,12 @@ impl BackwardModel {
         (self.bounds.clamp_delta(&mu, next_obs), lv)
     }
 
+    /// The parameters and the optimiser that continue this model's training (warm starts
+    /// carry both from one fit to the next): what a resumable training state saves.
+    pub fn training_state(&mut self) -> (&nn::VarStore, &mut Adam) {
+        (&self.vs, &mut self.opt)
+    }
+
     /// Algorithm 1, line 2: trains both nets (one optimizer) to convergence on `data`.
     pub fn fit(&mut self, data: &Transitions, rng: &mut Rng) -> Result<FitLog, ModelError> {
         let label = &data.obs - &data.next_obs;
@@ -328,6 +334,12 @@ impl ForwardModel {
         let input = Tensor::cat(&[obs, act], 1);
         let (mu, lv) = self.obs_net.forward(&input);
         (self.bounds.clamp_delta(&mu, obs), lv)
+    }
+
+    /// The parameters and the optimiser that continue this model's training (warm starts
+    /// carry both from one fit to the next): what a resumable training state saves.
+    pub fn training_state(&mut self) -> (&nn::VarStore, &mut Adam) {
+        (&self.vs, &mut self.opt)
     }
 
     pub fn fit(&mut self, data: &Transitions, rng: &mut Rng) -> Result<FitLog, ModelError> {
