@@ -146,13 +146,28 @@ pub struct Worker {
 }
 
 impl Worker {
+    /// A worker with its own work dir, `work/<id>`.
     pub fn start(url: &str, id: &str, work: &Path, until_drained: bool) -> Self {
+        Self::start_in(url, id, work, &work.join(id), until_drained, &[])
+    }
+
+    /// A worker with work dir `dir` (shared by workers that are given the same), its log in
+    /// `work`, and `extra` arguments to `worker run`.
+    pub fn start_in(
+        url: &str,
+        id: &str,
+        work: &Path,
+        dir: &Path,
+        until_drained: bool,
+        extra: &[&str],
+    ) -> Self {
         let log = work.join(format!("{id}.log"));
         std::fs::create_dir_all(work).expect("work dir");
         let mut cmd = Command::new(bin("worker"));
         cmd.args(["run", "--coordinator", url, "--threads", "1", "--id", id])
             .args(["--poll-seconds", "0.3", "--work-dir"])
-            .arg(work.join(id));
+            .arg(dir)
+            .args(extra);
         if until_drained {
             cmd.arg("--until-drained");
         }

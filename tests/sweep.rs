@@ -1,5 +1,5 @@
-//! Sweeps with real training: two workers, a worker killed mid-job, a coordinator killed and
-//! restarted mid-sweep. Budgets are tiny (a few seconds per job).
+//! Sweeps with real training: two workers, a worker killed mid-job (and its job continued
+//! from its training state), a coordinator killed and restarted mid-sweep. Budgets are tiny (a few seconds per job).
 
 use std::path::Path;
 use std::time::Duration;
@@ -86,29 +86,110 @@ async fn two_workers_store_every_result_exactly_once() {
     assert_eq!(n, 4);
 }
 
+/// A worker killed mid-training, twice over. First the next worker has a work dir of its
+/// own: the job is leased again and done once, trained from the start (the killed worker's
+/// training state is out of its reach). Then, in a second store, the next worker shares the
+/// killed one's work dir (a cluster's shared file system): the job continues from the
+/// training state the killed worker saved, and gives the same numbers as the run from the
+/// start.
 #[tokio::test]
-async fn a_worker_killed_mid_job_has_its_job_leased_again_and_done_once() {
+async fn a_worker_killed_mid_job_has_its_job_done_once_continuing_in_a_shared_work_dir() {
     let _heavy = HEAVY.lock().await;
     let dir = tempfile::tempdir().expect("tmp");
-    let (coord, c) = one_job_sweep(dir.path(), "kill").await;
-    let work = dir.path().join("work");
-    let mut a = Worker::start(&coord.url(), "doomed", &work, false);
-    wait_training(&c, &coord, &a, "doomed").await;
-    a.kill9();
-    // its job process notices and exits too: no orphan keeps training
-    let needle = work.join("doomed").display().to_string();
-    let t = std::time::Instant::now();
-    while processes_mentioning(&needle) > 0 {
-        assert!(
-            t.elapsed() < Duration::from_secs(10),
-            "the killed worker's job process lives on"
+    let every_epoch = ["--save-state-seconds", "0"];
+    let mut stores = Vec::new();
+    for shared in [false, true] {
+        let name = if shared { "shared" } else { "own" };
+        let base = dir.path().join(name);
+        std::fs::create_dir_all(&base).expect("dir");
+        let (coord, c) = one_job_sweep(&base, "kill").await;
+        let work = base.join("work");
+        let doomed_dir = work.join("doomed");
+        let mut a = Worker::start_in(
+            &coord.url(),
+            "doomed",
+            &work,
+            &doomed_dir,
+            false,
+            &every_epoch,
         );
-        tokio::time::sleep(Duration::from_millis(100)).await;
+        wait_training(&c, &coord, &a, "doomed").await;
+        // killed once the job has saved a training state
+        let state = job_dir_of(&doomed_dir).join("train_state.safetensors");
+        let t = std::time::Instant::now();
+        while !state.is_file() {
+            assert!(
+                t.elapsed() < Duration::from_secs(120),
+                "no training state at {}",
+                state.display()
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        a.kill9();
+        // its job process notices and exits too: no orphan keeps training
+        let needle = doomed_dir.display().to_string();
+        let t = std::time::Instant::now();
+        while processes_mentioning(&needle) > 0 {
+            assert!(
+                t.elapsed() < Duration::from_secs(10),
+                "the killed worker's job process lives on"
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let rescuer_dir = if shared {
+            doomed_dir.clone()
+        } else {
+            work.join("rescuer")
+        };
+        let b = Worker::start_in(
+            &coord.url(),
+            "rescuer",
+            &work,
+            &rescuer_dir,
+            true,
+            &every_epoch,
+        );
+        let st = wait_rescued(&c, &coord, &b).await;
+        assert_eq!(st.jobs[0].attempts, 2);
+        assert_done_once_by_rescuer(&coord.db, "doomed").await;
+        let resumed = scalar(
+            &coord.db,
+            "SELECT COUNT(*) FROM runs WHERE json_extract(result_json, '$.train.resumed_at') IS NOT NULL",
+        )
+        .await;
+        assert_eq!(resumed, i64::from(shared), "{name}");
+        if shared {
+            let at = scalar(
+                &coord.db,
+                "SELECT json_extract(result_json, '$.train.resumed_at[0].epoch') FROM runs",
+            )
+            .await;
+            assert!((1..16).contains(&at), "resumed at epoch {at} of 16");
+        }
+        // attempt 2's state served and is gone; its policy and log are there
+        let done = rescuer_dir
+            .read_dir()
+            .expect("work dir")
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .find(|p| p.to_string_lossy().ends_with("attempt2"))
+            .expect("attempt 2's dir");
+        assert!(!done.join("train_state.safetensors").exists());
+        assert!(done.join("policy.safetensors").is_file());
+        stores.push(coord);
     }
-    let b = Worker::start(&coord.url(), "rescuer", &work, true);
-    let st = wait_rescued(&c, &coord, &b).await;
-    assert_eq!(st.jobs[0].attempts, 2);
-    assert_done_once_by_rescuer(&coord.db, "doomed").await;
+    // continued or from the start: the same numbers, the final loss to the bit
+    for sql in [
+        "SELECT robust_successes FROM runs",
+        "SELECT in_dist_successes FROM runs",
+        "SELECT CAST(final_policy_loss * 1e12 AS INTEGER) FROM runs",
+    ] {
+        assert_eq!(
+            scalar(&stores[0].db, sql).await,
+            scalar(&stores[1].db, sql).await,
+            "{sql}"
+        );
+    }
 }
 
 /// A store with one BMIL job (16 epochs: still training at a heartbeat) and a 2 s lease:

@@ -29,5 +29,7 @@ spec:
           volumeMounts:
             - {name: work, mountPath: /work}
       volumes:
+        # one per pod: a job evicted mid-training starts over elsewhere; a ReadWriteMany
+        # volume shared by every worker pod lets it continue from its saved training state
         - name: work
           emptyDir: {}

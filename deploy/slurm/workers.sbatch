@@ -18,7 +18,10 @@ set -euo pipefail
 : "${FUNNEL_COORDINATOR:?set FUNNEL_COORDINATOR to the coordinator URL}"
 TOKEN_FILE="${FUNNEL_TOKEN_FILE:-$HOME/.funnel/token}"
 FUNNEL_BIN="${FUNNEL_BIN:-$PWD/target/release}"
-WORK="${FUNNEL_WORK_DIR:-${TMPDIR:-/tmp}/funnel-$SLURM_JOB_ID}/task-${SLURM_ARRAY_TASK_ID:-0}"
+# One work dir for every task of the array: a job a task was stopped in (scancel, time limit,
+# a lost node) continues from its saved training state on whichever task leases it next, so
+# put it on the cluster's shared file system (FUNNEL_WORK_DIR); the default is node-local.
+WORK="${FUNNEL_WORK_DIR:-${TMPDIR:-/tmp}/funnel-${SLURM_ARRAY_JOB_ID:-$SLURM_JOB_ID}}"
 mkdir -p "$WORK"
 
 # exec so that Slurm's SIGTERM reaches the worker itself

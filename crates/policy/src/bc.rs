@@ -3,10 +3,12 @@
 //! a recurrent policy on windows of demo steps ([`crate::recurrent`]).
 
 use funnel_core::seed;
-use funnel_models::policy::PolicyNet;
 
 use crate::data::DemoTensors;
-use crate::{EpochLog, TrainError, TrainInput, TrainLog, Trained, Trainer, new_policy};
+use crate::resume::{Saver, policy_parts};
+use crate::{
+    EpochLog, POLICY_PHASE, TrainError, TrainInput, TrainLog, Trained, Trainer, new_policy,
+};
 use funnel_config::{ExperimentConfig, PolicyConfig};
 
 pub struct Bc {
@@ -46,15 +48,30 @@ impl Trainer for Bc {
         }
         let demos = DemoTensors::with_labels(input.demos, self.labels)?;
         let (policy, mut opt) = new_policy(self.name(), &self.policy, input)?;
+        let mut batches = seed::rng(seed::derive(input.seed, "batches"));
         let mut log = TrainLog::new(self.name());
-        clone_demos(
+        let mut saver = Saver::new(input.checkpoint);
+        let mut start = 0;
+        if let Some(saved) = saver.saved()? {
+            saved.expect_phase(&[POLICY_PHASE])?;
+            saved.restore(
+                &mut policy_parts(&policy.vs, &mut opt, &mut batches),
+                &mut [],
+            )?;
+            log = saved.log();
+            start = saved.stage.epoch;
+        }
+        crate::supervised_epochs(
             &policy.net,
+            &policy.vs,
             &mut opt,
-            &demos,
+            &demos.pairs(),
             &self.policy,
-            input.seed,
+            &mut batches,
+            start..self.policy.epochs,
             progress,
             &mut log,
+            (&mut saver, POLICY_PHASE, &mut []),
         )?;
         Ok(Trained {
             policy: Box::new(policy),
@@ -72,29 +89,4 @@ impl Trainer for Bc {
         }
         crate::restore_policy(self.name(), &self.policy, shape, path)
     }
-}
-
-/// `policy.epochs` epochs of `policy.steps_per_epoch` BC steps on the demos alone (BC itself,
-/// and the prior of VINS).
-pub(crate) fn clone_demos(
-    net: &PolicyNet,
-    opt: &mut funnel_models::adam::Adam,
-    demos: &DemoTensors,
-    cfg: &PolicyConfig,
-    seed_value: u64,
-    progress: &mut dyn FnMut(&EpochLog),
-    log: &mut TrainLog,
-) -> Result<(), TrainError> {
-    let mut rng = seed::rng(seed::derive(seed_value, "batches"));
-    crate::supervised_epochs(
-        net,
-        opt,
-        &demos.pairs(),
-        cfg,
-        &mut rng,
-        0..cfg.epochs,
-        progress,
-        log,
-    )?;
-    Ok(())
 }

@@ -16,8 +16,12 @@ use funnel_rollout_gen::{TraceSpec, Traces, backward_traces};
 use tch::Tensor;
 
 use crate::data::DemoTensors;
-use crate::{EpochLog, Mixing, TrainError, TrainInput, Trained, Trainer, model_based_loop};
+use crate::resume::Part;
+use crate::{
+    EpochLog, Mixing, ModelStep, TrainError, TrainInput, Trained, Trainer, model_based_loop,
+};
 use funnel_config::{BmilConfig, ExperimentConfig, PolicyConfig};
+use funnel_models::policy::PolicyNet;
 
 pub struct Bmil {
     policy: PolicyConfig,
@@ -50,7 +54,10 @@ impl Trainer for Bmil {
     ) -> Result<Trained, TrainError> {
         let b = &self.bmil;
         let demos = DemoTensors::with_labels(input.demos, self.labels)?;
-        let mut backwards = Backwards::new(input, &demos, b)?;
+        let mut step = BackwardStep {
+            backwards: Backwards::new(input, &demos, b)?,
+            demos: &demos,
+        };
         model_based_loop(
             self.name(),
             &self.policy,
@@ -61,12 +68,7 @@ impl Trainer for Bmil {
             input,
             &demos,
             progress,
-            |length, _policy| {
-                // line 2: the backwards model, to convergence (warm start, fresh holdout split)
-                let fit = backwards.fit(&demos)?;
-                // line 3: K traces of length L back in time from every demo state
-                Ok((fit, backwards.traces(&demos, length)))
-            },
+            &mut step,
         )
     }
 
@@ -76,6 +78,32 @@ impl Trainer for Bmil {
         path: &std::path::Path,
     ) -> Result<Box<dyn crate::Policy>, TrainError> {
         crate::restore_policy(self.name(), &self.policy, shape, path)
+    }
+}
+
+/// Lines 2-3 of BMIL's epochs.
+struct BackwardStep<'a> {
+    backwards: Backwards<'a>,
+    demos: &'a DemoTensors,
+}
+
+impl ModelStep for BackwardStep<'_> {
+    fn step(&mut self, length: usize, _policy: &PolicyNet) -> Result<(FitLog, Traces), TrainError> {
+        // line 2: the backwards model, to convergence (warm start, fresh holdout split)
+        let fit = self.backwards.fit(self.demos)?;
+        // line 3: K traces of length L back in time from every demo state
+        Ok((fit, self.backwards.traces(self.demos, length)))
+    }
+
+    fn parts(&mut self) -> Vec<Part<'_>> {
+        let b = &mut self.backwards;
+        let (vs, opt) = b.model.training_state();
+        vec![
+            Part::Vars("model", vs),
+            Part::Adam("model-adam", opt),
+            Part::Rng("model-splits", &mut b.splits),
+            Part::Rng("traces", &mut b.noise),
+        ]
     }
 }
 

@@ -12,8 +12,15 @@ use funnel_models::dynamics::{ForwardModel, StateBounds};
 use funnel_rollout_gen::forward_traces;
 
 use crate::data::DemoTensors;
-use crate::{EpochLog, Mixing, TrainError, TrainInput, Trained, Trainer, model_based_loop};
+use crate::resume::Part;
+use crate::{
+    EpochLog, Mixing, ModelStep, TrainError, TrainInput, Trained, Trainer, model_based_loop,
+};
 use funnel_config::{ExperimentConfig, ForwardConfig, PolicyConfig};
+use funnel_core::seed::Rng;
+use funnel_models::dynamics::FitLog;
+use funnel_models::policy::PolicyNet;
+use funnel_rollout_gen::Traces;
 
 pub struct BmilForward {
     policy: PolicyConfig,
@@ -52,15 +59,20 @@ impl Trainer for BmilForward {
         let m = &input.demos.meta;
         let bounds = StateBounds::new(&input.obs_low, &input.obs_high);
         let mut init = seed::rng(seed::derive(input.seed, "model-init"));
-        let mut model = ForwardModel::new(
+        let model = ForwardModel::new(
             m.obs_dim as i64,
             m.act_dim as i64,
             bounds,
             &b.model,
             &mut init,
         )?;
-        let mut splits = seed::rng(seed::derive(input.seed, "model-splits"));
-        let mut noise = seed::rng(seed::derive(input.seed, "traces"));
+        let mut step = ForwardStep {
+            model,
+            splits: seed::rng(seed::derive(input.seed, "model-splits")),
+            noise: seed::rng(seed::derive(input.seed, "traces")),
+            demos: &demos,
+            traces_per_state: b.traces_per_state,
+        };
         model_based_loop(
             self.name(),
             &self.policy,
@@ -71,21 +83,7 @@ impl Trainer for BmilForward {
             input,
             &demos,
             progress,
-            |length, policy| {
-                // the forwards model, to convergence
-                let fit = model.fit(&demos.transitions(), &mut splits)?;
-                // L steps forwards from every demo state with the current policy's own actions
-                let act = |s: &tch::Tensor| policy.act(s);
-                let traces = forward_traces(
-                    &model,
-                    &act,
-                    &demos.obs,
-                    b.traces_per_state,
-                    length,
-                    &mut noise,
-                );
-                Ok((fit, traces))
-            },
+            &mut step,
         )
     }
 
@@ -95,5 +93,44 @@ impl Trainer for BmilForward {
         path: &std::path::Path,
     ) -> Result<Box<dyn crate::Policy>, TrainError> {
         crate::restore_policy(self.name(), &self.policy, shape, path)
+    }
+}
+
+/// The forwards model and its streams: what BMIL-fwd's epochs share besides the policy.
+struct ForwardStep<'a> {
+    model: ForwardModel,
+    splits: Rng,
+    noise: Rng,
+    demos: &'a DemoTensors,
+    traces_per_state: usize,
+}
+
+impl ModelStep for ForwardStep<'_> {
+    fn step(&mut self, length: usize, policy: &PolicyNet) -> Result<(FitLog, Traces), TrainError> {
+        // the forwards model, to convergence
+        let fit = self
+            .model
+            .fit(&self.demos.transitions(), &mut self.splits)?;
+        // L steps forwards from every demo state with the current policy's own actions
+        let act = |s: &tch::Tensor| policy.act(s);
+        let traces = forward_traces(
+            &self.model,
+            &act,
+            &self.demos.obs,
+            self.traces_per_state,
+            length,
+            &mut self.noise,
+        );
+        Ok((fit, traces))
+    }
+
+    fn parts(&mut self) -> Vec<Part<'_>> {
+        let (vs, opt) = self.model.training_state();
+        vec![
+            Part::Vars("model", vs),
+            Part::Adam("model-adam", opt),
+            Part::Rng("model-splits", &mut self.splits),
+            Part::Rng("traces", &mut self.noise),
+        ]
     }
 }

@@ -112,6 +112,7 @@ impl Trainer for Dagger {
             let data = Pairs::new(&obs, &act, obs_dim, act_dim);
             crate::supervised_epochs(
                 &policy.net,
+                &policy.vs,
                 &mut opt,
                 &data,
                 &self.policy,
@@ -119,6 +120,12 @@ impl Trainer for Dagger {
                 first_epoch(round, rounds, epochs)..first_epoch(round + 1, rounds, epochs),
                 progress,
                 &mut log,
+                // the rounds roll the expert out: not resumable (see `resume`)
+                (
+                    &mut crate::resume::Saver::off(),
+                    crate::POLICY_PHASE,
+                    &mut [],
+                ),
             )?;
             log.expert_labels += labels;
             let r = RoundLog {

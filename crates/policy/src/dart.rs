@@ -161,6 +161,7 @@ impl Trainer for Dart {
         let mut batches = seed::rng(seed::derive(input.seed, "batches"));
         crate::supervised_epochs(
             &policy.net,
+            &policy.vs,
             &mut opt,
             &all,
             &self.policy,
@@ -168,6 +169,12 @@ impl Trainer for Dart {
             0..self.policy.epochs,
             progress,
             &mut log,
+            // the rounds roll the expert out: not resumable (see `resume`)
+            (
+                &mut crate::resume::Saver::off(),
+                crate::POLICY_PHASE,
+                &mut [],
+            ),
         )?;
         Ok(Trained {
             policy: Box::new(policy),
@@ -209,6 +216,7 @@ impl Dart {
             obs_low: input.obs_low.clone(),
             obs_high: input.obs_high.clone(),
             seed: seed::derive(input.seed, &format!("dart-estimate/{episodes}")),
+            checkpoint: None,
         };
         let (pi_hat, mut opt) = new_policy("dart-estimate", &cfg, &est_input)?;
         let train = data.pairs(0, held_from);

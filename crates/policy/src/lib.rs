@@ -12,7 +12,8 @@
 //! (`policy.epochs * policy.steps_per_epoch`) on batches of `policy.batch_size` (VINS: its
 //! BC prior).
 //! Adding a method = one file with a `Trainer`, one variant of `funnel_config::Method` and
-//! one arm in [`trainer`].
+//! one arm in [`trainer`]. A method's epochs save and restore what they carry through
+//! [`resume`], so that a stopped run continues with the same numbers.
 //!
 //! Invariant: trainers never compute evaluation statistics, and [`Trainer::fit`] sees only
 //! demonstrations. The env and an expert reach a trainer only through
@@ -28,6 +29,7 @@ pub mod dart;
 pub mod data;
 pub mod inspect;
 pub mod recurrent;
+pub mod resume;
 pub mod vins;
 
 use std::time::Instant;
@@ -48,6 +50,8 @@ pub struct TrainInput<'a> {
     pub obs_high: Vec<f32>,
     /// The run seed; every random stream of training is derived from it.
     pub seed: u64,
+    /// Where and how often training saves the state it continues from (none: it does not).
+    pub checkpoint: Option<&'a resume::Checkpointing>,
 }
 
 impl TrainInput<'_> {
@@ -135,6 +139,10 @@ pub struct TrainLog {
     /// States the expert labelled during training (interactive methods; 0 for the others).
     #[serde(default)]
     pub expert_labels: usize,
+    /// Where training continued from a saved state ([`resume`]), in order; empty for a run
+    /// trained from start to end in one go.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub resumed_at: Vec<resume::Stage>,
     pub policy_steps: usize,
     pub model_steps: usize,
     pub seconds: f64,
@@ -197,6 +205,11 @@ pub enum TrainError {
     Torch(#[from] tch::TchError),
     #[error(transparent)]
     Checkpoint(#[from] funnel_models::checkpoint::CheckpointError),
+    #[error("training state {path} {problem}")]
+    State {
+        path: std::path::PathBuf,
+        problem: String,
+    },
     #[error("checkpoint {path}: metadata `{key}` {problem}")]
     CheckpointMetadata {
         path: std::path::PathBuf,
@@ -354,10 +367,13 @@ pub(crate) fn policy_epoch(
 }
 
 /// Epochs `epochs` (of `cfg.epochs`) of plain supervised policy steps on `pairs`, each told to
-/// `progress` and kept in `log`: BC, VINS's prior, DAgger's rounds, DART's final fit.
+/// `progress` and kept in `log`: BC, VINS's prior, DAgger's rounds, DART's final fit. After
+/// each, `saver` may save the policy's parts with `extra` (the caller's other state) as
+/// stage `phase`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn supervised_epochs(
     net: &funnel_models::policy::PolicyNet,
+    vs: &tch::nn::VarStore,
     opt: &mut funnel_models::adam::Adam,
     pairs: &data::Pairs,
     cfg: &funnel_config::PolicyConfig,
@@ -365,6 +381,7 @@ pub(crate) fn supervised_epochs(
     epochs: std::ops::Range<usize>,
     progress: &mut dyn FnMut(&EpochLog),
     log: &mut TrainLog,
+    (saver, phase, extra): (&mut resume::Saver, &'static str, &mut [resume::Part]),
 ) -> Result<(), TrainError> {
     for epoch in epochs {
         let t = Instant::now();
@@ -379,6 +396,12 @@ pub(crate) fn supervised_epochs(
         };
         progress(&e);
         log.push(e);
+        saver.boundary(
+            resume::Stage::new(phase, epoch + 1),
+            log,
+            &mut resume::policy_parts(vs, opt, rng),
+            extra,
+        )?;
     }
     Ok(())
 }
@@ -389,10 +412,28 @@ pub(crate) struct Mixing<'a> {
     pub rollout_length: &'a funnel_config::LengthSchedule,
 }
 
-/// Algorithm 1's outer loop, shared by BMIL and BMIL-forwards. Each epoch `model_step(L,
+/// Lines 2-3 of Algorithm 1 for a model-based method: what its epochs share besides the
+/// policy.
+pub(crate) trait ModelStep {
+    /// Trains the dynamics model and generates the model samples, given the epoch's trace
+    /// length and the current policy.
+    fn step(
+        &mut self,
+        length: usize,
+        policy: &funnel_models::policy::PolicyNet,
+    ) -> Result<(FitLog, funnel_rollout_gen::Traces), TrainError>;
+
+    /// What the model carries from one epoch to the next (parameters, optimiser, streams).
+    fn parts(&mut self) -> Vec<resume::Part<'_>>;
+}
+
+/// The phase of a training state in a policy epoch (BC, BMIL, BMIL-fwd, recurrent BC).
+pub(crate) const POLICY_PHASE: &str = "policy";
+
+/// Algorithm 1's outer loop, shared by BMIL and BMIL-forwards. Each epoch `model.step(L,
 /// policy)` trains the dynamics model and generates the model samples (lines 2-3, given the
 /// epoch's trace length and the current policy); then `policy.steps_per_epoch` policy steps on
-/// batches mixing demos and model samples at p_d (lines 4-7).
+/// batches mixing demos and model samples at p_d (lines 4-7). Resumable: see [`resume`].
 pub(crate) fn model_based_loop(
     name: &'static str,
     cfg: &funnel_config::PolicyConfig,
@@ -400,19 +441,27 @@ pub(crate) fn model_based_loop(
     input: &TrainInput,
     demos: &data::DemoTensors,
     progress: &mut dyn FnMut(&EpochLog),
-    mut model_step: impl FnMut(
-        usize,
-        &funnel_models::policy::PolicyNet,
-    ) -> Result<(FitLog, funnel_rollout_gen::Traces), TrainError>,
+    model: &mut dyn ModelStep,
 ) -> Result<Trained, TrainError> {
     let (policy, mut opt) = new_policy(name, cfg, input)?;
     let mut batches = funnel_core::seed::rng(funnel_core::seed::derive(input.seed, "batches"));
     let mut log = TrainLog::new(name);
+    let mut saver = resume::Saver::new(input.checkpoint);
+    let mut start = 0;
+    if let Some(saved) = saver.saved()? {
+        saved.expect_phase(&[POLICY_PHASE])?;
+        saved.restore(
+            &mut resume::policy_parts(&policy.vs, &mut opt, &mut batches),
+            &mut model.parts(),
+        )?;
+        log = saved.log();
+        start = saved.stage.epoch;
+    }
     let pairs = demos.pairs();
-    for epoch in 0..cfg.epochs {
+    for epoch in start..cfg.epochs {
         let t = Instant::now();
         let length = mixing.rollout_length.at(epoch);
-        let (fit, traces) = model_step(length, &policy.net)?;
+        let (fit, traces) = model.step(length, &policy.net)?;
         let trace_seconds = (elapsed(t) - fit.seconds).max(0.0);
         let loss = policy_epoch(
             &policy.net,
@@ -437,6 +486,12 @@ pub(crate) fn model_based_loop(
         };
         progress(&e);
         log.push(e);
+        saver.boundary(
+            resume::Stage::new(POLICY_PHASE, epoch + 1),
+            &log,
+            &mut resume::policy_parts(&policy.vs, &mut opt, &mut batches),
+            &mut model.parts(),
+        )?;
     }
     Ok(Trained {
         policy: Box::new(policy),

@@ -23,6 +23,7 @@ use tch::nn::VarStore;
 use tch::{Device, Tensor};
 
 use crate::data::DemoTensors;
+use crate::resume::{Saver, Stage, policy_parts};
 use crate::{EpochLog, TrainError, TrainInput, TrainLog, Trained};
 
 /// A recurrent policy network and the state of each episode it is acting in.
@@ -200,9 +201,17 @@ pub(crate) fn fit(
     }
     let mut rng = seed::rng(seed::derive(input.seed, "batches"));
     let mut log = TrainLog::new(name);
+    let mut saver = Saver::new(input.checkpoint);
+    let mut start = 0;
+    if let Some(saved) = saver.saved()? {
+        saved.expect_phase(&[crate::POLICY_PHASE])?;
+        saved.restore(&mut policy_parts(&net.vs, &mut opt, &mut rng), &mut [])?;
+        log = saved.log();
+        start = saved.stage.epoch;
+    }
     let od = m.obs_dim as i64;
     let (b, t) = (policy.batch_size, cfg.sequence);
-    for epoch in 0..policy.epochs {
+    for epoch in start..policy.epochs {
         let started = Instant::now();
         let mut total = 0.0;
         for step in 0..policy.steps_per_epoch {
@@ -233,6 +242,12 @@ pub(crate) fn fit(
         };
         progress(&e);
         log.push(e);
+        saver.boundary(
+            Stage::new(crate::POLICY_PHASE, epoch + 1),
+            &log,
+            &mut policy_parts(&net.vs, &mut opt, &mut rng),
+            &mut [],
+        )?;
     }
     Ok(Trained {
         policy: Box::new(net),
@@ -330,6 +345,7 @@ mod tests {
             obs_low: vec![f32::MIN; 2],
             obs_high: vec![f32::MAX; 2],
             seed: 5,
+            checkpoint: None,
         };
         let mut cfg = funnel_config::ExperimentConfig::parse(
             "method = \"bc\"\nenv = \"cue\"\n[demos]\nepisodes = 8\n[policy]\nhidden = [32]\nbatch_size = 16\nepochs = 30\nsteps_per_epoch = 20\nlr = 3e-3\n",

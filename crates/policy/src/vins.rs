@@ -33,6 +33,7 @@ use tch::nn::VarStore;
 use tch::{Device, Kind, Tensor};
 
 use crate::data::DemoTensors;
+use crate::resume::{Part, Saver, Stage, policy_parts};
 use crate::{
     EpochLog, Policy, PolicyShape, TrainError, TrainInput, TrainLog, Trained, Trainer, elapsed,
 };
@@ -54,6 +55,9 @@ impl Vins {
         }
     }
 }
+
+/// The phase of a training state in the BC prior's epochs (the value function trained).
+const PRIOR_PHASE: &str = "prior";
 
 /// Normalised value-net inputs are clipped to +-this.
 const OBS_CLIP: f64 = 5.0;
@@ -346,7 +350,6 @@ impl Vins {
     ) -> Result<(VinsPolicy, TrainLog), TrainError> {
         let v = &self.vins;
         let m = &input.demos.meta;
-        let obs_dim = m.obs_dim as i64;
         v.validate(Some(m.obs_dim))
             .map_err(|source| TrainError::Config {
                 section: "vins",
@@ -354,6 +357,124 @@ impl Vins {
             })?;
         let demos = DemoTensors::with_labels(input.demos, self.labels)?;
         let n = demos.n;
+
+        let nets = self.networks(&input.shape());
+        let mut init = seed::rng(seed::derive(input.seed, "vins-init"));
+        for vs in [&nets.value_vs, &nets.bc_vs, &nets.delta_vs] {
+            init_var_store(vs, &mut init);
+        }
+        let mut log = TrainLog::new("vins");
+        let mut order: Vec<usize> = (0..n * v.repeat.max(1)).map(|i| i % n).collect();
+        let mut popt = Adam::new(&nets.bc_vs, self.policy.lr, 0.0);
+        let mut batches = seed::rng(seed::derive(input.seed, "batches"));
+        // what the prior's epochs carry besides the prior: the value net and the shuffle order
+        // (the dynamics phase goes on shuffling it)
+        let mut saver = Saver::new(input.checkpoint);
+        let saved = saver.saved()?;
+        let mut prior_start = 0;
+        if let Some(saved) = &saved {
+            saved.expect_phase(&[PRIOR_PHASE])?;
+            saved.restore(
+                &mut policy_parts(&nets.bc_vs, &mut popt, &mut batches),
+                &mut [
+                    Part::Vars("value", &nets.value_vs),
+                    Part::Indices("order", &mut order),
+                ],
+            )?;
+            log = saved.log();
+            prior_start = saved.stage.epoch;
+        } else {
+            self.train_value(input, &demos, &nets, &mut order, &mut log)?;
+            saver.boundary(
+                Stage::new(PRIOR_PHASE, 0),
+                &log,
+                &mut policy_parts(&nets.bc_vs, &mut popt, &mut batches),
+                &mut [
+                    Part::Vars("value", &nets.value_vs),
+                    Part::Indices("order", &mut order),
+                ],
+            )?;
+        }
+
+        // 2. the BC prior: the same policy steps as BC and BMIL
+        crate::supervised_epochs(
+            &nets.bc,
+            &nets.bc_vs,
+            &mut popt,
+            &demos.pairs(),
+            &self.policy,
+            &mut batches,
+            prior_start..self.policy.epochs,
+            progress,
+            &mut log,
+            (
+                &mut saver,
+                PRIOR_PHASE,
+                &mut [
+                    Part::Vars("value", &nets.value_vs),
+                    Part::Indices("order", &mut order),
+                ],
+            ),
+        )?;
+
+        // 3. the dynamics model on normalised deltas
+        let deltas = &demos.next_obs - &demos.obs;
+        let delta_norm = Normalizer::fit(&deltas, None);
+        let target_delta = delta_norm.transform(&deltas);
+        let mut mopt = Adam::new(&nets.delta_vs, v.model_lr, v.model_weight_decay);
+        let mut mrng = seed::rng(seed::derive(input.seed, "vins-model"));
+        let t0 = Instant::now();
+        let (mut msum, mut msteps) = (0.0, 0);
+        for epoch in 0..v.model_epochs {
+            order.shuffle(&mut mrng);
+            for chunk in order.chunks(v.model_batch_size) {
+                let pred = nets
+                    .delta
+                    .forward(&rows(&demos.obs, chunk), &rows(&demos.act, chunk));
+                let loss = (pred - rows(&target_delta, chunk))
+                    .square()
+                    .mean_dim([1i64].as_slice(), false, Kind::Float)
+                    .sqrt()
+                    .mean(Kind::Float);
+                let lv = scalar(&loss);
+                if !lv.is_finite() {
+                    return Err(TrainError::Diverged {
+                        value: lv,
+                        epoch,
+                        step: msteps,
+                    });
+                }
+                mopt.backward_step_clip_norm(&loss, v.max_grad_norm);
+                msum += lv;
+                msteps += 1;
+            }
+        }
+        log.record_phase(
+            "dynamics",
+            v.model_epochs,
+            msteps,
+            msum / msteps.max(1) as f64,
+            elapsed(t0),
+        );
+
+        let obs_norm = Normalizer::fit(&demos.obs, Some(OBS_CLIP));
+        let policy = self.acting_policy(&input.shape(), nets, [obs_norm, delta_norm]);
+        Ok((policy, log))
+    }
+
+    /// Phase 1: the value function with negative sampling and interpolation (shuffling
+    /// `order` as it goes).
+    fn train_value(
+        &self,
+        input: &TrainInput,
+        demos: &DemoTensors,
+        nets: &Networks,
+        order: &mut [usize],
+        log: &mut TrainLog,
+    ) -> Result<(), TrainError> {
+        let v = &self.vins;
+        let m = &input.demos.meta;
+        let obs_dim = m.obs_dim as i64;
         let done = Tensor::from_slice(
             &input
                 .demos
@@ -371,22 +492,12 @@ impl Vins {
         }
         let mask = Tensor::from_slice(&mask).view([1, obs_dim]);
         let mask_norm = scalar(&mask.norm()).max(1e-6);
-
-        let nets = self.networks(&input.shape());
-        let mut init = seed::rng(seed::derive(input.seed, "vins-init"));
-        for vs in [&nets.value_vs, &nets.bc_vs, &nets.delta_vs] {
-            init_var_store(vs, &mut init);
-        }
         let mut target_vs = VarStore::new(Device::Cpu);
         let target = ValueNet::new(&(target_vs.root() / "value"), obs_dim, &v.value_hidden);
         target_vs.copy(&nets.value_vs)?;
-        let mut log = TrainLog::new("vins");
         let mut rng = seed::rng(seed::derive(input.seed, "vins-value"));
-
-        // 1. the value function with negative sampling and interpolation
         let mut vopt = Adam::new(&nets.value_vs, v.value_lr, 0.0);
         let mut polyak = paired_variables(&target_vs, &nets.value_vs);
-        let mut order: Vec<usize> = (0..n * v.repeat.max(1)).map(|i| i % n).collect();
         let t0 = Instant::now();
         let mut loss_sum = 0.0;
         let mut steps = 0;
@@ -436,60 +547,6 @@ impl Vins {
             loss_sum / steps.max(1) as f64,
             elapsed(t0),
         );
-
-        // 2. the BC prior: the same policy steps as BC and BMIL
-        let mut popt = Adam::new(&nets.bc_vs, self.policy.lr, 0.0);
-        crate::bc::clone_demos(
-            &nets.bc,
-            &mut popt,
-            &demos,
-            &self.policy,
-            input.seed,
-            progress,
-            &mut log,
-        )?;
-
-        // 3. the dynamics model on normalised deltas
-        let deltas = &demos.next_obs - &demos.obs;
-        let delta_norm = Normalizer::fit(&deltas, None);
-        let target_delta = delta_norm.transform(&deltas);
-        let mut mopt = Adam::new(&nets.delta_vs, v.model_lr, v.model_weight_decay);
-        let mut mrng = seed::rng(seed::derive(input.seed, "vins-model"));
-        let t0 = Instant::now();
-        let (mut msum, mut msteps) = (0.0, 0);
-        for epoch in 0..v.model_epochs {
-            order.shuffle(&mut mrng);
-            for chunk in order.chunks(v.model_batch_size) {
-                let pred = nets
-                    .delta
-                    .forward(&rows(&demos.obs, chunk), &rows(&demos.act, chunk));
-                let loss = (pred - rows(&target_delta, chunk))
-                    .square()
-                    .mean_dim([1i64].as_slice(), false, Kind::Float)
-                    .sqrt()
-                    .mean(Kind::Float);
-                let lv = scalar(&loss);
-                if !lv.is_finite() {
-                    return Err(TrainError::Diverged {
-                        value: lv,
-                        epoch,
-                        step: msteps,
-                    });
-                }
-                mopt.backward_step_clip_norm(&loss, v.max_grad_norm);
-                msum += lv;
-                msteps += 1;
-            }
-        }
-        log.record_phase(
-            "dynamics",
-            v.model_epochs,
-            msteps,
-            msum / msteps.max(1) as f64,
-            elapsed(t0),
-        );
-
-        let policy = self.acting_policy(&input.shape(), nets, [obs_norm, delta_norm]);
-        Ok((policy, log))
+        Ok(())
     }
 }

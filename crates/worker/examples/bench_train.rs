@@ -190,6 +190,7 @@ fn main() -> Result<()> {
             obs_low: obs_low.clone(),
             obs_high: obs_high.clone(),
             seed: args.seed,
+            checkpoint: None,
         };
         let sgemm = funnel_models::speed::sgemm_gflops();
         eprintln!(

@@ -14,6 +14,7 @@ use funnel_eval::{EvalConfig, EvalError, EvalReport};
 use funnel_experts::demos::{self, DemoError, DemoSet};
 use funnel_experts::{Acting, ExpertError, make_expert, make_expert_acting};
 use funnel_models::checkpoint::CheckpointError;
+use funnel_policy::resume::{Checkpointing, OnSaved};
 use funnel_policy::{
     EpochLog, ExperimentConfig, Method, TrainError, TrainInput, TrainLog, trainer,
 };
@@ -107,12 +108,31 @@ pub struct JobSpec<'a> {
     pub configs_dir: &'a Path,
     /// Where the job writes its files (created if missing).
     pub out_dir: &'a Path,
-    /// What to do with a checkpoint already in `out_dir`.
+    /// What to do with a checkpoint already in `out_dir`; with `save_state_every`, also what
+    /// to do with a training state there (`Never`: train from the start; `Strict`: continue
+    /// it, refusing another run's; `IfIdentical`: continue it when this code saved it for
+    /// this job, else train from the start).
     pub resume: Resume,
+    /// Save the training state (`train_state.safetensors`) at epoch boundaries this far
+    /// apart, so that the job can continue mid-training after a stop; `None`: never.
+    pub save_state_every: Option<std::time::Duration>,
 }
 
 /// The files that let a job skip training: the policy checkpoint and its training log.
 pub const CHECKPOINT_FILES: [&str; 2] = ["policy.safetensors", "train_log.json"];
+
+pub use funnel_policy::resume::STATE_FILE;
+
+/// The checkpoint metadata a training state must share with the job to be continued: the
+/// job's identity and the code version (other code would not continue the same numbers).
+const STATE_IDENTITY: [&str; 6] = [
+    "method",
+    "env",
+    "seed",
+    "train_config_hash",
+    "env_config_hash",
+    "code_version",
+];
 
 /// Whether a job reuses `out_dir/policy.safetensors` (and its `train_log.json`) instead of
 /// training: then training is skipped and evaluation runs.
@@ -178,6 +198,10 @@ pub struct TrainSummary {
     /// Set when training was skipped (`resume`): the code version that trained the checkpoint.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub resumed_from: Option<String>,
+    /// Where training continued from a saved training state (phase and epoch), in order;
+    /// absent for a training run from start to end in one go.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub resumed_at: Vec<funnel_policy::resume::Stage>,
 }
 
 /// Everything a job produces, as written to `result.json`.
@@ -461,6 +485,17 @@ fn train_or_restore(
             source,
         })?;
     write_json(&log_path, &trained.log)?;
+    // the policy and its log are saved: the training state has served
+    let state = spec.out_dir.join(STATE_FILE);
+    match std::fs::remove_file(&state) {
+        Err(source) if source.kind() != std::io::ErrorKind::NotFound => {
+            return Err(JobError::Write {
+                path: state,
+                source,
+            });
+        }
+        _ => {}
+    }
     Ok(Policy {
         policy: trained.policy,
         log: trained.log,
@@ -540,11 +575,25 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
 
     // 2. train (or restore) and 3. checkpoint
     let (obs_low, obs_high) = world.obs_bounds();
+    let checkpointing = spec.save_state_every.map(|every| Checkpointing {
+        path: spec.out_dir.join(STATE_FILE),
+        every,
+        identity: STATE_IDENTITY
+            .iter()
+            .filter_map(|&k| id.meta.get(k).map(|v| (k.to_string(), v.clone())))
+            .collect(),
+        on_saved: match spec.resume {
+            Resume::Never => OnSaved::Ignore,
+            Resume::Strict => OnSaved::Continue,
+            Resume::IfIdentical => OnSaved::ContinueOrStartOver,
+        },
+    });
     let input = TrainInput {
         demos: &demos,
         obs_low,
         obs_high,
         seed: spec.seed,
+        checkpoint: checkpointing.as_ref(),
     };
     let Policy {
         mut policy,
@@ -579,6 +628,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
             final_policy_loss: log.final_policy_loss(),
             seconds: log.seconds,
             resumed_from,
+            resumed_at: log.resumed_at.clone(),
         },
         policy: policy_report,
         expert: expert_report,

@@ -47,6 +47,11 @@ enum Command {
         /// Env configs (default: the checkout's configs/, or $FUNNEL_CONFIGS).
         #[arg(long)]
         configs: Option<PathBuf>,
+        /// Jobs save their training state at epoch boundaries at least this many seconds
+        /// apart (0: every epoch). A job that comes back (lease lost, SIGTERM, crash)
+        /// continues from it when the work dir is shared with the worker that ran it before.
+        #[arg(long, default_value_t = 600.0)]
+        save_state_seconds: f64,
     },
     /// Run one job (used by `worker run`; it writes result.json into --out).
     #[command(hide = true)]
@@ -63,8 +68,12 @@ enum Command {
         configs: Option<PathBuf>,
         /// Evaluate a checkpoint in --out that this same code saved for this same job (an
         /// attempt stopped after training) instead of training; anything else is trained over.
+        /// Likewise a training state it saved: training continues from it.
         #[arg(long)]
         reuse_own_checkpoint: bool,
+        /// Save the training state at epoch boundaries at least this many seconds apart.
+        #[arg(long)]
+        save_state_seconds: Option<f64>,
     },
 }
 
@@ -84,6 +93,7 @@ fn run() -> Result<()> {
             threads,
             configs,
             reuse_own_checkpoint,
+            save_state_seconds,
         } => {
             exit_with_parent();
             funnel_worker::limit_threads(threads)?;
@@ -99,6 +109,9 @@ fn run() -> Result<()> {
                 } else {
                     Resume::Never
                 },
+                save_state_every: save_state_seconds
+                    .map(|s| seconds(s, "--save-state-seconds"))
+                    .transpose()?,
             };
             let r = job::run(&spec, &LineProgress::default())?;
             tracing::info!(
@@ -117,6 +130,7 @@ fn run() -> Result<()> {
             until_drained,
             poll_seconds,
             configs,
+            save_state_seconds,
         } => {
             funnel_config::method::parse_rows(&methods).context("--methods")?;
             anyhow::ensure!(
@@ -133,6 +147,7 @@ fn run() -> Result<()> {
                 until_drained,
                 poll: Duration::from_secs_f64(poll_seconds),
                 exe: std::env::current_exe().context("locating this executable")?,
+                save_state_every: seconds(save_state_seconds, "--save-state-seconds")?,
             };
             let rt = tokio::runtime::Builder::new_current_thread()
                 .enable_all()
@@ -164,4 +179,13 @@ fn run() -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// `value` seconds as a duration; `flag` names it in the error.
+fn seconds(value: f64, flag: &str) -> Result<Duration> {
+    anyhow::ensure!(
+        value >= 0.0 && value.is_finite(),
+        "{flag} must be a number of seconds >= 0, got {value}"
+    );
+    Ok(Duration::from_secs_f64(value))
 }

@@ -34,7 +34,7 @@ use tokio::sync::Mutex;
 use tokio_util::sync::CancellationToken;
 use tonic::{Code, Status};
 
-use crate::job::{CHECKPOINT_FILES, JobResult};
+use crate::job::{CHECKPOINT_FILES, JobResult, STATE_FILE};
 
 /// How a worker runs.
 #[derive(Debug, Clone)]
@@ -54,6 +54,8 @@ pub struct RunnerOptions {
     pub poll: Duration,
     /// The executable to run jobs with (`<exe> exec ...`); normally this binary.
     pub exe: PathBuf,
+    /// Jobs save their training state at epoch boundaries this far apart.
+    pub save_state_every: Duration,
 }
 
 /// Why a worker stopped with an error.
@@ -281,7 +283,7 @@ fn prepare_dir(
     // only a speed-up: when it fails, the job trains
     match adopt_checkpoint(&opts.work_dir, job, dir) {
         Ok(Some(from)) => {
-            tracing::info!(job = job.job_id, from = %from.display(), "checkpoint of an earlier attempt copied");
+            tracing::info!(job = job.job_id, from = %from.display(), "checkpoint or training state of an earlier attempt copied");
         }
         Ok(None) => {}
         Err(e) => {
@@ -329,6 +331,8 @@ fn spawn_exec(
         // a checkpoint this code saved for this job (an attempt stopped after training) is
         // evaluated instead of trained again; anything else is trained over
         .arg("--reuse-own-checkpoint")
+        .arg("--save-state-seconds")
+        .arg(opts.save_state_every.as_secs_f64().to_string())
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::from(log))
@@ -445,8 +449,12 @@ pub fn job_dir(work_dir: &Path, job: &v1::Job, attempt: u32) -> PathBuf {
 
 /// When `dir` holds no checkpoint, copies the newest complete one (`CHECKPOINT_FILES`) of the
 /// job's earlier attempts in `work_dir` into it (an attempt whose lease expired, or that
-/// failed, after training) and returns where from. Whether it is reused is the job process's
-/// decision (`Resume::IfIdentical`). Errors name the file that could not be copied.
+/// failed, after training), else, when `dir` holds no training state either, the newest
+/// training state (`STATE_FILE`) of an earlier attempt (one stopped mid-training), and
+/// returns where from. Whether either is reused is the job process's decision
+/// (`Resume::IfIdentical`). On a cluster the attempts of a job run on different machines: a
+/// shared work dir is what lets one continue another's. Errors name the file that could not
+/// be copied.
 pub fn adopt_checkpoint(
     work_dir: &Path,
     job: &v1::Job,
@@ -455,24 +463,37 @@ pub fn adopt_checkpoint(
     if dir.join(CHECKPOINT_FILES[0]).is_file() {
         return Ok(None);
     }
+    let copy = |from: &Path, f: &str| {
+        let (src, dst) = (from.join(f), dir.join(f));
+        let err = |source| AdoptError {
+            from: src.clone(),
+            to: dst.clone(),
+            source,
+        };
+        let bytes = std::fs::read(&src).map_err(err)?;
+        funnel_core::fs::write_atomic(&dst, &bytes).map_err(err)
+    };
+    let mut state = None;
     for attempt in (1..job.attempt).rev() {
         let from = job_dir(work_dir, job, attempt);
         if CHECKPOINT_FILES.iter().all(|f| from.join(f).is_file()) {
             // the log first: a checkpoint without its log is not reused
             for f in CHECKPOINT_FILES.iter().rev() {
-                let (src, dst) = (from.join(f), dir.join(f));
-                let err = |source| AdoptError {
-                    from: src.clone(),
-                    to: dst.clone(),
-                    source,
-                };
-                let bytes = std::fs::read(&src).map_err(err)?;
-                funnel_core::fs::write_atomic(&dst, &bytes).map_err(err)?;
+                copy(&from, f)?;
             }
             return Ok(Some(from));
         }
+        if state.is_none() && from.join(STATE_FILE).is_file() {
+            state = Some(from);
+        }
     }
-    Ok(None)
+    match state {
+        Some(from) if !dir.join(STATE_FILE).is_file() => {
+            copy(&from, STATE_FILE)?;
+            Ok(Some(from))
+        }
+        _ => Ok(None),
+    }
 }
 
 fn tail(path: &Path, n: usize) -> String {

@@ -68,6 +68,7 @@ fn the_aggregate_grows_by_the_experts_labels_every_round() {
         obs_low,
         obs_high,
         seed: 1,
+        checkpoint: None,
     };
     let cfg = tiny_dagger();
     let t = trainer(&cfg);
@@ -197,6 +198,7 @@ fn dart_estimates_its_noise_from_held_out_episodes() {
         obs_low,
         obs_high,
         seed: 2,
+        checkpoint: None,
     };
     let t = trainer(&tiny_dart());
     let mut interaction = Interaction {
@@ -237,6 +239,7 @@ fn a_dagger_job_reports_its_expert_labelled_states() {
         configs_dir: &configs,
         out_dir: dir.path(),
         resume: Resume::Never,
+        save_state_every: None,
     };
     let r = job::run(&spec, &Quiet).expect("job");
     assert_eq!(r.method, Method::Dagger);

@@ -57,6 +57,7 @@ fn job_spec<'a>(
         configs_dir: &CONFIGS,
         out_dir,
         resume,
+        save_state_every: None,
     }
 }
 
@@ -112,6 +113,7 @@ fn bc_reaches_95_percent_from_s0_on_umaze() {
                 obs_low: lo,
                 obs_high: hi,
                 seed: 0,
+                checkpoint: None,
             },
             &mut |_| {},
         )
@@ -153,6 +155,7 @@ fn same_seed_same_losses() {
                         obs_low: lo.clone(),
                         obs_high: hi.clone(),
                         seed: s,
+                        checkpoint: None,
                     },
                     &mut |_| {},
                 )
@@ -197,6 +200,7 @@ fn bmil_mixes_model_samples_with_growing_traces() {
                 obs_low: lo,
                 obs_high: hi,
                 seed: 0,
+                checkpoint: None,
             },
             &mut |_| {},
         )
@@ -232,6 +236,7 @@ fn diverging_training_is_an_error() {
                 obs_low: lo,
                 obs_high: hi,
                 seed: 0,
+                checkpoint: None,
             },
             &mut |_| {},
         )
@@ -364,6 +369,7 @@ fn vins_action_selection_never_lowers_v_below_the_bc_action() {
             obs_low: lo,
             obs_high: hi,
             seed: 0,
+            checkpoint: None,
         })
         .expect("train");
     // states on and off the demos
@@ -490,6 +496,7 @@ fn every_method_restores_the_policy_it_saved_bit_for_bit() {
         obs_low: lo,
         obs_high: hi,
         seed: 2,
+        checkpoint: None,
     };
     let mut bc = tiny_bmil();
     bc.method = Method::Bc;
@@ -762,4 +769,164 @@ fn set_code_version(path: &Path, version: &str) {
     std::fs::write(path, out).expect("write checkpoint");
     let meta = funnel_models::checkpoint::metadata(path).expect("metadata");
     assert_eq!(meta["code_version"], version);
+}
+
+/// The parameters of a trained policy as saved (name -> values), for exact comparison.
+fn saved_parameters(policy: &dyn funnel_policy::Policy, path: &Path) -> Vec<(String, Vec<f32>)> {
+    policy.save(path, &Default::default()).expect("save policy");
+    let named = funnel_models::checkpoint::load_named(path).expect("load policy");
+    named
+        .tensors
+        .iter()
+        .map(|(k, t)| (k.clone(), funnel_models::tensor::to_vec(t)))
+        .collect()
+}
+
+/// Stops a training run at `epoch` (an unwind without the panic hook's report).
+fn stop_at_epoch(e: &funnel_policy::EpochLog, epoch: usize) {
+    if e.epoch == epoch {
+        std::panic::resume_unwind(Box::new(format!("stopped at epoch {epoch}")));
+    }
+}
+
+/// Each resumable method stopped mid-training (a panic in its progress callback, after the
+/// state of an earlier epoch was saved) and then continued from its training state ends with
+/// the same parameters, to the bit, and the same log as a training run without a stop; the
+/// log records where it continued. VINS is stopped at its first prior epoch (its value phase
+/// then comes from the state); BMIL-fwd's state is refused by BMIL (another run's), and a
+/// state at a phase the method does not have is an error naming it.
+#[test]
+fn training_stopped_mid_way_continues_from_its_state_with_the_same_parameters() {
+    use funnel_policy::resume::{Checkpointing, OnSaved, STATE_FILE, Stage};
+    let w = world("point-umaze");
+    let d = demo_set(&w, 2, 7);
+    let (lo, hi) = w.obs_bounds();
+    let mut rnn = config("bc-rnn", "point-umaze");
+    rnn.policy.epochs = 3;
+    rnn.policy.steps_per_epoch = 5;
+    rnn.demos.episodes = 2;
+    let mut bc = config("bc", "point-umaze");
+    bc.policy.epochs = 4;
+    bc.policy.steps_per_epoch = 10;
+    bc.policy.hidden = vec![32, 32];
+    let dir = tempfile::tempdir().expect("tmp");
+    for (cfg, stop_at) in [
+        (bc, 2),
+        (tiny_bmil(), 1),
+        (tiny_bmil_fwd(), 2),
+        (tiny_vins(), 0),
+        (rnn, 1),
+    ] {
+        let name = cfg.row().to_string();
+        let t = trainer(&cfg);
+        let input = |checkpoint| TrainInput {
+            demos: &d,
+            obs_low: lo.clone(),
+            obs_high: hi.clone(),
+            seed: 3,
+            checkpoint,
+        };
+        let whole = t.fit(&input(None), &mut |_| {}).expect("uninterrupted");
+        let state = Checkpointing {
+            path: dir.path().join(&name).join(STATE_FILE),
+            every: std::time::Duration::ZERO,
+            identity: [("method".to_string(), name.clone())].into_iter().collect(),
+            on_saved: OnSaved::Continue,
+        };
+        let stopped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            t.fit(&input(Some(&state)), &mut |e| stop_at_epoch(e, stop_at))
+        }));
+        assert!(stopped.is_err(), "{name}: the stop did not happen");
+        assert!(state.path.is_file(), "{name}: no training state");
+        let mut epochs_seen = Vec::new();
+        let resumed = t
+            .fit(&input(Some(&state)), &mut |e| epochs_seen.push(e.epoch))
+            .expect("continued");
+        let phase = if name == "vins" { "prior" } else { "policy" };
+        assert_eq!(
+            resumed.log.resumed_at,
+            vec![Stage::new(phase, stop_at)],
+            "{name}"
+        );
+        assert_eq!(
+            epochs_seen,
+            (stop_at..cfg.policy.epochs).collect::<Vec<_>>(),
+            "{name}"
+        );
+        let a = saved_parameters(whole.policy.as_ref(), &dir.path().join(format!("{name}-a")));
+        let b = saved_parameters(
+            resumed.policy.as_ref(),
+            &dir.path().join(format!("{name}-b")),
+        );
+        assert_eq!(a, b, "{name}: parameters differ after continuing");
+        let losses = |l: &funnel_policy::TrainLog| {
+            l.epochs.iter().map(|e| e.policy_loss).collect::<Vec<_>>()
+        };
+        assert_eq!(losses(&whole.log), losses(&resumed.log), "{name}");
+        assert_eq!(whole.log.phases.len(), resumed.log.phases.len(), "{name}");
+        assert_eq!(whole.log.model_steps, resumed.log.model_steps, "{name}");
+    }
+    // another run's state is refused, naming the entry that differs
+    let other = Checkpointing {
+        path: dir.path().join("bmil-fwd").join(STATE_FILE),
+        every: std::time::Duration::ZERO,
+        identity: [("method".to_string(), "bmil".to_string())]
+            .into_iter()
+            .collect(),
+        on_saved: OnSaved::Continue,
+    };
+    let bmil = tiny_bmil();
+    std::fs::create_dir_all(dir.path().join("bmil-fwd")).expect("dir");
+    let fwd_state = Checkpointing {
+        identity: [("method".to_string(), "bmil-fwd".to_string())]
+            .into_iter()
+            .collect(),
+        ..other.clone()
+    };
+    // a state of BMIL-fwd left mid-training
+    let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        trainer(&tiny_bmil_fwd()).fit(
+            &TrainInput {
+                demos: &d,
+                obs_low: lo.clone(),
+                obs_high: hi.clone(),
+                seed: 3,
+                checkpoint: Some(&fwd_state),
+            },
+            &mut |e| stop_at_epoch(e, 1),
+        )
+    }));
+    let input = TrainInput {
+        demos: &d,
+        obs_low: lo.clone(),
+        obs_high: hi.clone(),
+        seed: 3,
+        checkpoint: Some(&other),
+    };
+    let err = trainer(&bmil)
+        .fit(&input, &mut |_| {})
+        .err()
+        .expect("another run's state");
+    let text = funnel_core::error_chain(&err);
+    assert!(
+        text.contains("`method` is bmil-fwd, this run's is bmil"),
+        "{text}"
+    );
+    // VINS finds a state of a phase it does not have
+    let vins_at_policy = Checkpointing {
+        identity: Default::default(),
+        ..other.clone()
+    };
+    let err = trainer(&tiny_vins())
+        .fit(
+            &TrainInput {
+                checkpoint: Some(&vins_at_policy),
+                ..input
+            },
+            &mut |_| {},
+        )
+        .err()
+        .expect("a policy-phase state");
+    let text = funnel_core::error_chain(&err);
+    assert!(text.contains("phase `policy`"), "{text}");
 }

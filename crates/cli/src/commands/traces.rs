@@ -78,6 +78,7 @@ impl Args {
             obs_low,
             obs_high,
             seed,
+            checkpoint: None,
         };
         let pb = bar(fits as u64, "model fits");
         let report = funnel_policy::inspect::backward_model_report(

@@ -30,10 +30,16 @@ pub struct Args {
     /// Override trials from S_0.
     #[arg(long)]
     in_dist_trials: Option<usize>,
-    /// Reuse the policy.safetensors a previous run of the same config and seed left in
-    /// --out (e.g. one stopped during evaluation): training is skipped, evaluation runs.
+    /// Continue what a previous run of the same config and seed left in --out: its
+    /// policy.safetensors (one stopped during evaluation: training is skipped, evaluation
+    /// runs), else its train_state.safetensors (one stopped mid-training: training continues
+    /// from the last saved epoch).
     #[arg(long)]
     resume: bool,
+    /// Save the training state at epoch boundaries at least this many seconds apart, for
+    /// `--resume` (0: every epoch).
+    #[arg(long, default_value_t = 600.0)]
+    save_state_seconds: f64,
 }
 
 impl Args {
@@ -46,7 +52,12 @@ impl Args {
             trials,
             in_dist_trials,
             resume,
+            save_state_seconds,
         } = self;
+        anyhow::ensure!(
+            save_state_seconds >= 0.0 && save_state_seconds.is_finite(),
+            "--save-state-seconds must be a number of seconds >= 0, got {save_state_seconds}"
+        );
         let (configs, config) = (ctx.configs.as_path(), config.as_path());
         anyhow::ensure!(
             budget > 0.0 && budget.is_finite(),
@@ -75,6 +86,7 @@ impl Args {
             } else {
                 funnel_worker::job::Resume::Never
             },
+            save_state_every: Some(std::time::Duration::from_secs_f64(save_state_seconds)),
         };
         let r = funnel_worker::job::run(&spec, &bars)?;
         println!(
