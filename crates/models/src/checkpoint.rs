@@ -123,6 +123,30 @@ pub fn save_named(
 
 /// Every tensor of the checkpoint at `path` by name (F32 only), and its metadata.
 pub fn load_named(path: &Path) -> Result<Named, CheckpointError> {
+    read(path, |st, metadata| {
+        let mut tensors = BTreeMap::new();
+        for (name, t) in st.tensors() {
+            if t.dtype() != Dtype::F32 {
+                return Err(CheckpointError::Mismatch {
+                    path: path.to_path_buf(),
+                    message: format!("`{name}` is {:?}, not F32", t.dtype()),
+                });
+            }
+            let shape: Vec<i64> = t.shape().iter().map(|&d| d as i64).collect();
+            tensors.insert(
+                name,
+                tch::Tensor::from_slice(&f32_values(t.data())).view(shape.as_slice()),
+            );
+        }
+        Ok(Named { tensors, metadata })
+    })
+}
+
+/// `f` of the decoded safetensors file at `path` and its metadata.
+fn read<T>(
+    path: &Path,
+    f: impl FnOnce(&SafeTensors, BTreeMap<String, String>) -> Result<T, CheckpointError>,
+) -> Result<T, CheckpointError> {
     let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read {
         path: path.to_path_buf(),
         source,
@@ -132,21 +156,7 @@ pub fn load_named(path: &Path) -> Result<Named, CheckpointError> {
         path: path.to_path_buf(),
         source,
     })?;
-    let mut tensors = BTreeMap::new();
-    for (name, t) in st.tensors() {
-        if t.dtype() != Dtype::F32 {
-            return Err(CheckpointError::Mismatch {
-                path: path.to_path_buf(),
-                message: format!("`{name}` is {:?}, not F32", t.dtype()),
-            });
-        }
-        let shape: Vec<i64> = t.shape().iter().map(|&d| d as i64).collect();
-        tensors.insert(
-            name,
-            tch::Tensor::from_slice(&f32_values(t.data())).view(shape.as_slice()),
-        );
-    }
-    Ok(Named { tensors, metadata })
+    f(&st, metadata)
 }
 
 /// What [`load_named`] reads: the tensors by name and the metadata.
@@ -190,34 +200,27 @@ fn header_metadata(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, String>
 /// Loads a checkpoint into `vs` (every variable must be present with its shape) and returns
 /// its metadata.
 pub fn load(vs: &mut VarStore, path: &Path) -> Result<BTreeMap<String, String>, CheckpointError> {
-    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let metadata = header_metadata(&bytes, path)?;
-    let st = SafeTensors::deserialize(&bytes).map_err(|source| CheckpointError::Decode {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mismatch = |message: String| CheckpointError::Mismatch {
-        path: path.to_path_buf(),
-        message,
-    };
-    for (name, mut var) in vs.variables() {
-        let t = st
-            .tensor(&name)
-            .map_err(|_| mismatch(format!("variable `{name}` is missing")))?;
-        let want: Vec<usize> = var.size().iter().map(|&d| d as usize).collect();
-        if t.dtype() != Dtype::F32 || t.shape() != want.as_slice() {
-            return Err(mismatch(format!(
-                "`{name}` is {:?} {:?}, the network has F32 {want:?}",
-                t.dtype(),
-                t.shape()
-            )));
+    read(path, |st, metadata| {
+        let mismatch = |message: String| CheckpointError::Mismatch {
+            path: path.to_path_buf(),
+            message,
+        };
+        for (name, mut var) in vs.variables() {
+            let t = st
+                .tensor(&name)
+                .map_err(|_| mismatch(format!("variable `{name}` is missing")))?;
+            let want: Vec<usize> = var.size().iter().map(|&d| d as usize).collect();
+            if t.dtype() != Dtype::F32 || t.shape() != want.as_slice() {
+                return Err(mismatch(format!(
+                    "`{name}` is {:?} {:?}, the network has F32 {want:?}",
+                    t.dtype(),
+                    t.shape()
+                )));
+            }
+            let values = f32_values(t.data());
+            let src = tch::Tensor::from_slice(&values).view(var.size().as_slice());
+            tch::no_grad(|| var.copy_(&src));
         }
-        let values = f32_values(t.data());
-        let src = tch::Tensor::from_slice(&values).view(var.size().as_slice());
-        tch::no_grad(|| var.copy_(&src));
-    }
-    Ok(metadata)
+        Ok(metadata)
+    })
 }

@@ -357,13 +357,20 @@ pub(crate) fn policy_epoch(
         }
         let loss = net.loss(&batch.obs, &batch.act);
         let value = scalar(&loss);
-        if !value.is_finite() {
-            return Err(TrainError::Diverged { value, epoch, step });
-        }
+        let value = finite(value, epoch, step)?;
         opt.backward_step(&loss);
         total += value;
     }
     Ok(total / cfg.steps_per_epoch as f64)
+}
+
+/// `value`, a loss at `epoch` and `step`, unless it is NaN or infinite: then training diverged.
+pub(crate) fn finite(value: f64, epoch: usize, step: usize) -> Result<f64, TrainError> {
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(TrainError::Diverged { value, epoch, step })
+    }
 }
 
 /// Epochs `epochs` (of `cfg.epochs`) of plain supervised policy steps on `pairs`, each told to

@@ -226,9 +226,7 @@ pub(crate) fn fit(
             let features = net.net.features(&obs).reshape([-1, cfg.hidden as i64]);
             let loss = net.net.head.loss(&features.index_select(0, &valid), &act);
             let value = scalar(&loss);
-            if !value.is_finite() {
-                return Err(TrainError::Diverged { value, epoch, step });
-            }
+            let value = crate::finite(value, epoch, step)?;
             opt.backward_step(&loss);
             total += value;
         }

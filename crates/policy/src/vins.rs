@@ -436,14 +436,7 @@ impl Vins {
                     .mean_dim([1i64].as_slice(), false, Kind::Float)
                     .sqrt()
                     .mean(Kind::Float);
-                let lv = scalar(&loss);
-                if !lv.is_finite() {
-                    return Err(TrainError::Diverged {
-                        value: lv,
-                        epoch,
-                        step: msteps,
-                    });
-                }
+                let lv = crate::finite(scalar(&loss), epoch, msteps)?;
                 mopt.backward_step_clip_norm(&loss, v.max_grad_norm);
                 msum += lv;
                 msteps += 1;
@@ -526,14 +519,7 @@ impl Vins {
                 let loss = (nets.value.forward(&obs_norm.transform(&x)) - y)
                     .square()
                     .mean(Kind::Float);
-                let lv = scalar(&loss);
-                if !lv.is_finite() {
-                    return Err(TrainError::Diverged {
-                        value: lv,
-                        epoch,
-                        step: steps,
-                    });
-                }
+                let lv = crate::finite(scalar(&loss), epoch, steps)?;
                 vopt.backward_step(&loss);
                 soft_update(&mut polyak, v.tau);
                 loss_sum += lv;
