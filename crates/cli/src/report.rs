@@ -414,7 +414,7 @@ pub async fn store_runs(
 }
 
 /// The order methods are listed in: BC first, then the baselines, then BMIL's rows.
-/// Where a row stands in a table: BC, VINS, BMIL, BMIL-fwd, DAgger, DART, then anything else; a method's
+/// Where a row stands in a table: BC, VINS, BMIL, BMIL-fwd, DAgger, DART, GC-BC, then anything else; a method's
 /// variants share its rank and so follow it, by name.
 fn method_rank(row: &str) -> usize {
     let rank = |method: Method| match method {
@@ -424,10 +424,11 @@ fn method_rank(row: &str) -> usize {
         Method::BmilFwd => 3,
         Method::Dagger => 4,
         Method::Dart => 5,
+        Method::Gcbc => 6,
     };
     match row.parse::<Row>() {
         Ok(r) => rank(r.method()),
-        Err(_) => 6,
+        Err(_) => 7,
     }
 }
 

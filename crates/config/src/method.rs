@@ -23,17 +23,21 @@ pub enum Method {
     /// DART (Laskey et al. 2017): the demonstrator's actions are noised, the labels are its
     /// intended actions. Interactive: it runs the expert while training.
     Dart,
+    /// Goal-conditioned BC with hindsight relabelling: pi(a | s, g), g a later state of the
+    /// same demo; acting with the task's goal.
+    Gcbc,
 }
 
 impl Method {
     /// Every method, in the order tables list them.
-    pub const ALL: [Method; 6] = [
+    pub const ALL: [Method; 7] = [
         Method::Bc,
         Method::Bmil,
         Method::BmilFwd,
         Method::Vins,
         Method::Dagger,
         Method::Dart,
+        Method::Gcbc,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -44,6 +48,7 @@ impl Method {
             Method::Vins => "vins",
             Method::Dagger => "dagger",
             Method::Dart => "dart",
+            Method::Gcbc => "gcbc",
         }
     }
 

@@ -508,6 +508,15 @@ impl World for FetchWorld {
         "gripper start xy"
     }
 
+    /// The object's position and the goal's.
+    fn task_goal(&self) -> Option<crate::TaskGoal> {
+        Some(crate::TaskGoal {
+            indices: vec![3, 4, 5],
+            labels: OBS_LABELS[3..6].iter().map(|l| l.to_string()).collect(),
+            value: self.shared.goal.iter().map(|&v| v as f32).collect(),
+        })
+    }
+
     fn landmarks(&self) -> Vec<Landmark> {
         let s = &self.shared;
         let g = s.initial_gripper;

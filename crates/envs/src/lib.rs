@@ -31,5 +31,5 @@ pub use registry::{available_envs, load_shipped, load_world};
 pub use rollout::{EpisodeActions, EpisodeResult, RolloutError, RolloutOptions, run_episodes};
 pub use types::{
     ActError, Actor, Batch, Env, EnvSpec, EpisodeRows, EvalTrials, Landmark, StartGroup,
-    StartState, Step, SuccessRule, World,
+    StartState, Step, SuccessRule, TaskGoal, World,
 };

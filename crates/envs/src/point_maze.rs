@@ -373,6 +373,16 @@ impl World for PointMazeWorld {
         Some(&self.shared.task)
     }
 
+    /// The agent's x, y and the point of the goal it aims for.
+    fn task_goal(&self) -> Option<crate::TaskGoal> {
+        let xy = self.shared.task.goal_target()?;
+        Some(crate::TaskGoal {
+            indices: vec![0, 1],
+            labels: vec![OBS_LABELS[0].to_string(), OBS_LABELS[1].to_string()],
+            value: vec![xy[0] as f32, xy[1] as f32],
+        })
+    }
+
     fn as_any(&self) -> &dyn std::any::Any {
         self
     }

@@ -116,6 +116,15 @@ pub struct Landmark {
     pub xy: [f64; 2],
 }
 
+/// The goal of a goal-reaching task as the observation shows it: the components that reach it
+/// (by index into the observation, with their labels) and the values they reach it at.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskGoal {
+    pub indices: Vec<usize>,
+    pub labels: Vec<String>,
+    pub value: Vec<f32>,
+}
+
 /// Shared, immutable part of an environment: compiled model, start distributions, goal.
 pub trait World: Send + Sync {
     fn spec(&self) -> &EnvSpec;
@@ -166,6 +175,12 @@ pub trait World: Send + Sync {
 
     /// The maze layout and goal, for maze worlds (planners and heat maps use it).
     fn maze_task(&self) -> Option<&MazeTask> {
+        None
+    }
+
+    /// The task's goal in observation components (goal-conditioned methods act with it);
+    /// `None` for a world without one goal that the observation can show reached.
+    fn task_goal(&self) -> Option<TaskGoal> {
         None
     }
 

@@ -217,6 +217,7 @@ impl Dart {
             obs_high: input.obs_high.clone(),
             seed: seed::derive(input.seed, &format!("dart-estimate/{episodes}")),
             checkpoint: None,
+            goal: None,
         };
         let (pi_hat, mut opt) = new_policy("dart-estimate", &cfg, &est_input)?;
         let train = data.pairs(0, held_from);

@@ -7,6 +7,7 @@
 //! * [`vins`]: VINS (Luo et al. 2020), the value-based baseline.
 //! * [`dagger`]: DAgger (Ross et al. 2011), interactive: the expert labels the learner's states.
 //! * [`dart`]: DART (Laskey et al. 2017), interactive: a noised demonstrator, intended labels.
+//! * [`gcbc`]: goal-conditioned BC with hindsight relabelling (goals from later demo states).
 //!
 //! Every method trains the same policy network for the same number of gradient steps
 //! (`policy.epochs * policy.steps_per_epoch`) on batches of `policy.batch_size` (VINS: its
@@ -27,6 +28,7 @@ pub mod bmil_fwd;
 pub mod dagger;
 pub mod dart;
 pub mod data;
+pub mod gcbc;
 pub mod inspect;
 pub mod recurrent;
 pub mod resume;
@@ -52,6 +54,9 @@ pub struct TrainInput<'a> {
     pub seed: u64,
     /// Where and how often training saves the state it continues from (none: it does not).
     pub checkpoint: Option<&'a resume::Checkpointing>,
+    /// The env's task goal in observation components (what a goal-conditioned policy acts
+    /// with; the other methods ignore it).
+    pub goal: Option<funnel_envs::TaskGoal>,
 }
 
 impl TrainInput<'_> {
@@ -224,6 +229,12 @@ pub enum TrainError {
         "method '{method}' trains interactively: it needs the env and an expert (`funnel train` and the worker give them)"
     )]
     NeedsInteraction { method: &'static str },
+    #[error(
+        "method '{method}' acts with the env's goal, and this env has none that its observation shows (the point mazes and Fetch have)"
+    )]
+    NoGoal { method: &'static str },
+    #[error("the env's goal: {0}")]
+    BadGoal(String),
     #[error("interaction with the env")]
     Rollout(#[from] funnel_envs::RolloutError),
     #[error("the demos")]
@@ -325,6 +336,7 @@ pub fn trainer(cfg: &ExperimentConfig) -> Box<dyn Trainer> {
         Method::Vins => Box::new(vins::Vins::new(cfg)),
         Method::Dagger => Box::new(dagger::Dagger::new(cfg)),
         Method::Dart => Box::new(dart::Dart::new(cfg)),
+        Method::Gcbc => Box::new(gcbc::Gcbc::new(cfg)),
     }
 }
 

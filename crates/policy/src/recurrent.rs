@@ -344,6 +344,7 @@ mod tests {
             obs_high: vec![f32::MAX; 2],
             seed: 5,
             checkpoint: None,
+            goal: None,
         };
         let mut cfg = funnel_config::ExperimentConfig::parse(
             "method = \"bc\"\nenv = \"cue\"\n[demos]\nepisodes = 8\n[policy]\nhidden = [32]\nbatch_size = 16\nepochs = 30\nsteps_per_epoch = 20\nlr = 3e-3\n",

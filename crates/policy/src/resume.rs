@@ -9,7 +9,7 @@
 //! What a method carries from one epoch to the next is a list of [`Part`]s; the same list is
 //! written and read, so saving and restoring cannot drift apart.
 //!
-//! BC (feed-forward and recurrent), BMIL, BMIL-fwd and VINS resume. DAgger and DART do not:
+//! BC (feed-forward and recurrent), GC-BC, BMIL, BMIL-fwd and VINS resume. DAgger and DART do not:
 //! their rounds roll out the expert, whose own state (a sampling expert's stream) is not the
 //! trainer's to save; they start over.
 

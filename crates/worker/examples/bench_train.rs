@@ -115,7 +115,7 @@ fn parts(
     };
     match cfg.method {
         // DAgger and DART train interactively: the bench times the methods that learn from demos
-        Method::Bc | Method::Dagger | Method::Dart => {}
+        Method::Bc | Method::Gcbc | Method::Dagger | Method::Dart => {}
         Method::Bmil => {
             let b = cfg.bmil.as_ref().expect("validated: [bmil]");
             let h = &b.model.hidden;
@@ -191,6 +191,7 @@ fn main() -> Result<()> {
             obs_high: obs_high.clone(),
             seed: args.seed,
             checkpoint: None,
+            goal: None,
         };
         let sgemm = funnel_models::speed::sgemm_gflops();
         eprintln!(

@@ -594,6 +594,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         obs_high,
         seed: spec.seed,
         checkpoint: checkpointing.as_ref(),
+        goal: world.task_goal(),
     };
     let Policy {
         mut policy,

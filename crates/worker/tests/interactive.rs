@@ -69,6 +69,7 @@ fn the_aggregate_grows_by_the_experts_labels_every_round() {
         obs_high,
         seed: 1,
         checkpoint: None,
+        goal: None,
     };
     let cfg = tiny_dagger();
     let t = trainer(&cfg);
@@ -199,6 +200,7 @@ fn dart_estimates_its_noise_from_held_out_episodes() {
         obs_high,
         seed: 2,
         checkpoint: None,
+        goal: None,
     };
     let t = trainer(&tiny_dart());
     let mut interaction = Interaction {

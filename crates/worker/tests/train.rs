@@ -114,6 +114,7 @@ fn bc_reaches_95_percent_from_s0_on_umaze() {
                 obs_high: hi,
                 seed: 0,
                 checkpoint: None,
+                goal: None,
             },
             &mut |_| {},
         )
@@ -156,6 +157,7 @@ fn same_seed_same_losses() {
                         obs_high: hi.clone(),
                         seed: s,
                         checkpoint: None,
+                        goal: None,
                     },
                     &mut |_| {},
                 )
@@ -201,6 +203,7 @@ fn bmil_mixes_model_samples_with_growing_traces() {
                 obs_high: hi,
                 seed: 0,
                 checkpoint: None,
+                goal: None,
             },
             &mut |_| {},
         )
@@ -237,6 +240,7 @@ fn diverging_training_is_an_error() {
                 obs_high: hi,
                 seed: 0,
                 checkpoint: None,
+                goal: None,
             },
             &mut |_| {},
         )
@@ -370,6 +374,7 @@ fn vins_action_selection_never_lowers_v_below_the_bc_action() {
             obs_high: hi,
             seed: 0,
             checkpoint: None,
+            goal: None,
         })
         .expect("train");
     // states on and off the demos
@@ -497,6 +502,7 @@ fn every_method_restores_the_policy_it_saved_bit_for_bit() {
         obs_high: hi,
         seed: 2,
         checkpoint: None,
+        goal: None,
     };
     let mut bc = tiny_bmil();
     bc.method = Method::Bc;
@@ -809,9 +815,12 @@ fn training_stopped_mid_way_continues_from_its_state_with_the_same_parameters() 
     bc.policy.epochs = 4;
     bc.policy.steps_per_epoch = 10;
     bc.policy.hidden = vec![32, 32];
+    let mut gcbc = bc.clone();
+    gcbc.method = Method::Gcbc;
     let dir = tempfile::tempdir().expect("tmp");
     for (cfg, stop_at) in [
         (bc, 2),
+        (gcbc, 3),
         (tiny_bmil(), 1),
         (tiny_bmil_fwd(), 2),
         (tiny_vins(), 0),
@@ -825,6 +834,7 @@ fn training_stopped_mid_way_continues_from_its_state_with_the_same_parameters() 
             obs_high: hi.clone(),
             seed: 3,
             checkpoint,
+            goal: w.task_goal(),
         };
         let whole = t.fit(&input(None), &mut |_| {}).expect("uninterrupted");
         let state = Checkpointing {
@@ -892,6 +902,7 @@ fn training_stopped_mid_way_continues_from_its_state_with_the_same_parameters() 
                 obs_high: hi.clone(),
                 seed: 3,
                 checkpoint: Some(&fwd_state),
+                goal: None,
             },
             &mut |e| stop_at_epoch(e, 1),
         )
@@ -902,6 +913,7 @@ fn training_stopped_mid_way_continues_from_its_state_with_the_same_parameters() 
         obs_high: hi.clone(),
         seed: 3,
         checkpoint: Some(&other),
+        goal: None,
     };
     let err = trainer(&bmil)
         .fit(&input, &mut |_| {})
@@ -929,4 +941,68 @@ fn training_stopped_mid_way_continues_from_its_state_with_the_same_parameters() 
         .expect("a policy-phase state");
     let text = funnel_core::error_chain(&err);
     assert!(text.contains("phase `policy`"), "{text}");
+}
+
+/// GC-BC: as a job on point-umaze it trains and evaluates with the maze's goal; its
+/// checkpoint carries that goal and restores a policy that acts as the trained one did; a
+/// run without the env's goal is refused by name.
+#[test]
+fn gcbc_acts_with_the_task_goal_and_restores_with_it() {
+    let w = world("point-umaze");
+    let mut c = config("gcbc", "point-umaze");
+    c.policy.epochs = 2;
+    c.policy.steps_per_epoch = 10;
+    c.policy.hidden = vec![32, 32];
+    c.demos.episodes = 2;
+    c.eval.trials_per_group = 2;
+    c.eval.in_distribution_trials = 4;
+    let dir = tempfile::tempdir().expect("tmp");
+    let r = job::run(&job_spec(&c, 0, dir.path(), Resume::Never), &Quiet).expect("gcbc job");
+    assert_eq!(r.method, Method::Gcbc);
+    assert_eq!(r.train.policy_steps, 20);
+    let ckpt = dir.path().join("policy.safetensors");
+    let meta = funnel_models::checkpoint::metadata(&ckpt).expect("metadata");
+    let goal = w.task_goal().expect("the maze has a goal");
+    assert_eq!(meta["gcbc_goal_indices"], "[0,1]");
+    let saved: Vec<f32> = serde_json::from_str(&meta["gcbc_goal"]).expect("goal json");
+    assert_eq!(saved, goal.value);
+
+    let d = demo_set(&w, 2, 7);
+    let (lo, hi) = w.obs_bounds();
+    let input = TrainInput {
+        demos: &d,
+        obs_low: lo,
+        obs_high: hi,
+        seed: 4,
+        checkpoint: None,
+        goal: Some(goal),
+    };
+    let t = trainer(&c);
+    let mut trained = t.fit(&input, &mut |_| {}).expect("fit").policy;
+    let path = dir.path().join("fit.safetensors");
+    trained.save(&path, &Default::default()).expect("save");
+    let mut restored = t.restore(&input.shape(), &path).expect("restore");
+    let obs = Batch {
+        rows: 5,
+        cols: d.meta.obs_dim,
+        data: d.obs[..5 * d.meta.obs_dim].to_vec(),
+    };
+    assert_eq!(
+        trained.act(&obs).expect("act").data,
+        restored.act(&obs).expect("act").data
+    );
+    let err = t
+        .fit(
+            &TrainInput {
+                goal: None,
+                ..input
+            },
+            &mut |_| {},
+        )
+        .err()
+        .expect("no goal");
+    assert!(
+        err.to_string().contains("acts with the env's goal"),
+        "{err}"
+    );
 }

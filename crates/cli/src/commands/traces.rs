@@ -79,6 +79,7 @@ impl Args {
             obs_high,
             seed,
             checkpoint: None,
+            goal: None,
         };
         let pb = bar(fits as u64, "model fits");
         let report = funnel_policy::inspect::backward_model_report(

@@ -53,6 +53,7 @@ fn report_spreads_are_those_of_the_demos_and_the_traces() {
         obs_high,
         seed: 0,
         checkpoint: None,
+        goal: None,
     };
     let mut seen = Vec::new();
     let r = backward_model_report(&input, &bmil, 2, 3, &mut |i, _| seen.push(i)).expect("report");
@@ -112,6 +113,7 @@ fn time_error(bmil: &BmilConfig, demos: &DemoSet, bounds: (Vec<f32>, Vec<f32>)) 
         obs_high,
         seed: 0,
         checkpoint: None,
+        goal: None,
     };
     let r = backward_model_report(&input, bmil, 5, 1, &mut |_, _| {}).expect("report");
     let time = r.dims.last().expect("time dimension");
@@ -147,6 +149,7 @@ fn the_shipped_backwards_model_fits_the_umaze_actions() {
         obs_high,
         seed: 0,
         checkpoint: None,
+        goal: None,
     };
     let r = backward_model_report(&input, &bmil, 5, 1, &mut |_, _| {}).expect("report");
     let mse = r.fits.last().expect("fits").holdout_mse;
