@@ -65,7 +65,8 @@ where
     }
 }
 
-/// Version of the code that built this binary: `<crate version>+<git describe>`.
+/// Version of the code that built this binary: `<crate version>+<git describe>`, `-dirty` when
+/// tracked files outside `results/` differ from the commit.
 pub fn code_version() -> &'static str {
     env!("FUNNEL_CODE_VERSION")
 }
