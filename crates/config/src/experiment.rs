@@ -43,8 +43,22 @@ pub struct ExperimentConfig {
     pub dagger: Option<DaggerConfig>,
     /// Only for `dart` (its defaults apply when absent).
     pub dart: Option<DartConfig>,
+    /// What the method sees of the observation (absent: all of it).
+    pub learner: Option<LearnerConfig>,
     #[serde(default)]
     pub eval: EvalSection,
+}
+
+/// A partially observed task: observation components hidden from the method and its policy.
+/// The env, its expert, its starts and the demo files keep the whole observation (the expert
+/// needs the full state to act), so a run with `[learner]` is paired with the fully observed
+/// runs of the same env and seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LearnerConfig {
+    /// Observation labels (the env's `obs_labels`, e.g. `vx` or `v_rootz`) hidden from the
+    /// learner; `name*` hides every label that starts with `name` (`v_*`: the velocities).
+    pub hide: Vec<String>,
 }
 
 /// Which demonstrations to train from.
@@ -405,6 +419,23 @@ impl ExperimentConfig {
         }
         if let Some(d) = &self.dart {
             d.validate().map_err(|e| e.under("dart"))?;
+        }
+        if let Some(learner) = &self.learner {
+            if learner.hide.is_empty() || learner.hide.iter().any(|p| p.is_empty() || p == "*") {
+                return Err(FieldError::new(
+                    "learner.hide",
+                    "must name the observation components to hide (and not all of them: `*`)",
+                ));
+            }
+            if matches!(self.method, Method::Dagger | Method::Dart) {
+                return Err(FieldError::new(
+                    "learner",
+                    format!(
+                        "method '{}' rolls its policy out beside the expert, which it does not do with hidden observation components; remove [learner]",
+                        self.method
+                    ),
+                ));
+            }
         }
         if self.demos.episodes == 0 {
             return Err(FieldError::new("demos.episodes", "must be at least 1"));

@@ -32,7 +32,7 @@ pub use dart::DartConfig;
 pub use error::{ConfigError, FieldError};
 pub use experiment::{
     BmilConfig, DemoConfig, DemoLabels, EvalSection, ExperimentConfig, ForwardConfig, GmmConfig,
-    PolicyConfig, PolicyHead, RecurrentCell, RecurrentConfig,
+    LearnerConfig, PolicyConfig, PolicyHead, RecurrentCell, RecurrentConfig,
 };
 pub use method::{Method, Row};
 pub use model::{LogvarBound, ModelTrainConfig};

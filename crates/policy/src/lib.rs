@@ -32,6 +32,7 @@ pub mod gcbc;
 pub mod inspect;
 pub mod recurrent;
 pub mod resume;
+pub mod view;
 pub mod vins;
 
 use std::time::Instant;
@@ -230,11 +231,13 @@ pub enum TrainError {
     )]
     NeedsInteraction { method: &'static str },
     #[error(
-        "method '{method}' acts with the env's goal, and this env has none that its observation shows (the point mazes and Fetch have)"
+        "method '{method}' acts with the env's goal, and this env has none that its observation (as the learner sees it) shows (the point mazes and Fetch have)"
     )]
     NoGoal { method: &'static str },
     #[error("the env's goal: {0}")]
     BadGoal(String),
+    #[error("what the learner sees ([learner]): {0}")]
+    View(String),
     #[error("interaction with the env")]
     Rollout(#[from] funnel_envs::RolloutError),
     #[error("the demos")]
@@ -613,6 +616,10 @@ pub fn load_saved(path: &std::path::Path) -> Result<SavedPolicy, TrainError> {
         seed: number("seed")?,
     };
     let policy = trainer(&config).restore(&shape, path)?;
+    let policy = match view::LearnerView::from_meta(path, &meta)? {
+        Some(view) => view.wrap(policy),
+        None => policy,
+    };
     Ok(SavedPolicy {
         policy,
         config,

@@ -15,6 +15,7 @@ use funnel_experts::demos::{self, DemoError, DemoSet};
 use funnel_experts::{Acting, ExpertError, make_expert, make_expert_acting};
 use funnel_models::checkpoint::CheckpointError;
 use funnel_policy::resume::{Checkpointing, OnSaved};
+use funnel_policy::view::LearnerView;
 use funnel_policy::{
     EpochLog, ExperimentConfig, Method, TrainError, TrainInput, TrainLog, trainer,
 };
@@ -404,10 +405,16 @@ fn train_or_restore(
     world: &Arc<dyn World>,
     input: &TrainInput,
     id: &Identity,
+    view: Option<&LearnerView>,
     progress: &dyn Progress,
 ) -> Result<Policy, JobError> {
     let cfg = spec.config;
     let trainer = trainer(cfg);
+    // a policy of the learner's components, as a policy of the env's observation
+    let whole = |policy| match view {
+        Some(view) => view.wrap(policy),
+        None => policy,
+    };
     let ckpt = spec.out_dir.join(CHECKPOINT_FILES[0]);
     let log_path = spec.out_dir.join(CHECKPOINT_FILES[1]);
     // the saved policy, its log and the code that trained it; `same_code` also asks that this
@@ -425,7 +432,7 @@ fn train_or_restore(
                 this: this.to_string(),
             }));
         }
-        let policy = trainer.restore(&input.shape(), &ckpt)?;
+        let policy = whole(trainer.restore(&input.shape(), &ckpt)?);
         let log = read_log(&log_path).map_err(resume_err)?;
         Ok(Policy {
             policy,
@@ -477,6 +484,10 @@ fn train_or_restore(
         trainer.fit(input, &mut on_epoch)?
     };
     progress.done();
+    let trained = funnel_policy::Trained {
+        policy: whole(trained.policy),
+        log: trained.log,
+    };
     trained
         .policy
         .save(&ckpt, &id.meta)
@@ -571,10 +582,19 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
     // 1. demos: the same run seed gives every method the same demos
     let demos = demos_for(cfg, &world, spec.seed, progress)?;
     tracing::info!(env = %cfg.env, method = %cfg.method, seed = spec.seed, transitions = demos.len(), "demos ready");
-    let id = Identity::new(cfg, spec.seed, world.as_ref(), &demos);
+    // the method learns from what `[learner]` lets it see (all of the observation without it)
+    let view = LearnerView::of(world.spec(), cfg)?;
+    let learner_demos = match &view {
+        Some(view) => std::borrow::Cow::Owned(view.demos(&demos)?),
+        None => std::borrow::Cow::Borrowed(&demos),
+    };
+    let id = Identity::new(cfg, spec.seed, world.as_ref(), &learner_demos);
 
     // 2. train (or restore) and 3. checkpoint
-    let (obs_low, obs_high) = world.obs_bounds();
+    let (obs_low, obs_high) = match &view {
+        Some(view) => view.bounds(world.obs_bounds()),
+        None => world.obs_bounds(),
+    };
     let checkpointing = spec.save_state_every.map(|every| Checkpointing {
         path: spec.out_dir.join(STATE_FILE),
         every,
@@ -589,18 +609,21 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         },
     });
     let input = TrainInput {
-        demos: &demos,
+        demos: &learner_demos,
         obs_low,
         obs_high,
         seed: spec.seed,
         checkpoint: checkpointing.as_ref(),
-        goal: world.task_goal(),
+        goal: match &view {
+            Some(view) => world.task_goal().and_then(|g| view.goal(g)),
+            None => world.task_goal(),
+        },
     };
     let Policy {
         mut policy,
         log,
         resumed_from,
-    } = train_or_restore(spec, &world, &input, &id, progress)?;
+    } = train_or_restore(spec, &world, &input, &id, view.as_ref(), progress)?;
 
     // 4. evaluate the policy and the expert on the same starts
     let (policy_report, expert_report) = evaluate_paired(spec, &world, policy.as_mut(), progress)?;

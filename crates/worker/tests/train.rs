@@ -1006,3 +1006,74 @@ fn gcbc_acts_with_the_task_goal_and_restores_with_it() {
         "{err}"
     );
 }
+
+/// A partially observed run (`[learner] hide`): the method trains on the visible components
+/// only, its checkpoint says which they are, and the saved policy takes the env's whole
+/// observation, its actions blind to the hidden components; the demos and the expert's report
+/// are those of the fully observed run of the same seed.
+#[test]
+fn a_learner_that_hides_the_velocities_acts_on_positions_only() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut full = config("bc", "point-umaze");
+    full.policy.epochs = 2;
+    full.policy.steps_per_epoch = 10;
+    full.policy.hidden = vec![32, 32];
+    full.eval.trials_per_group = 1;
+    full.eval.in_distribution_trials = 3;
+    full.demos.episodes = 2;
+    let mut blind = full.clone();
+    blind.variant = Some("pos".into());
+    blind.learner = Some(funnel_config::LearnerConfig {
+        hide: vec!["v*".into()],
+    });
+    let seen = job::run(
+        &job_spec(&full, 2, &dir.path().join("full"), Resume::Never),
+        &Quiet,
+    )
+    .expect("fully observed job");
+    let r = job::run(
+        &job_spec(&blind, 2, &dir.path().join("pos"), Resume::Never),
+        &Quiet,
+    )
+    .expect("partially observed job");
+    assert_eq!(r.demos, seen.demos, "the same demos");
+    assert_eq!(
+        r.expert, seen.expert,
+        "the same expert report on the same starts"
+    );
+
+    let saved = funnel_policy::load_saved(&dir.path().join("pos/policy.safetensors"))
+        .expect("the checkpoint loads");
+    // x, y, heading, vx, vy, vheading, time: the velocities hidden
+    assert_eq!(saved.shape.obs_dim, 4);
+    assert_eq!(
+        saved.meta.get("learner_obs").map(String::as_str),
+        Some("0,1,2,6")
+    );
+    let mut policy = saved.policy;
+    let state = [3.0f32, 4.0, 0.5, 0.2, -0.1, 0.05, 0.01];
+    let mut moving = state;
+    moving[3..6].copy_from_slice(&[-3.0, 2.5, 1.0]);
+    let act = |p: &mut Box<dyn funnel_policy::Policy>, obs: &[f32]| {
+        p.act(&Batch::from_rows(7, &[obs])).expect("acts").data
+    };
+    let a = act(&mut policy, &state);
+    assert_eq!(a, act(&mut policy, &moving), "blind to the velocities");
+    let mut elsewhere = state;
+    elsewhere[0] = 10.0;
+    assert_ne!(a, act(&mut policy, &elsewhere), "sees the position");
+    let short = policy.act(&Batch::from_rows(4, &[[3.0f32, 4.0, 0.5, 0.01]]));
+    assert!(short.is_err(), "takes the whole observation, not the cut");
+
+    let mut wrong = blind.clone();
+    wrong.learner = Some(funnel_config::LearnerConfig {
+        hide: vec!["speed".into()],
+    });
+    let e = job::run(
+        &job_spec(&wrong, 2, &dir.path().join("wrong"), Resume::Never),
+        &Quiet,
+    )
+    .expect_err("an unknown component is refused");
+    let msg = funnel_core::error_chain(&e);
+    assert!(msg.contains("speed") && msg.contains("vheading"), "{msg}");
+}

@@ -6,7 +6,11 @@ use super::Context;
 
 /// List the envs defined in the configs directory.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Also list each env's observation components by label (what `[learner] hide` names).
+    #[arg(long)]
+    labels: bool,
+}
 
 impl Args {
     pub fn run(self, ctx: &Context) -> Result<()> {
@@ -28,6 +32,9 @@ impl Args {
                         s.success_rule,
                         w.robust_groups().len()
                     );
+                    if self.labels {
+                        println!("{:<22} observation: {}", "", s.obs_labels.join(", "));
+                    }
                 }
                 Err(e) => println!("{id:<22} INVALID: {e}"),
             }

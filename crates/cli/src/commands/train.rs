@@ -89,23 +89,27 @@ impl Args {
             save_state_every: Some(std::time::Duration::from_secs_f64(save_state_seconds)),
         };
         let r = funnel_worker::job::run(&spec, &bars)?;
+        // the row: the method, or `<method>-<variant>`
+        let method = funnel_config::Row::new(r.method, r.variant.as_deref())
+            .map_or_else(|_| r.method.to_string(), |row| row.as_str().to_string());
         println!(
-            "{} on {} (seed {seed}): {} demo episodes, {} policy steps, {} model steps, {:.1} s",
-            r.method, r.env, r.demos.episodes, r.train.policy_steps, r.train.model_steps, r.seconds
+            "{method} on {} (seed {seed}): {} demo episodes, {} policy steps, {} model steps, {:.1} s",
+            r.env, r.demos.episodes, r.train.policy_steps, r.train.model_steps, r.seconds
         );
+        let width = method.len().max(8);
         println!(
-            "  {:<8} {:>26} {:>26}",
+            "  {:<width$} {:>26} {:>26}",
             "", "in-distribution [95% CI]", "robustness [95% CI]"
         );
         let row = |name: &str, in_dist: &funnel_eval::Counts, robust: &funnel_eval::Counts| {
             println!(
-                "  {:<8} {:>26} {:>26}",
+                "  {:<width$} {:>26} {:>26}",
                 name,
                 in_dist.display(),
                 robust.display()
             )
         };
-        for (name, rep) in [(r.method.as_str(), &r.policy), ("expert", &r.expert)] {
+        for (name, rep) in [(method.as_str(), &r.policy), ("expert", &r.expert)] {
             row(name, &rep.in_distribution, &rep.robustness);
         }
         if let (Some(p), Some(e)) = (&r.policy.reached, &r.expert.reached) {
@@ -113,7 +117,7 @@ impl Args {
                 "  goal reached at any step (the success above is judged at step {}):",
                 r.policy.horizon
             );
-            for (name, x) in [(r.method.as_str(), p), ("expert", e)] {
+            for (name, x) in [(method.as_str(), p), ("expert", e)] {
                 row(name, &x.in_distribution, &x.robustness);
             }
         }

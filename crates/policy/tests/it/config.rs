@@ -298,6 +298,20 @@ fn bad_configs_name_file_and_field() {
         ),
         (format!("{BASE}\n[policy]\nlr = 0.0\n"), "policy.lr"),
         (format!("{BASE}\n[policy]\nhidden = []\n"), "policy.hidden"),
+        (format!("{BASE}\n[learner]\nhide = []\n"), "learner.hide"),
+        (
+            format!("{BASE}\n[learner]\nhide = [\"*\"]\n"),
+            "learner.hide",
+        ),
+        (format!("{BASE}\n[learner]\nshow = [\"x\"]\n"), "show"),
+        (
+            BASE.split("[bmil]")
+                .next()
+                .expect("head")
+                .replace("method = \"bmil\"", "method = \"dagger\"")
+                + "\n[learner]\nhide = [\"vx\"]\n",
+            "learner",
+        ),
     ];
     for (text, needle) in cases {
         let msg = refused(&text);
