@@ -249,13 +249,12 @@ pub async fn serve(
         source,
     })?;
     if let Some(path) = &opts.addr_file {
-        let tmp = path.with_extension("tmp");
-        std::fs::write(&tmp, format!("{local}\n"))
-            .and_then(|()| std::fs::rename(&tmp, path))
-            .map_err(|source| ServeError::AddrFile {
+        funnel_core::fs::write_atomic(path, format!("{local}\n").as_bytes()).map_err(|source| {
+            ServeError::AddrFile {
                 path: path.clone(),
                 source,
-            })?;
+            }
+        })?;
     }
     let token = opts.token.clone();
     let auth = move |req: Request<()>| -> Result<Request<()>, Status> {

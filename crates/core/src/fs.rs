@@ -1,12 +1,14 @@
-//! Writing files so that nothing is ever half-written: a temporary file next to the target,
-//! flushed to disk, then renamed over it.
+//! Writing files so that nothing is ever half-written: a uniquely named temporary file next to
+//! the target, flushed to disk, then renamed over it.
 
 use std::io::Write;
 use std::path::Path;
 
-/// Writes `bytes` to `path` atomically: `.<name>.<pid>.tmp` in the same directory (created if
-/// missing), fsync, rename. On failure the temporary file is removed and `path` is untouched.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+/// A new empty file beside `path` (its directory created if missing), named
+/// `.<name>.<random><suffix>` so that writers on several hosts of a shared file system never
+/// share one; rename it onto `path` once written (`persist`); dropped first, it is removed.
+/// Created with the mode a plain `File::create` gives (0666 less the umask).
+pub fn temp_beside(path: &Path, suffix: &str) -> std::io::Result<tempfile::NamedTempFile> {
     let dir = path
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
@@ -15,17 +17,25 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let name = path
         .file_name()
         .map_or_else(|| "file".into(), |n| n.to_string_lossy().into_owned());
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
+    let prefix = format!(".{name}.");
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(suffix);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
     }
-    result
+    builder.tempfile_in(dir)
+}
+
+/// Writes `bytes` to `path` atomically: a [`temp_beside`] file, fsync, rename. On failure the
+/// temporary file is removed and `path` is untouched.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut tmp = temp_beside(path, ".tmp")?;
+    tmp.write_all(bytes)?;
+    tmp.as_file().sync_all()?;
+    tmp.persist(path).map_err(|e| e.error)?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -124,33 +124,18 @@ pub fn region_plot(
 
 /// Draws into a temporary file next to `path`, then renames it into place.
 fn write_png(path: &Path, draw: impl FnOnce(&Path) -> Result<(), String>) -> Result<(), PlotError> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|source| PlotError::Io {
+    let io = |source| PlotError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp.png", std::process::id()));
-    let result = draw(&tmp).map_err(|message| PlotError::Draw {
+    };
+    // (dropped on an error, the temporary file is removed)
+    let tmp = funnel_core::fs::temp_beside(path, ".tmp.png").map_err(io)?;
+    draw(tmp.path()).map_err(|message| PlotError::Draw {
         path: path.to_path_buf(),
         message,
-    });
-    match result {
-        Ok(()) => std::fs::rename(&tmp, path).map_err(|source| PlotError::Io {
-            path: path.to_path_buf(),
-            source,
-        }),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
-        }
-    }
+    })?;
+    tmp.persist(path).map_err(|e| io(e.error))?;
+    Ok(())
 }
 
 fn draw_scatter(

@@ -7,6 +7,19 @@ use funnel_models::tensor::matrix;
 use rand::Rng as _;
 use tch::{Kind, Tensor};
 
+/// For every demo row, the row after its episode's last (rows are in episode order).
+pub fn episode_ends(episode: &[i64]) -> Vec<usize> {
+    let mut ends = vec![0; episode.len()];
+    let mut end = episode.len();
+    for i in (0..episode.len()).rev() {
+        if i + 1 < episode.len() && episode[i + 1] != episode[i] {
+            end = i + 1;
+        }
+        ends[i] = end;
+    }
+    ends
+}
+
 /// The demos as tensors.
 pub struct DemoTensors {
     pub obs: Tensor,

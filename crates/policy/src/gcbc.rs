@@ -14,7 +14,7 @@ use funnel_envs::{ActError, Actor, Batch, TaskGoal};
 use funnel_models::checkpoint::CheckpointError;
 use rand::Rng as _;
 
-use crate::data::Pairs;
+use crate::data::{Pairs, episode_ends};
 use crate::resume::{Part, Saver};
 use crate::{
     EpochLog, POLICY_PHASE, Policy, PolicyShape, TorchPolicy, TrainError, TrainInput, TrainLog,
@@ -39,19 +39,6 @@ impl Gcbc {
 /// Checkpoint metadata keys of the goal a saved policy acts with.
 const GOAL_INDICES_KEY: &str = "gcbc_goal_indices";
 const GOAL_VALUE_KEY: &str = "gcbc_goal";
-
-/// For every demo row, the row after its episode's last (rows are in episode order).
-pub fn episode_ends(episode: &[i64]) -> Vec<usize> {
-    let mut ends = vec![0; episode.len()];
-    let mut end = episode.len();
-    for i in (0..episode.len()).rev() {
-        if i + 1 < episode.len() && episode[i + 1] != episode[i] {
-            end = i + 1;
-        }
-        ends[i] = end;
-    }
-    ends
-}
 
 /// Hindsight goals: for each row `i`, the row `k` in `i..ends[i]` (uniform) whose next state
 /// gives row i's goal, so that the goal is a state after row i's, in its episode.

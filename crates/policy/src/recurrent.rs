@@ -190,15 +190,7 @@ pub(crate) fn fit(
     let net = RecurrentPolicy::new(name, m.obs_dim, m.act_dim, policy, cfg, &mut init);
     let mut opt = funnel_models::adam::Adam::new(&net.vs, policy.lr, 0.0);
     // the end (exclusive) of the episode of every demo row
-    let ep = &input.demos.episode;
-    let mut episode_end = vec![0; ep.len()];
-    let mut end = ep.len();
-    for i in (0..ep.len()).rev() {
-        if i + 1 < ep.len() && ep[i + 1] != ep[i] {
-            end = i + 1;
-        }
-        episode_end[i] = end;
-    }
+    let episode_end = crate::data::episode_ends(&input.demos.episode);
     let mut rng = seed::rng(seed::derive(input.seed, "batches"));
     let mut log = TrainLog::new(name);
     let mut saver = Saver::new(input.checkpoint);
