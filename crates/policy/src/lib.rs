@@ -569,6 +569,18 @@ pub struct SavedPolicy {
     pub shape: PolicyShape,
     /// Every metadata entry of the checkpoint (env, method, hashes, code version, shape).
     pub meta: std::collections::BTreeMap<String, String>,
+    /// The observation components the policy sees when its config hid some (`[learner]`):
+    /// `shape.obs_dim` is then their number, and `policy` takes the env's whole observation.
+    pub view: Option<view::LearnerView>,
+}
+
+impl SavedPolicy {
+    /// The width of the observations `policy` takes: the env's.
+    pub fn env_obs_dim(&self) -> usize {
+        self.view
+            .as_ref()
+            .map_or(self.shape.obs_dim, view::LearnerView::full)
+    }
 }
 
 /// Opens the checkpoint at `path` with the trainer of the method its config names.
@@ -616,7 +628,8 @@ pub fn load_saved(path: &std::path::Path) -> Result<SavedPolicy, TrainError> {
         seed: number("seed")?,
     };
     let policy = trainer(&config).restore(&shape, path)?;
-    let policy = match view::LearnerView::from_meta(path, &meta)? {
+    let view = view::LearnerView::from_meta(path, &meta)?;
+    let policy = match &view {
         Some(view) => view.wrap(policy),
         None => policy,
     };
@@ -625,5 +638,6 @@ pub fn load_saved(path: &std::path::Path) -> Result<SavedPolicy, TrainError> {
         config,
         shape,
         meta,
+        view,
     })
 }

@@ -73,8 +73,14 @@ impl LearnerView {
         cfg.learner.as_ref().map(|l| Self::new(spec, l)).transpose()
     }
 
+    /// The visible components' indices in the env's observation, in order.
     pub fn shown(&self) -> &[usize] {
         &self.shown
+    }
+
+    /// The width of the env's whole observation.
+    pub fn full(&self) -> usize {
+        self.full
     }
 
     /// Rows of the whole width cut down to the visible components.

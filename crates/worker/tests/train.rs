@@ -1046,6 +1046,7 @@ fn a_learner_that_hides_the_velocities_acts_on_positions_only() {
         .expect("the checkpoint loads");
     // x, y, heading, vx, vy, vheading, time: the velocities hidden
     assert_eq!(saved.shape.obs_dim, 4);
+    assert_eq!(saved.env_obs_dim(), 7);
     assert_eq!(
         saved.meta.get("learner_obs").map(String::as_str),
         Some("0,1,2,6")

@@ -151,7 +151,7 @@ fn open_policy(
         funnel_config::envs::config_path(trained_on, &ctx.configs).display(),
         spec.config_hash
     );
-    let (obs, act) = (saved.shape.obs_dim, saved.shape.act_dim);
+    let (obs, act) = (saved.env_obs_dim(), saved.shape.act_dim);
     anyhow::ensure!(
         (obs, act) == (spec.obs_dim, spec.act_dim),
         "--policy {} maps {obs} observations to {act} actions; {trained_on} has {} and {}",

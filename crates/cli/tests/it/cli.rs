@@ -159,6 +159,51 @@ fn errors_name_what_is_wrong() {
     );
 }
 
+/// A policy that saw only part of the observation (`[learner] hide`) evaluates on its own
+/// from its checkpoint like any other: the same counts as its job.
+#[test]
+fn a_partially_observed_policy_evaluates_from_its_checkpoint() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../..");
+    let shipped =
+        std::fs::read_to_string(format!("{root}/configs/experiments/bc/point-umaze.toml"))
+            .expect("bc config");
+    let config = dir.path().join("bc-pos.toml");
+    std::fs::write(
+        &config,
+        shipped.replace("method = \"bc\"\n", "method = \"bc\"\nvariant = \"pos\"\n")
+            + "\n[learner]\nhide = [\"v*\"]\n",
+    )
+    .expect("write config");
+    let trials = ["--trials", "2", "--in-dist-trials", "3"];
+    let config = config.to_string_lossy();
+    let mut train = vec![
+        "train", "--config", &config, "--seed", "5", "--budget", "0.005",
+    ];
+    train.extend(trials);
+    train.extend(["--out", "run"]);
+    let out = funnel(&train, dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains("bc-pos on point-umaze (seed 5)"),
+        "{}",
+        text(&out)
+    );
+    let mut eval = vec!["eval", "--policy", "run/policy.safetensors"];
+    eval.extend(trials);
+    eval.extend(["--out", "again"]);
+    let out = funnel(&eval, dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let json = |p: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join(p)).expect("read"))
+            .expect("json")
+    };
+    let (job, report) = (json("run/result.json"), json("again/report.json"));
+    for key in ["robustness", "in_distribution", "env_steps"] {
+        assert_eq!(report[key], job["policy"][key], "{key}");
+    }
+}
+
 #[test]
 fn train_then_report() {
     let dir = tempfile::tempdir().expect("tempdir");
