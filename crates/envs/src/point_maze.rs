@@ -23,7 +23,7 @@ use rand_distr::StandardNormal;
 use serde::Deserialize;
 
 use crate::build::{BuildContext, invalid, parse_toml};
-use crate::maze::{GoalConfig, Maze, MazeTask, WallLines};
+use crate::maze::{Goal, GoalConfig, Maze, MazeTask, WallLines};
 use crate::types::clip_action;
 use crate::{Env, EnvError, EnvSpec, StartGroup, StartState, Step, SuccessRule, World};
 
@@ -311,6 +311,35 @@ impl PointMazeWorld {
 impl World for PointMazeWorld {
     fn spec(&self) -> &EnvSpec {
         &self.shared.spec
+    }
+
+    fn with_goal_at(&self, cell: (usize, usize), radius: f64) -> Option<Arc<dyn World>> {
+        let s = &self.shared;
+        let maze = &s.task.maze;
+        if !(radius.is_finite() && radius > 0.0) || !self.cells.contains(&cell) {
+            return None;
+        }
+        let task = MazeTask {
+            goal: Goal::Point {
+                xy: maze.cell_center(cell.0, cell.1),
+                radius,
+            },
+            ..s.task.clone()
+        };
+        // the same model, walls and starts: only the success test (and a planner's target) move
+        Some(Arc::new(PointMazeWorld {
+            shared: Arc::new(Shared {
+                spec: s.spec.clone(),
+                task,
+                agent: s.agent.clone(),
+                walls: s.walls.clone(),
+                model: s.model.clone(),
+            }),
+            noise: self.noise.clone(),
+            planner: self.planner,
+            groups: self.groups.clone(),
+            cells: self.cells.clone(),
+        }))
     }
 
     fn make_env(&self) -> Box<dyn Env> {

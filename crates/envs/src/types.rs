@@ -1,5 +1,7 @@
 //! The interfaces between worlds, episodes and agents.
 
+use std::sync::Arc;
+
 use funnel_core::seed::Rng;
 
 use crate::maze::MazeTask;
@@ -178,6 +180,14 @@ pub trait World: Send + Sync {
         None
     }
 
+    /// This world with its goal moved to a point `radius` around the centre of the free cell
+    /// `cell` (the multi-goal evaluation's goals); `None` for a world without such goals, or
+    /// a cell that is not free.
+    fn with_goal_at(&self, cell: (usize, usize), radius: f64) -> Option<Arc<dyn World>> {
+        let _ = (cell, radius);
+        None
+    }
+
     /// The task's goal in observation components (goal-conditioned methods act with it);
     /// `None` for a world without one goal that the observation can show reached.
     fn task_goal(&self) -> Option<TaskGoal> {
@@ -289,5 +299,13 @@ pub trait Actor: Send {
     /// default ignores it (the action is a function of the state).
     fn episodes(&mut self, rows: &EpisodeRows<'_>) {
         let _ = rows;
+    }
+
+    /// Acts towards `goal` from now on (a goal-conditioned policy, a planner); returns whether
+    /// it does. Actors made for one task keep it and say `false` (the default). Actors that
+    /// wrap another pass it on.
+    fn retarget(&mut self, goal: &TaskGoal) -> bool {
+        let _ = goal;
+        false
     }
 }

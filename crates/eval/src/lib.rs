@@ -14,11 +14,13 @@
 //! Invariant: evaluation never trains; it only runs actors and counts.
 
 pub mod cache;
+pub mod goals;
 pub mod plot;
 pub mod report;
 pub mod robustness;
 pub mod stats;
 pub mod table;
 
+pub use goals::{GoalEvalConfig, GoalReport, evaluate_goals, goals_table};
 pub use report::{Counts, EvalReport, GroupCounts, Reached};
 pub use robustness::{EvalConfig, EvalError, evaluate};

@@ -47,6 +47,14 @@ pub enum EvalError {
     StartCount { expected: usize, found: usize },
     #[error(transparent)]
     Rollout(#[from] RolloutError),
+    #[error(
+        "env '{env}' has no goals to move: the multi-goal evaluation is for mazes (their free cells)"
+    )]
+    NoGoals { env: String },
+    #[error(
+        "actor '{actor}' cannot be told a goal: the multi-goal evaluation is for goal-conditioned policies (gcbc) and the planner"
+    )]
+    NotGoalConditioned { actor: String },
     #[error("cannot write the evaluation cache {path}: {message}")]
     Cache {
         path: std::path::PathBuf,

@@ -16,9 +16,9 @@
 use std::collections::VecDeque;
 use std::f64::consts::PI;
 
-use funnel_envs::maze::{Maze, MazeTask};
+use funnel_envs::maze::{Goal, Maze, MazeTask};
 use funnel_envs::point_maze::{PointAgentConfig, PointMazeWorld, TieRule};
-use funnel_envs::{ActError, Actor, Batch, World};
+use funnel_envs::{ActError, Actor, Batch, TaskGoal, World};
 use rayon::prelude::*;
 
 use crate::ExpertError;
@@ -234,6 +234,9 @@ fn wrap(a: f64) -> f64 {
 pub struct PointMazeExpert {
     planner: GridPlanner,
     agent: PointAgentConfig,
+    /// The maze it plans in and the env's id (for retargeting).
+    task: MazeTask,
+    env: String,
 }
 
 impl PointMazeExpert {
@@ -260,6 +263,8 @@ impl PointMazeExpert {
         Ok(Self {
             planner: GridPlanner::new(task, &env)?.with_ties(point.planner().ties),
             agent: point.agent().clone(),
+            task: task.clone(),
+            env,
         })
     }
 
@@ -285,6 +290,30 @@ impl PointMazeExpert {
 impl Actor for PointMazeExpert {
     fn name(&self) -> &str {
         Self::NAME
+    }
+
+    /// Plans towards a goal given as the agent's `x`, `y` (observation components 0 and 1).
+    fn retarget(&mut self, goal: &TaskGoal) -> bool {
+        let [x, y] = goal.value[..] else {
+            return false;
+        };
+        if goal.indices != [0, 1] {
+            return false;
+        }
+        let task = MazeTask {
+            goal: Goal::Point {
+                xy: [f64::from(x), f64::from(y)],
+                radius: f64::EPSILON,
+            },
+            ..self.task.clone()
+        };
+        match GridPlanner::new(&task, &self.env) {
+            Ok(planner) => {
+                self.planner = planner.with_ties(self.planner.ties);
+                true
+            }
+            Err(_) => false,
+        }
     }
 
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {

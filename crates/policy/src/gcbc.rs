@@ -230,6 +230,15 @@ impl Actor for GoalPolicy {
         self.net.episodes(rows);
     }
 
+    /// Any goal made of the components it was trained with.
+    fn retarget(&mut self, goal: &TaskGoal) -> bool {
+        if goal.indices != self.goal.indices || goal.value.len() != self.goal.value.len() {
+            return false;
+        }
+        self.goal.value.clone_from(&goal.value);
+        true
+    }
+
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
         if obs.cols != self.obs_dim {
             return Err(format!(

@@ -209,6 +209,12 @@ impl Actor for Observing {
     fn episodes(&mut self, rows: &EpisodeRows<'_>) {
         self.inner.episodes(rows);
     }
+
+    fn retarget(&mut self, goal: &TaskGoal) -> bool {
+        self.view
+            .goal(goal.clone())
+            .is_some_and(|g| self.inner.retarget(&g))
+    }
 }
 
 impl Policy for Observing {

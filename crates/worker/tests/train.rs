@@ -987,9 +987,25 @@ fn gcbc_acts_with_the_task_goal_and_restores_with_it() {
         cols: d.meta.obs_dim,
         data: d.obs[..5 * d.meta.obs_dim].to_vec(),
     };
-    assert_eq!(
-        trained.act(&obs).expect("act").data,
-        restored.act(&obs).expect("act").data
+    let at_goal = trained.act(&obs).expect("act").data;
+    assert_eq!(at_goal, restored.act(&obs).expect("act").data);
+    // told another goal it acts for that one, told the task's again it acts as before
+    let task_goal = w.task_goal().expect("goal");
+    let elsewhere = funnel_envs::TaskGoal {
+        value: vec![40.0, 0.0],
+        ..task_goal.clone()
+    };
+    assert!(restored.retarget(&elsewhere));
+    assert_ne!(restored.act(&obs).expect("act").data, at_goal);
+    assert!(restored.retarget(&task_goal));
+    assert_eq!(restored.act(&obs).expect("act").data, at_goal);
+    let other_parts = funnel_envs::TaskGoal {
+        indices: vec![0, 2],
+        ..task_goal
+    };
+    assert!(
+        !restored.retarget(&other_parts),
+        "a goal of other components"
     );
     let err = t
         .fit(

@@ -45,6 +45,15 @@ pub struct Args {
     /// (default: runs/eval/<env>-<actor>-seed<seed>).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// The multi-goal evaluation instead (mazes; goal-conditioned actors: a gcbc policy, the
+    /// planner): the goal moved to every free cell but the start cell in turn, `--trials`
+    /// trials from S_0 each (default 20); a policy is reported beside the env's expert on the
+    /// same starts and goals. Writes goals.json.
+    #[arg(long, conflicts_with = "in_dist_trials")]
+    goals: bool,
+    /// With --goals: success within this distance of the goal point (the reference's goals).
+    #[arg(long, default_value_t = 0.6, requires = "goals")]
+    goal_radius: f64,
 }
 
 impl Args {
@@ -77,6 +86,21 @@ impl Args {
         let out = self.out.clone().unwrap_or_else(|| {
             PathBuf::from(format!("runs/eval/{env}-{}-seed{run_seed}", actor.name()))
         });
+        if self.goals {
+            let expert = match self.policy {
+                Some(_) => Some(funnel_experts::make_expert(&world, "expert")?),
+                None => None,
+            };
+            return goals(
+                &world,
+                actor,
+                expert,
+                run_seed,
+                self.trials,
+                self.goal_radius,
+                &out,
+            );
+        }
         let (trials, in_dist, out) = (self.trials, self.in_dist_trials, out.as_path());
         let defaults = world.eval_trials();
         let trials = trials.unwrap_or(defaults.per_group);
@@ -115,6 +139,56 @@ impl Args {
         }
         Ok(())
     }
+}
+
+/// `funnel eval --goals`: `actor` (and `expert`, on the same starts and goals) towards every
+/// goal cell of `world`.
+fn goals(
+    world: &std::sync::Arc<dyn funnel_envs::World>,
+    actor: Box<dyn funnel_envs::Actor>,
+    expert: Option<Box<dyn funnel_envs::Actor>>,
+    run_seed: u64,
+    trials: Option<usize>,
+    radius: f64,
+    out: &std::path::Path,
+) -> Result<()> {
+    anyhow::ensure!(
+        radius.is_finite() && radius > 0.0,
+        "--goal-radius must be a positive distance, got {radius}"
+    );
+    let cfg = funnel_eval::GoalEvalConfig {
+        seed: seed::derive(run_seed, "eval-goals"),
+        trials_per_goal: trials.unwrap_or(20),
+        radius,
+    };
+    anyhow::ensure!(cfg.trials_per_goal > 0, "--trials must be at least 1");
+    let mut actors = vec![actor];
+    actors.extend(expert);
+    // every free cell but the start cell is a goal
+    let episodes = world
+        .maze_task()
+        .map_or(0, |t| t.maze.free_cells().len().saturating_sub(1))
+        * cfg.trials_per_goal;
+    let mut reports = Vec::new();
+    for a in &mut actors {
+        info!(env = %world.spec().id, actor = a.name(), eval_seed = cfg.seed, "evaluating towards every goal cell");
+        let pb = bar(episodes as u64, "episodes");
+        let report =
+            funnel_eval::evaluate_goals(world.as_ref(), a.as_mut(), &cfg, &|n| pb.inc(n as u64))?;
+        pb.finish_and_clear();
+        reports.push(report);
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let path = out.join("goals.json");
+    let json = serde_json::to_string_pretty(&reports)?;
+    funnel_core::fs::write_atomic(&path, (json + "\n").as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    print!(
+        "{}",
+        funnel_eval::goals_table(&reports.iter().collect::<Vec<_>>())
+    );
+    println!("  wrote {}", path.display());
+    Ok(())
 }
 
 /// The policy saved at `path`, checked against the env it names (or `env`, which must be the

@@ -159,6 +159,53 @@ fn errors_name_what_is_wrong() {
     );
 }
 
+/// `funnel eval --goals`: the planner towards every goal cell, a table and goals.json; an
+/// actor that acts for one task only is refused by name.
+#[test]
+fn eval_goals_moves_the_goal_to_every_cell() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = funnel(
+        &[
+            "eval",
+            "--env",
+            "point-umaze",
+            "--goals",
+            "--trials",
+            "1",
+            "--out",
+            "g",
+        ],
+        dir.path(),
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(
+        text(&out).contains("12 goal cells x 1 trials"),
+        "{}",
+        text(&out)
+    );
+    let reports: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("g/goals.json")).expect("goals.json"),
+    )
+    .expect("json");
+    assert_eq!(reports[0]["actor"], "planner");
+    assert_eq!(reports[0]["goals"].as_array().map(Vec::len), Some(12));
+    let out = funnel(
+        &[
+            "eval",
+            "--env",
+            "hopper",
+            "--actor",
+            "experts/hopper",
+            "--goals",
+            "--trials",
+            "1",
+        ],
+        Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")),
+    );
+    assert!(!out.status.success());
+    assert!(text(&out).contains("no goals to move"), "{}", text(&out));
+}
+
 /// A policy that saw only part of the observation (`[learner] hide`) evaluates on its own
 /// from its checkpoint like any other: the same counts as its job.
 #[test]
