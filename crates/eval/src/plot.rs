@@ -12,7 +12,8 @@ use funnel_envs::{Landmark, World};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
-use crate::report::EvalReport;
+use crate::goals::GoalReport;
+use crate::report::{EvalReport, GroupCounts};
 
 /// Why a plot could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -74,7 +75,50 @@ pub fn rate_color(rate: f64) -> RGBColor {
 /// Writes the per-cell heat map of `report` (an evaluation on the maze `task`) to `path` (PNG),
 /// through a temporary file renamed into place.
 pub fn maze_heatmap(task: &MazeTask, report: &EvalReport, path: &Path) -> Result<(), PlotError> {
-    write_png(path, |tmp| draw(task, report, tmp))
+    let sub = format!(
+        "per-cell success % ({} trials/cell, eval seed {}); blue frame: start cell, black: goal",
+        report.groups.first().map_or(0, |g| g.counts.trials),
+        report.eval_seed
+    );
+    let cells = Cells {
+        groups: &report.groups,
+        title: report_title(report),
+        sub,
+        mark_goal: true,
+    };
+    write_png(path, |tmp| draw(task, &cells, tmp))
+}
+
+/// Writes the multi-goal picture of `report` (an evaluation towards every goal cell of the
+/// maze `task`) to `path` (PNG): each goal cell coloured by the share of its trials that
+/// reached it.
+pub fn goal_heatmap(task: &MazeTask, report: &GoalReport, path: &Path) -> Result<(), PlotError> {
+    let c = &report.success;
+    let cells = Cells {
+        groups: &report.goals,
+        title: format!(
+            "{} / {}: goals reached {:.1}% [{:.1}, {:.1}]",
+            report.env,
+            report.actor,
+            100.0 * c.rate,
+            100.0 * c.ci_low,
+            100.0 * c.ci_high
+        ),
+        sub: format!(
+            "success % per goal cell ({} trials from S_0, within {} of its centre); blue frame: start",
+            report.trials_per_goal, report.radius
+        ),
+        mark_goal: false,
+    };
+    write_png(path, |tmp| draw(task, &cells, tmp))
+}
+
+/// What a maze picture shows: a rate per cell, a title and a subtitle, the env's goal or not.
+struct Cells<'a> {
+    groups: &'a [GroupCounts],
+    title: String,
+    sub: String,
+    mark_goal: bool,
 }
 
 /// Writes the start scatter of `report` (the paper's Figure 3): every S_R trial's start point
@@ -259,13 +303,13 @@ fn draw_scatter(
             report.points.len(),
             report.eval_seed
         );
-        draw_header(&root, report, &sub, left)?;
+        draw_header(&root, &report_title(report), &sub, left)?;
     }
     root.present().map_err(e)?;
     Ok(())
 }
 
-fn draw(task: &MazeTask, report: &EvalReport, file: &Path) -> Result<(), String> {
+fn draw(task: &MazeTask, cells: &Cells, file: &Path) -> Result<(), String> {
     let maze = &task.maze;
     let cell_px: i32 = if maze.rows().max(maze.cols()) > 9 {
         56
@@ -284,7 +328,7 @@ fn draw(task: &MazeTask, report: &EvalReport, file: &Path) -> Result<(), String>
     let font = |size: f64| (FONT, size).into_font();
 
     let rate_of = |r: usize, c: usize| {
-        report
+        cells
             .groups
             .iter()
             .find(|g| g.cell == Some((r, c)))
@@ -321,14 +365,15 @@ fn draw(task: &MazeTask, report: &EvalReport, file: &Path) -> Result<(), String>
                     .color(&BLACK)
                     .pos(text_anchor(true));
                 // keep clear of the goal marker in the goal's cells
-                let goal_here = match &task.goal {
-                    Goal::Point { xy, .. } => maze.locate(*xy) == (r as i64, c as i64),
-                    Goal::Region(g) => {
-                        let cell = maze.cell_rect(r, c);
-                        cell.x0.max(g.x0) < cell.x1.min(g.x1)
-                            && cell.y0.max(g.y0) < cell.y1.min(g.y1)
-                    }
-                };
+                let goal_here = cells.mark_goal
+                    && match &task.goal {
+                        Goal::Point { xy, .. } => maze.locate(*xy) == (r as i64, c as i64),
+                        Goal::Region(g) => {
+                            let cell = maze.cell_rect(r, c);
+                            cell.x0.max(g.x0) < cell.x1.min(g.x1)
+                                && cell.y0.max(g.y0) < cell.y1.min(g.y1)
+                        }
+                    };
                 let ly = if goal_here {
                     y0 + cell_px / 4
                 } else {
@@ -347,26 +392,28 @@ fn draw(task: &MazeTask, report: &EvalReport, file: &Path) -> Result<(), String>
         BLUE.stroke_width(4),
     ))
     .map_err(e)?;
-    match &task.goal {
-        Goal::Point { xy, radius } => {
-            let p = to_px(xy[0], xy[1]);
-            let rad = ((radius / maze.scale()) * cell_px as f64).round().max(5.0) as i32;
-            root.draw(&Circle::new(p, rad, BLACK.stroke_width(3)))
-                .map_err(e)?;
-            root.draw(&Cross::new(p, 5, BLACK.stroke_width(2)))
-                .map_err(e)?;
-        }
-        Goal::Region(region) => {
-            for (r, c) in maze.free_cells() {
-                let cell = maze.cell_rect(r, c);
-                let (x0, x1) = (cell.x0.max(region.x0), cell.x1.min(region.x1));
-                let (y0, y1) = (cell.y0.max(region.y0), cell.y1.min(region.y1));
-                if x0 < x1 && y0 < y1 {
-                    root.draw(&Rectangle::new(
-                        [to_px(x0, y0), to_px(x1, y1)],
-                        BLACK.stroke_width(3),
-                    ))
+    if cells.mark_goal {
+        match &task.goal {
+            Goal::Point { xy, radius } => {
+                let p = to_px(xy[0], xy[1]);
+                let rad = ((radius / maze.scale()) * cell_px as f64).round().max(5.0) as i32;
+                root.draw(&Circle::new(p, rad, BLACK.stroke_width(3)))
                     .map_err(e)?;
+                root.draw(&Cross::new(p, 5, BLACK.stroke_width(2)))
+                    .map_err(e)?;
+            }
+            Goal::Region(region) => {
+                for (r, c) in maze.free_cells() {
+                    let cell = maze.cell_rect(r, c);
+                    let (x0, x1) = (cell.x0.max(region.x0), cell.x1.min(region.x1));
+                    let (y0, y1) = (cell.y0.max(region.y0), cell.y1.min(region.y1));
+                    if x0 < x1 && y0 < y1 {
+                        root.draw(&Rectangle::new(
+                            [to_px(x0, y0), to_px(x1, y1)],
+                            BLACK.stroke_width(3),
+                        ))
+                        .map_err(e)?;
+                    }
                 }
             }
         }
@@ -397,27 +444,17 @@ fn draw(task: &MazeTask, report: &EvalReport, file: &Path) -> Result<(), String>
             ))
             .map_err(e)?;
         }
-        let sub = format!(
-            "per-cell success % ({} trials/cell, eval seed {}); blue frame: start cell, black: goal",
-            report.groups.first().map_or(0, |g| g.counts.trials),
-            report.eval_seed
-        );
-        draw_header(&root, report, &sub, left)?;
+        draw_header(&root, &cells.title, &cells.sub, left)?;
     }
     root.present().map_err(e)?;
     Ok(())
 }
 
 /// The title (env, actor, robustness with its interval, in-distribution success) and a subtitle.
-fn draw_header(
-    root: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
-    report: &EvalReport,
-    sub: &str,
-    left: i32,
-) -> Result<(), String> {
-    let e = |x: DrawingAreaErrorKind<_>| x.to_string();
-    let font = |size: f64| (FONT, size).into_font();
-    let title = format!(
+/// The title of an evaluation's picture: env, actor, robustness with its interval,
+/// in-distribution success.
+fn report_title(report: &EvalReport) -> String {
+    format!(
         "{} / {}: robustness {:.1}% [{:.1}, {:.1}], in-dist {:.1}%",
         report.env,
         report.actor,
@@ -425,9 +462,24 @@ fn draw_header(
         100.0 * report.robustness.ci_low,
         100.0 * report.robustness.ci_high,
         100.0 * report.in_distribution.rate
-    );
-    root.draw(&Text::new(title, (left, 14), font(18.0).color(&BLACK)))
-        .map_err(e)?;
+    )
+}
+
+/// A picture's title and subtitle.
+fn draw_header(
+    root: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    title: &str,
+    sub: &str,
+    left: i32,
+) -> Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<_>| x.to_string();
+    let font = |size: f64| (FONT, size).into_font();
+    root.draw(&Text::new(
+        title.to_string(),
+        (left, 14),
+        font(18.0).color(&BLACK),
+    ))
+    .map_err(e)?;
     root.draw(&Text::new(
         sub.to_string(),
         (left, 38),

@@ -48,7 +48,7 @@ pub struct Args {
     /// The multi-goal evaluation instead (mazes; goal-conditioned actors: a gcbc policy, the
     /// planner): the goal moved to every free cell but the start cell in turn, `--trials`
     /// trials from S_0 each (default 20); a policy is reported beside the env's expert on the
-    /// same starts and goals. Writes goals.json.
+    /// same starts and goals. Writes goals.json and the heat maps goals.png (goals-expert.png).
     #[arg(long, conflicts_with = "in_dist_trials")]
     goals: bool,
     /// With --goals: success within this distance of the goal point (the reference's goals).
@@ -188,6 +188,13 @@ fn goals(
         funnel_eval::goals_table(&reports.iter().collect::<Vec<_>>())
     );
     println!("  wrote {}", path.display());
+    if let Some(task) = world.maze_task() {
+        for (report, suffix) in reports.iter().zip(["", "-expert"]) {
+            let png = out.join(format!("goals{suffix}.png"));
+            plot::goal_heatmap(task, report, &png)?;
+            println!("  wrote {}", png.display());
+        }
+    }
     Ok(())
 }
 

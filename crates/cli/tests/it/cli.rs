@@ -189,6 +189,7 @@ fn eval_goals_moves_the_goal_to_every_cell() {
     .expect("json");
     assert_eq!(reports[0]["actor"], "planner");
     assert_eq!(reports[0]["goals"].as_array().map(Vec::len), Some(12));
+    assert!(dir.path().join("g/goals.png").is_file());
     let out = funnel(
         &[
             "eval",
