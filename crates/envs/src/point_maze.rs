@@ -316,7 +316,7 @@ impl World for PointMazeWorld {
     fn with_goal_at(&self, cell: (usize, usize), radius: f64) -> Option<Arc<dyn World>> {
         let s = &self.shared;
         let maze = &s.task.maze;
-        if !(radius.is_finite() && radius > 0.0) || !self.cells.contains(&cell) {
+        if !(radius.is_finite() && radius > 0.0 && self.cells.contains(&cell)) {
             return None;
         }
         let task = MazeTask {
