@@ -18,6 +18,7 @@ pub const KINDS: &[(&str, Builder)] = &[
     ("fetch", crate::fetch::build),
     ("locomotion", crate::locomotion::build),
     ("adroit-relocate", crate::adroit::build),
+    ("ant-maze", crate::ant_maze::build),
 ];
 
 #[derive(Deserialize)]
