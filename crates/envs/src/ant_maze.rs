@@ -26,7 +26,9 @@ use serde::Deserialize;
 
 use crate::build::{BuildContext, invalid, parse_toml};
 use crate::maze::{Goal, GoalConfig, Maze, MazeTask};
-use crate::point_maze::{PlannerConfig, StartNoiseConfig, TIME_FEATURE_SCALE};
+use crate::point_maze::{
+    PlannerConfig, StartNoiseConfig, TIME_FEATURE_SCALE, cell_groups, free_xy_bounds,
+};
 use crate::types::clip_action;
 use crate::{Env, EnvError, EnvSpec, StartGroup, StartState, Step, SuccessRule, TaskGoal, World};
 
@@ -159,29 +161,7 @@ impl AntMazeWorld {
             return Err(invalid(path, "ant.frame_skip", "must be at least 1"));
         }
         let n = &cfg.start;
-        for (field, v) in [
-            ("start.qpos_noise", n.qpos_noise),
-            ("start.qvel_noise", n.qvel_noise),
-            ("start.cell_margin", n.cell_margin),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(invalid(
-                    path,
-                    field,
-                    format!("must be a non-negative number, got {v}"),
-                ));
-            }
-        }
-        if 2.0 * n.cell_margin >= cfg.scale {
-            return Err(invalid(
-                path,
-                "start.cell_margin",
-                format!(
-                    "a margin of {} leaves nothing of a {}-wide cell",
-                    n.cell_margin, cfg.scale
-                ),
-            ));
-        }
+        n.check(path, cfg.scale)?;
         let task = MazeTask {
             maze,
             goal,
@@ -233,13 +213,7 @@ impl AntMazeWorld {
             config_hash: ctx.config_hash.clone(),
         };
         let cells = task.maze.free_cells();
-        let groups = cells
-            .iter()
-            .map(|&(r, c)| StartGroup {
-                label: format!("r{r}c{c}"),
-                cell: Some((r, c)),
-            })
-            .collect();
+        let groups = cell_groups(&cells);
         Ok(Self {
             shared: Arc::new(Shared {
                 spec,
@@ -413,13 +387,7 @@ impl World for AntMazeWorld {
 
     /// x and y within the free cells' bounding box; the rest unbounded.
     fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
-        let maze = &self.shared.task.maze;
-        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
-        for (r, c) in maze.free_cells() {
-            let b = maze.cell_rect(r, c);
-            lo = [lo[0].min(b.x0), lo[1].min(b.y0)];
-            hi = [hi[0].max(b.x1), hi[1].max(b.y1)];
-        }
+        let (lo, hi) = free_xy_bounds(&self.shared.task.maze);
         let n = self.shared.spec.obs_dim;
         let (mut low, mut high) = (vec![f32::MIN; n], vec![f32::MAX; n]);
         low[..2].copy_from_slice(&[lo[0] as f32, lo[1] as f32]);

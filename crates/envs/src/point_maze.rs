@@ -129,6 +129,59 @@ impl Default for StartNoiseConfig {
     }
 }
 
+impl StartNoiseConfig {
+    /// Every noise and the margin finite and >= 0, and the margin leaving something of a cell
+    /// `scale` wide; the error names the `start.*` field of the config at `path`.
+    pub fn check(&self, path: &Path, scale: f64) -> Result<(), EnvError> {
+        for (field, v) in [
+            ("start.qpos_noise", self.qpos_noise),
+            ("start.qvel_noise", self.qvel_noise),
+            ("start.cell_margin", self.cell_margin),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(
+                    path,
+                    field,
+                    format!("must be a non-negative number, got {v}"),
+                ));
+            }
+        }
+        if 2.0 * self.cell_margin >= scale {
+            return Err(invalid(
+                path,
+                "start.cell_margin",
+                format!(
+                    "a margin of {} leaves nothing of a {scale}-wide cell",
+                    self.cell_margin
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One S_R reporting group per free cell (`r<row>c<col>`), in the order of `cells`.
+pub fn cell_groups(cells: &[(usize, usize)]) -> Vec<StartGroup> {
+    cells
+        .iter()
+        .map(|&(r, c)| StartGroup {
+            label: format!("r{r}c{c}"),
+            cell: Some((r, c)),
+        })
+        .collect()
+}
+
+/// The lowest and highest x and y of the maze's free cells.
+pub fn free_xy_bounds(maze: &Maze) -> ([f64; 2], [f64; 2]) {
+    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+    for (r, c) in maze.free_cells() {
+        let b = maze.cell_rect(r, c);
+        lo = [lo[0].min(b.x0), lo[1].min(b.y0)];
+        hi = [hi[0].max(b.x1), hi[1].max(b.y1)];
+    }
+    (lo, hi)
+}
+
 const OBS_LABELS: [&str; 7] = ["x", "y", "heading", "vx", "vy", "vheading", "time"];
 /// Scale of the time feature in the observation.
 pub const TIME_FEATURE_SCALE: f32 = 0.001;
@@ -197,29 +250,7 @@ impl PointMazeWorld {
             ));
         }
         let n = &cfg.start;
-        for (field, v) in [
-            ("start.qpos_noise", n.qpos_noise),
-            ("start.qvel_noise", n.qvel_noise),
-            ("start.cell_margin", n.cell_margin),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(invalid(
-                    path,
-                    field,
-                    format!("must be a non-negative number, got {v}"),
-                ));
-            }
-        }
-        if 2.0 * n.cell_margin >= cfg.scale {
-            return Err(invalid(
-                path,
-                "start.cell_margin",
-                format!(
-                    "a margin of {} leaves nothing of a {}-wide cell",
-                    n.cell_margin, cfg.scale
-                ),
-            ));
-        }
+        n.check(path, cfg.scale)?;
         let task = MazeTask {
             maze,
             goal,
@@ -248,13 +279,7 @@ impl PointMazeWorld {
             config_hash,
         };
         let cells = task.maze.free_cells();
-        let groups = cells
-            .iter()
-            .map(|&(r, c)| StartGroup {
-                label: format!("r{r}c{c}"),
-                cell: Some((r, c)),
-            })
-            .collect();
+        let groups = cell_groups(&cells);
         Ok(Self {
             shared: Arc::new(Shared {
                 spec,
@@ -383,13 +408,7 @@ impl World for PointMazeWorld {
     /// of 0.4) caught B_S's initial time predictions and held them there: the time delta, a
     /// constant -0.001, was then never learnt (a mean error of 0.14 on the umaze demos).
     fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
-        let maze = &self.shared.task.maze;
-        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
-        for (r, c) in maze.free_cells() {
-            let b = maze.cell_rect(r, c);
-            lo = [lo[0].min(b.x0), lo[1].min(b.y0)];
-            hi = [hi[0].max(b.x1), hi[1].max(b.y1)];
-        }
+        let (lo, hi) = free_xy_bounds(&self.shared.task.maze);
         let pi = std::f32::consts::PI;
         let (min, max) = (f32::MIN, f32::MAX);
         (
