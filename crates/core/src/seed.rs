@@ -25,6 +25,15 @@ pub fn derive_indexed(parent: u64, label: &str, index: u64) -> u64 {
     derive(derive(parent, label), &index.to_string())
 }
 
+/// A seed that content determines (e.g. a start state's bytes): for streams that belong to a
+/// state rather than to a run, so the same state always continues the same way.
+pub fn from_bytes(bytes: &[u8]) -> u64 {
+    let out = Sha256::digest(bytes);
+    let mut first = [0u8; 8];
+    first.copy_from_slice(&out[..8]);
+    u64::from_le_bytes(first)
+}
+
 /// A generator seeded with `seed`.
 pub fn rng(seed: u64) -> Rng {
     Rng::seed_from_u64(seed)
@@ -43,6 +52,8 @@ mod tests {
         assert_ne!(derive_indexed(7, "cell", 1), derive_indexed(7, "cell", 2));
         // label/index boundaries cannot collide: ("ab", 1) vs ("a", ...) differ
         assert_ne!(derive(1, "ab"), derive(derive(1, "a"), "b"));
+        assert_eq!(from_bytes(b"start"), from_bytes(b"start"));
+        assert_ne!(from_bytes(b"start"), from_bytes(b"starts"));
     }
 
     #[test]

@@ -25,7 +25,7 @@ use rand_distr::StandardNormal;
 use serde::Deserialize;
 
 use crate::build::{BuildContext, invalid, parse_toml};
-use crate::maze::{Goal, GoalConfig, Maze, MazeTask};
+use crate::maze::{Goal, GoalConfig, Maze, MazeTask, Rect};
 use crate::point_maze::{
     PlannerConfig, StartNoiseConfig, TIME_FEATURE_SCALE, cell_groups, free_xy_bounds,
 };
@@ -98,10 +98,41 @@ impl Default for AntConfig {
     }
 }
 
+impl AntConfig {
+    /// Every size positive and at least one physics step per env step; the error names the
+    /// `ant.*` field of the config at `path`.
+    pub fn check(&self, path: &Path) -> Result<(), EnvError> {
+        for (field, v) in [
+            ("ant.timestep", self.timestep),
+            ("ant.gear", self.gear),
+            ("ant.wall_height", self.wall_height),
+            ("ant.reach", self.reach),
+            ("ant.solref[0]", self.solref[0]),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(invalid(
+                    path,
+                    field,
+                    format!("must be a positive number, got {v}"),
+                ));
+            }
+        }
+        if self.frame_skip == 0 {
+            return Err(invalid(path, "ant.frame_skip", "must be at least 1"));
+        }
+        Ok(())
+    }
+
+    /// Seconds per env step.
+    pub fn step_seconds(&self) -> f64 {
+        self.timestep * self.frame_skip as f64
+    }
+}
+
 /// The ant's generalised coordinates: a free joint and 8 hinges.
-const NQ: usize = 15;
-const NV: usize = 14;
-const NU: usize = 8;
+pub(crate) const NQ: usize = 15;
+pub(crate) const NV: usize = 14;
+pub(crate) const NU: usize = 8;
 /// Draws of an S_R start's xy before its cell's centre is taken.
 const MAX_DRAWS: usize = 1000;
 
@@ -142,24 +173,7 @@ impl AntMazeWorld {
             return Err(invalid(path, "horizon", "must be at least 1"));
         }
         let a = &cfg.ant;
-        for (field, v) in [
-            ("ant.timestep", a.timestep),
-            ("ant.gear", a.gear),
-            ("ant.wall_height", a.wall_height),
-            ("ant.reach", a.reach),
-            ("ant.solref[0]", a.solref[0]),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(invalid(
-                    path,
-                    field,
-                    format!("must be a positive number, got {v}"),
-                ));
-            }
-        }
-        if a.frame_skip == 0 {
-            return Err(invalid(path, "ant.frame_skip", "must be at least 1"));
-        }
+        a.check(path)?;
         let n = &cfg.start;
         n.check(path, cfg.scale)?;
         let task = MazeTask {
@@ -184,7 +198,8 @@ impl AntMazeWorld {
                 ));
             }
         }
-        let (model, walls) = compile(ctx, a, &task.maze, assets)?;
+        let height = a.wall_height * task.maze.scale() / 2.0;
+        let (model, walls) = compile(ctx, a, &task.maze.wall_rects(), height, assets)?;
         let dims = (
             model.ffi().nq as usize,
             model.ffi().nv as usize,
@@ -263,11 +278,13 @@ impl AntMazeWorld {
     }
 }
 
-/// The edited ant with the maze's walls, compiled; the wall geoms' ids.
-fn compile(
+/// The edited ant with walls (boxes over `walls`, `height` half-high), compiled; the wall
+/// geoms' ids. The ant arena compiles it without walls.
+pub(crate) fn compile(
     ctx: &BuildContext,
     a: &AntConfig,
-    maze: &Maze,
+    walls: &[Rect],
+    height: f64,
     assets: &Path,
 ) -> Result<(MjModel, Vec<usize>), EnvError> {
     let xml = crate::build::asset(ctx.path, assets, &a.model)?;
@@ -280,9 +297,8 @@ fn compile(
     for actuator in spec.actuator_iter_mut() {
         actuator.gear_mut()[0] = a.gear;
     }
-    let height = a.wall_height * maze.scale() / 2.0;
     let mut names = Vec::new();
-    for (i, rect) in maze.wall_rects().into_iter().enumerate() {
+    for (i, rect) in walls.iter().enumerate() {
         let name = format!("wall_{i}");
         let [cx, cy] = rect.center();
         spec.world_body_mut()
@@ -317,7 +333,7 @@ fn compile(
 
 /// `x`, `y`, `z`, the torso's quaternion and each hinge by joint name, then their velocities
 /// (`vx` .. `wz`, `v_<joint>`), then `time`.
-fn obs_labels(model: &MjModel) -> Vec<String> {
+pub(crate) fn obs_labels(model: &MjModel) -> Vec<String> {
     let mut qpos: Vec<String> = ["x", "y", "z", "qw", "qx", "qy", "qz"]
         .iter()
         .map(|s| s.to_string())

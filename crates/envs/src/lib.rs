@@ -15,6 +15,7 @@
 //! from the caller's [`funnel_core::seed::Rng`].
 
 pub mod adroit;
+pub mod ant_arena;
 pub mod ant_maze;
 pub mod build;
 pub mod fetch;

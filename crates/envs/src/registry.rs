@@ -19,6 +19,7 @@ pub const KINDS: &[(&str, Builder)] = &[
     ("locomotion", crate::locomotion::build),
     ("adroit-relocate", crate::adroit::build),
     ("ant-maze", crate::ant_maze::build),
+    ("ant-arena", crate::ant_arena::build),
 ];
 
 #[derive(Deserialize)]

@@ -1,0 +1,451 @@
+//! The ant arena: the ant mazes' ant on an open floor, walking to target after target. Its
+//! task trains the low-level walker of the ant mazes' expert (a planner's look-ahead point is
+//! the target there), so its observation is what that walker may see anywhere in a maze:
+//! proprioception without the torso's position, in the torso's heading frame, and the target
+//! vector in that frame.
+//!
+//! Observation (29), from the ant's `qpos` and `qvel` (see [`walker_input`]): `z`; the torso's
+//! quaternion with its heading (yaw) turned away (`qw`..`qz`); the 8 joint angles; the torso's
+//! linear velocity in the heading frame (`vx`, `vy`, `vz`); its angular velocity (MuJoCo's,
+//! in the torso's frame); the 8 joint velocities; the target's offset in the heading frame
+//! (`target_x` forward, `target_y` to the left), cut to `targets.max_distance` long.
+//!
+//! Task: a target at a distance uniform in [`min_distance`, `max_distance`] in a uniform
+//! direction from the torso; once the torso is within `reach` of it, the next one is drawn
+//! the same way from where the torso is. Reward per step: the distance to the target gained,
+//! per second, minus `ctrl_cost * |a|^2`. An episode ends at the horizon, or when the ant
+//! lies on its back (its torso's up axis below the horizontal: terminated, no success).
+//! Success: `success_targets` targets reached (the episode goes on).
+//!
+//! Randomness: S_0 is the ant mazes' (the initial pose plus U(-q, q) on every qpos component
+//! and `qvel_noise * N(0, 1)` on every qvel one) at the origin; the targets are drawn from a
+//! stream seeded by the start state itself, so an episode is a function of its start.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use funnel_core::seed::{self, Rng};
+use mujoco_rs::prelude::{MjData, MjModel};
+use rand::Rng as _;
+use rand_distr::StandardNormal;
+use serde::Deserialize;
+
+use crate::ant_maze::{AntConfig, NQ, NU, NV, compile};
+use crate::build::{BuildContext, invalid, parse_toml};
+use crate::types::clip_action;
+use crate::{Env, EnvError, EnvSpec, StartGroup, StartState, Step, SuccessRule, World};
+
+/// The config file of an ant arena (`configs/envs/ant-arena.toml`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AntArenaConfig {
+    pub kind: String,
+    #[serde(default)]
+    pub description: String,
+    #[serde(default = "default_horizon")]
+    pub horizon: usize,
+    #[serde(default)]
+    pub start: ArenaStartConfig,
+    #[serde(default)]
+    pub targets: TargetsConfig,
+    #[serde(default)]
+    pub ant: AntConfig,
+}
+
+fn default_horizon() -> usize {
+    400
+}
+
+/// S_0's noise (`[start]`), as the ant mazes'.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArenaStartConfig {
+    pub qpos_noise: f64,
+    pub qvel_noise: f64,
+}
+
+impl Default for ArenaStartConfig {
+    fn default() -> Self {
+        Self {
+            qpos_noise: 0.1,
+            qvel_noise: 0.1,
+        }
+    }
+}
+
+/// The targets and the reward (`[targets]`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TargetsConfig {
+    pub min_distance: f64,
+    /// Also the longest target vector the observation shows.
+    pub max_distance: f64,
+    /// A target this close to the torso is reached.
+    pub reach: f64,
+    /// Targets reached for success.
+    pub success_targets: usize,
+    /// Weight of `|a|^2` in the reward.
+    pub ctrl_cost: f64,
+}
+
+impl Default for TargetsConfig {
+    fn default() -> Self {
+        Self {
+            min_distance: 2.0,
+            max_distance: 6.0,
+            reach: 1.0,
+            success_targets: 3,
+            ctrl_cost: 0.01,
+        }
+    }
+}
+
+/// Observation components of the walker's input.
+pub const WALKER_OBS: usize = 29;
+
+/// The walker's input (see the module doc) from the ant's `qpos` (15), `qvel` (14) and a
+/// target's world xy, appended to `out`.
+pub fn walker_input(
+    qpos: &[f64],
+    qvel: &[f64],
+    target: [f64; 2],
+    max_distance: f64,
+    out: &mut Vec<f32>,
+) {
+    let q = normalized([qpos[3], qpos[4], qpos[5], qpos[6]]);
+    let yaw = heading(q);
+    let (s, c) = (yaw / 2.0).sin_cos();
+    // conj(yaw rotation) * q: the tilt and roll, heading turned away
+    let level = [
+        c * q[0] + s * q[3],
+        c * q[1] + s * q[2],
+        c * q[2] - s * q[1],
+        c * q[3] - s * q[0],
+    ];
+    let to_heading = |x: f64, y: f64| {
+        let (s, c) = yaw.sin_cos();
+        [c * x + s * y, -s * x + c * y]
+    };
+    let v = to_heading(qvel[0], qvel[1]);
+    let mut d = to_heading(target[0] - qpos[0], target[1] - qpos[1]);
+    let len = d[0].hypot(d[1]);
+    if len > max_distance {
+        d = [d[0] * max_distance / len, d[1] * max_distance / len];
+    }
+    out.push(qpos[2] as f32);
+    out.extend(level.map(|v| v as f32));
+    out.extend(qpos[7..NQ].iter().map(|&v| v as f32));
+    out.extend([v[0], v[1], qvel[2]].map(|v| v as f32));
+    out.extend(qvel[3..NV].iter().map(|&v| v as f32));
+    out.extend(d.map(|v| v as f32));
+}
+
+fn normalized(q: [f64; 4]) -> [f64; 4] {
+    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if n > 0.0 {
+        q.map(|v| v / n)
+    } else {
+        [1.0, 0.0, 0.0, 0.0]
+    }
+}
+
+/// The yaw of a unit quaternion (w, x, y, z).
+fn heading(q: [f64; 4]) -> f64 {
+    let [w, x, y, z] = q;
+    (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+}
+
+/// The z component of the torso's up axis (1 upright, below 0 on its back).
+fn up_z(qpos: &[f64]) -> f64 {
+    let [_, x, y, _] = normalized([qpos[3], qpos[4], qpos[5], qpos[6]]);
+    1.0 - 2.0 * (x * x + y * y)
+}
+
+/// Builds an ant arena from its config text (registry entry for `ant-arena`).
+pub fn build(ctx: &BuildContext) -> Result<Arc<dyn World>, EnvError> {
+    let cfg: AntArenaConfig = parse_toml(ctx.path, ctx.text)?;
+    let assets = funnel_core::paths::deps_dir().join("assets");
+    AntArenaWorld::new(ctx, &cfg, &assets).map(|w| Arc::new(w) as Arc<dyn World>)
+}
+
+struct Shared {
+    spec: EnvSpec,
+    model: Arc<MjModel>,
+    targets: TargetsConfig,
+    frame_skip: usize,
+    step_seconds: f64,
+}
+
+/// The ant on an open floor, with its targets.
+pub struct AntArenaWorld {
+    shared: Arc<Shared>,
+    noise: ArenaStartConfig,
+    groups: Vec<StartGroup>,
+    qpos0: Vec<f64>,
+}
+
+impl AntArenaWorld {
+    fn new(ctx: &BuildContext, cfg: &AntArenaConfig, assets: &Path) -> Result<Self, EnvError> {
+        let path = ctx.path;
+        if cfg.horizon == 0 {
+            return Err(invalid(path, "horizon", "must be at least 1"));
+        }
+        cfg.ant.check(path)?;
+        for (field, v) in [
+            ("start.qpos_noise", cfg.start.qpos_noise),
+            ("start.qvel_noise", cfg.start.qvel_noise),
+            ("targets.ctrl_cost", cfg.targets.ctrl_cost),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(
+                    path,
+                    field,
+                    format!("must be a non-negative number, got {v}"),
+                ));
+            }
+        }
+        let t = &cfg.targets;
+        for (field, v) in [
+            ("targets.min_distance", t.min_distance),
+            ("targets.reach", t.reach),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(invalid(
+                    path,
+                    field,
+                    format!("must be a positive number, got {v}"),
+                ));
+            }
+        }
+        if !(t.max_distance.is_finite() && t.max_distance >= t.min_distance) {
+            return Err(invalid(
+                path,
+                "targets.max_distance",
+                format!(
+                    "must be at least min_distance ({}), got {}",
+                    t.min_distance, t.max_distance
+                ),
+            ));
+        }
+        if t.reach >= t.min_distance {
+            return Err(invalid(
+                path,
+                "targets.reach",
+                format!(
+                    "must be below min_distance ({}): a new target would be reached at once",
+                    t.min_distance
+                ),
+            ));
+        }
+        let (model, _) = compile(ctx, &cfg.ant, &[], 0.0, assets)?;
+        let dims = (
+            model.ffi().nq as usize,
+            model.ffi().nv as usize,
+            model.ffi().nu as usize,
+        );
+        if dims != (NQ, NV, NU) {
+            return Err(invalid(
+                path,
+                "ant.model",
+                format!("an ant has nq, nv, nu = {NQ}, {NV}, {NU}; this model has {dims:?}"),
+            ));
+        }
+        let qpos0 = MjData::new(Arc::new(model.clone())).qpos().to_vec();
+        let labels = obs_labels(&model);
+        debug_assert_eq!(labels.len(), WALKER_OBS);
+        let spec = EnvSpec {
+            id: ctx.id.to_string(),
+            obs_dim: labels.len(),
+            act_dim: NU,
+            horizon: cfg.horizon,
+            success_rule: SuccessRule::FirstHit,
+            obs_labels: labels,
+            config_hash: ctx.config_hash.clone(),
+        };
+        Ok(Self {
+            shared: Arc::new(Shared {
+                spec,
+                model: Arc::new(model),
+                targets: cfg.targets.clone(),
+                frame_skip: cfg.ant.frame_skip,
+                step_seconds: cfg.ant.step_seconds(),
+            }),
+            noise: cfg.start.clone(),
+            groups: vec![StartGroup {
+                label: "arena".into(),
+                cell: None,
+            }],
+            qpos0,
+        })
+    }
+
+    /// The MuJoCo model shared by all episodes.
+    pub fn model(&self) -> Arc<MjModel> {
+        self.shared.model.clone()
+    }
+
+    /// The targets' settings (the longest target vector the walker sees).
+    pub fn targets(&self) -> &TargetsConfig {
+        &self.shared.targets
+    }
+}
+
+/// The walker's labels: see the module doc.
+fn obs_labels(model: &MjModel) -> Vec<String> {
+    let all = crate::ant_maze::obs_labels(model);
+    // the ant maze's labels without x, y and time, then the target's
+    let mut labels: Vec<String> = all[2..all.len() - 1].to_vec();
+    labels.extend(["target_x".to_string(), "target_y".to_string()]);
+    labels
+}
+
+impl World for AntArenaWorld {
+    fn spec(&self) -> &EnvSpec {
+        &self.shared.spec
+    }
+
+    fn make_env(&self) -> Box<dyn Env> {
+        Box::new(AntArenaEnv {
+            shared: self.shared.clone(),
+            data: MjData::new(self.shared.model.clone()),
+            t: 0,
+            target: [0.0; 2],
+            reached: 0,
+            rng: seed::rng(0),
+        })
+    }
+
+    fn sample_train_start(&self, rng: &mut Rng) -> StartState {
+        let q = self.noise.qpos_noise;
+        let mut qpos = self.qpos0.clone();
+        for v in &mut qpos {
+            if q > 0.0 {
+                *v += rng.random_range(-q..=q);
+            }
+        }
+        let qvel = (0..NV)
+            .map(|_| self.noise.qvel_noise * rng.sample::<f64, _>(StandardNormal))
+            .collect();
+        StartState { qpos, qvel }
+    }
+
+    fn robust_groups(&self) -> &[StartGroup] {
+        &self.groups
+    }
+
+    /// The arena has one start distribution: S_0.
+    fn sample_robust_start(&self, _group: usize, rng: &mut Rng) -> StartState {
+        self.sample_train_start(rng)
+    }
+
+    fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
+        let n = self.shared.spec.obs_dim;
+        (vec![f32::MIN; n], vec![f32::MAX; n])
+    }
+
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}
+
+/// One arena episode.
+struct AntArenaEnv {
+    shared: Arc<Shared>,
+    data: MjData<Arc<MjModel>>,
+    t: usize,
+    target: [f64; 2],
+    reached: usize,
+    /// The targets' stream, seeded by the start state.
+    rng: Rng,
+}
+
+impl AntArenaEnv {
+    fn xy(&self) -> [f64; 2] {
+        let q = self.data.qpos();
+        [q[0], q[1]]
+    }
+
+    fn distance(&self) -> f64 {
+        let [x, y] = self.xy();
+        (self.target[0] - x).hypot(self.target[1] - y)
+    }
+
+    fn next_target(&mut self) {
+        let t = &self.shared.targets;
+        let d = self.rng.random_range(t.min_distance..=t.max_distance);
+        let angle = self
+            .rng
+            .random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let [x, y] = self.xy();
+        self.target = [x + d * angle.cos(), y + d * angle.sin()];
+    }
+}
+
+impl Env for AntArenaEnv {
+    fn spec(&self) -> &EnvSpec {
+        &self.shared.spec
+    }
+
+    fn reset(&mut self, start: &StartState) -> Vec<f32> {
+        start.load_into(&mut self.data);
+        let bytes: Vec<u8> = start
+            .qpos
+            .iter()
+            .chain(&start.qvel)
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        self.rng = seed::rng(seed::from_bytes(&bytes));
+        self.t = 0;
+        self.reached = 0;
+        self.next_target();
+        self.observe()
+    }
+
+    fn step(&mut self, action: &[f32]) -> Step {
+        let before = self.distance();
+        let mut ctrl = 0.0;
+        for (c, &a) in self.data.ctrl_mut().iter_mut().zip(action) {
+            *c = clip_action(a);
+            ctrl += *c * *c;
+        }
+        for _ in 0..self.shared.frame_skip {
+            self.data.step();
+        }
+        self.t += 1;
+        let after = self.distance();
+        let reward =
+            (before - after) / self.shared.step_seconds - self.shared.targets.ctrl_cost * ctrl;
+        if after <= self.shared.targets.reach {
+            self.reached += 1;
+            self.next_target();
+        }
+        let fell = up_z(self.data.qpos()) < 0.0;
+        Step {
+            obs: self.observe(),
+            reward,
+            success: self.success(),
+            terminated: fell,
+            done: fell || self.t >= self.shared.spec.horizon,
+        }
+    }
+
+    fn success(&self) -> bool {
+        self.reached >= self.shared.targets.success_targets
+    }
+
+    fn observe(&self) -> Vec<f32> {
+        let mut out = Vec::with_capacity(WALKER_OBS);
+        walker_input(
+            self.data.qpos(),
+            self.data.qvel(),
+            self.target,
+            self.shared.targets.max_distance,
+            &mut out,
+        );
+        out
+    }
+
+    fn t(&self) -> usize {
+        self.t
+    }
+}
