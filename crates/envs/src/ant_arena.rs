@@ -179,6 +179,7 @@ struct Shared {
 /// The ant on an open floor, with its targets.
 pub struct AntArenaWorld {
     shared: Arc<Shared>,
+    ant: AntConfig,
     noise: ArenaStartConfig,
     groups: Vec<StartGroup>,
     qpos0: Vec<f64>,
@@ -270,6 +271,7 @@ impl AntArenaWorld {
                 frame_skip: cfg.ant.frame_skip,
                 step_seconds: cfg.ant.step_seconds(),
             }),
+            ant: cfg.ant.clone(),
             noise: cfg.start.clone(),
             groups: vec![StartGroup {
                 label: "arena".into(),
@@ -282,6 +284,11 @@ impl AntArenaWorld {
     /// The MuJoCo model shared by all episodes.
     pub fn model(&self) -> Arc<MjModel> {
         self.shared.model.clone()
+    }
+
+    /// The ant as configured.
+    pub fn ant(&self) -> &AntConfig {
+        &self.ant
     }
 
     /// The targets' settings (the longest target vector the walker sees).

@@ -123,6 +123,17 @@ impl AntConfig {
         Ok(())
     }
 
+    /// Whether `other` is the same ant in the same physics (model, timestep, gear, frame
+    /// skip, contact parameters): a walker trained on one walks the other.
+    pub fn same_ant(&self, other: &AntConfig) -> bool {
+        self.model == other.model
+            && self.timestep == other.timestep
+            && self.gear == other.gear
+            && self.frame_skip == other.frame_skip
+            && self.solref == other.solref
+            && self.solimp == other.solimp
+    }
+
     /// Seconds per env step.
     pub fn step_seconds(&self) -> f64 {
         self.timestep * self.frame_skip as f64
@@ -153,6 +164,7 @@ struct Shared {
 /// An ant maze world: compiled model (ant + walls), layout, goal and start distributions.
 pub struct AntMazeWorld {
     shared: Arc<Shared>,
+    ant: AntConfig,
     noise: StartNoiseConfig,
     planner: PlannerConfig,
     groups: Vec<StartGroup>,
@@ -236,6 +248,7 @@ impl AntMazeWorld {
                 model: Arc::new(model),
                 frame_skip: a.frame_skip,
             }),
+            ant: a.clone(),
             noise: n.clone(),
             planner: cfg.planner,
             groups,
@@ -249,6 +262,11 @@ impl AntMazeWorld {
     /// The MuJoCo model shared by all episodes.
     pub fn model(&self) -> Arc<MjModel> {
         self.shared.model.clone()
+    }
+
+    /// The ant and its walls as configured.
+    pub fn ant(&self) -> &AntConfig {
+        &self.ant
     }
 
     /// The planner's settings (the look-ahead of the ant's expert).
@@ -444,6 +462,7 @@ impl World for AntMazeWorld {
                 model: s.model.clone(),
                 frame_skip: s.frame_skip,
             }),
+            ant: self.ant.clone(),
             noise: self.noise.clone(),
             planner: self.planner,
             groups: self.groups.clone(),

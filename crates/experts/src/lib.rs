@@ -6,12 +6,15 @@
 //! * [`fetch`]: scripted Push and PickAndPlace controllers for the Fetch tasks.
 //! * [`rl`]: a policy trained by `funnel rl train` (the point mazes' SAC demonstrators, the
 //!   locomotion experts) as an expert.
+//! * [`ant`]: the ant mazes' expert: the planner's look-ahead point, walked to by a policy
+//!   trained in the ant arena.
 //! * [`mjrl`]: the pretrained DAPG policy of Adroit Relocate, read at run time from a path.
 //! * [`demos`]: running an expert from S_0, keeping only successful episodes, and the
 //!   safetensors demo file (with metadata) that every method trains from.
 //!
 //! Invariant: experts act from observations only; nothing here learns from demos.
 
+pub mod ant;
 pub mod demos;
 pub mod fetch;
 pub mod maze;
@@ -66,6 +69,9 @@ pub fn expert_names(world: &dyn World) -> Vec<&'static str> {
     }
     if mjrl::DapgExpert::supports(world) {
         names.push(mjrl::DapgExpert::NAME);
+    }
+    if ant::AntMazeExpert::supports(world) {
+        names.push(ant::AntMazeExpert::NAME);
     }
     names
 }
@@ -132,6 +138,10 @@ pub fn make_expert_acting(
             world.as_ref(),
             &mjrl::default_path(),
             sample_seed,
+        )?)),
+        Some(ant::AntMazeExpert::NAME) => Ok(Box::new(ant::AntMazeExpert::load(
+            world.as_ref(),
+            &ant::default_walker(),
         )?)),
         Some(maze::PointMazeExpert::NAME) => {
             Ok(Box::new(maze::PointMazeExpert::new(world.as_ref())?))

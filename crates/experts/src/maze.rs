@@ -98,6 +98,11 @@ impl GridPlanner {
         self
     }
 
+    /// How it breaks ties between equally short next cells.
+    pub fn ties(&self) -> TieRule {
+        self.ties
+    }
+
     /// Grid distance (in cells) from `(row, col)` to the goal cell.
     pub fn distance(&self, row: usize, col: usize) -> Option<u32> {
         self.dist

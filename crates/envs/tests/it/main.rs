@@ -1,6 +1,7 @@
 //! The integration tests of this crate, one binary (each module was its own file of tests).
 
 mod adroit;
+mod ant_arena;
 mod ant_maze;
 mod fetch;
 mod locomotion;

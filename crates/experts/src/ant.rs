@@ -1,0 +1,196 @@
+//! The ant mazes' expert: the point mazes' BFS planner gives the point to head for (its
+//! pure-pursuit look-ahead on the shortest path), and a walker trained by `funnel rl train` in
+//! the ant arena (`configs/rl/ant-arena-ppo.toml`, committed under
+//! `experts/ant-locomotion/`) walks the ant towards it. Both act from the observation alone
+//! (the torso's xy for the planner; the ant's joints and velocities for the walker, in its
+//! heading frame), so the expert can label any state of a maze.
+
+use std::path::{Path, PathBuf};
+
+use funnel_envs::ant_arena::{AntArenaWorld, WALKER_OBS, walker_input};
+use funnel_envs::ant_maze::AntMazeWorld;
+use funnel_envs::maze::{Goal, MazeTask};
+use funnel_envs::{ActError, Actor, Batch, EpisodeRows, TaskGoal, World};
+use funnel_rl::policy::RlPolicy;
+
+use crate::ExpertError;
+use crate::maze::GridPlanner;
+
+/// The walker's directory under `experts/`.
+pub const WALKER_DIR: &str = "ant-locomotion";
+
+/// Observation components of an ant maze: qpos (15), qvel (14), time.
+const QPOS: usize = 15;
+const QVEL: usize = 14;
+
+/// Where the walker is read from: `experts/ant-locomotion/policy.safetensors`.
+pub fn default_walker() -> PathBuf {
+    funnel_core::paths::experts_dir()
+        .join(WALKER_DIR)
+        .join(funnel_rl::run::POLICY_FILE)
+}
+
+/// The planner's look-ahead walked to by the arena's walker.
+pub struct AntMazeExpert {
+    planner: GridPlanner,
+    walker: RlPolicy,
+    max_distance: f64,
+    task: MazeTask,
+    env: String,
+    name: String,
+}
+
+impl AntMazeExpert {
+    pub const NAME: &'static str = "planner-walker";
+
+    /// Whether `world` is an ant maze.
+    pub fn supports(world: &dyn World) -> bool {
+        world.as_any().is::<AntMazeWorld>()
+    }
+
+    /// The expert of the ant maze `world` with the walker at `path`; an error when the walker
+    /// is missing, was trained on another arena config, or on another ant than the maze's.
+    pub fn load(world: &dyn World, path: &Path) -> Result<Self, ExpertError> {
+        let env = world.spec().id.clone();
+        let plan_err = |message: String| ExpertError::Plan {
+            env: env.clone(),
+            message,
+        };
+        let maze = world
+            .as_any()
+            .downcast_ref::<AntMazeWorld>()
+            .ok_or_else(|| plan_err("not an ant maze".into()))?;
+        let task = maze
+            .maze_task()
+            .ok_or_else(|| plan_err("no maze".into()))?
+            .clone();
+        let walker_err = |source: funnel_rl::RlError| ExpertError::Policy {
+            env: env.clone(),
+            path: path.to_path_buf(),
+            source: Box::new(source),
+        };
+        if !path.is_file() {
+            return Err(walker_err(funnel_rl::RlError::Config(format!(
+                "the ant's walker is not at {} (train it: `just rl-train ant-arena-ppo 0 experts/{WALKER_DIR}`)",
+                path.display()
+            ))));
+        }
+        let walker = funnel_rl::policy::load(path).map_err(walker_err)?;
+        let arena_id = walker.meta.get("env").cloned().unwrap_or_default();
+        let arena_world = funnel_envs::load_shipped(&arena_id).map_err(|e| {
+            walker_err(funnel_rl::RlError::Config(format!(
+                "the walker's env '{arena_id}': {e}"
+            )))
+        })?;
+        walker
+            .check_env(arena_world.spec(), path)
+            .map_err(walker_err)?;
+        let arena = arena_world
+            .as_any()
+            .downcast_ref::<AntArenaWorld>()
+            .ok_or_else(|| {
+                walker_err(funnel_rl::RlError::Config(format!(
+                    "the walker was trained on '{arena_id}', which is not an ant arena"
+                )))
+            })?;
+        if !arena.ant().same_ant(maze.ant()) {
+            return Err(walker_err(funnel_rl::RlError::Config(format!(
+                "the walker's ant ('{arena_id}': {:?}) is not this maze's ({:?})",
+                arena.ant(),
+                maze.ant()
+            ))));
+        }
+        let bytes = std::fs::read(path).map_err(|source| {
+            walker_err(funnel_rl::RlError::Io {
+                path: path.to_path_buf(),
+                source,
+            })
+        })?;
+        // the walker's content in the name: evaluation caches and demo files tell them apart
+        let name = format!(
+            "{}-{}",
+            Self::NAME,
+            &funnel_core::hash::short_hash(&bytes)[..8]
+        );
+        Ok(Self {
+            planner: GridPlanner::new(&task, &env)?.with_ties(maze.planner().ties),
+            walker,
+            max_distance: arena.targets().max_distance,
+            task,
+            env,
+            name,
+        })
+    }
+
+    pub fn planner(&self) -> &GridPlanner {
+        &self.planner
+    }
+
+    /// The walker's inputs for ant-maze observations.
+    fn inputs(&self, obs: &Batch) -> Batch {
+        let mut data = Vec::with_capacity(obs.rows * WALKER_OBS);
+        let (mut qpos, mut qvel) = (vec![0.0; QPOS], vec![0.0; QVEL]);
+        for r in 0..obs.rows {
+            let row = obs.row(r);
+            for (d, s) in qpos.iter_mut().zip(&row[..QPOS]) {
+                *d = f64::from(*s);
+            }
+            for (d, s) in qvel.iter_mut().zip(&row[QPOS..QPOS + QVEL]) {
+                *d = f64::from(*s);
+            }
+            let aim = self.planner.aim([qpos[0], qpos[1]]);
+            walker_input(&qpos, &qvel, aim, self.max_distance, &mut data);
+        }
+        Batch {
+            rows: obs.rows,
+            cols: WALKER_OBS,
+            data,
+        }
+    }
+}
+
+impl Actor for AntMazeExpert {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Plans towards a goal given as the torso's `x`, `y` (observation components 0 and 1).
+    fn retarget(&mut self, goal: &TaskGoal) -> bool {
+        let [x, y] = goal.value[..] else {
+            return false;
+        };
+        if goal.indices != [0, 1] {
+            return false;
+        }
+        let task = MazeTask {
+            goal: Goal::Point {
+                xy: [f64::from(x), f64::from(y)],
+                radius: f64::EPSILON,
+            },
+            ..self.task.clone()
+        };
+        match GridPlanner::new(&task, &self.env) {
+            Ok(planner) => {
+                self.planner = planner.with_ties(self.planner.ties());
+                true
+            }
+            Err(_) => false,
+        }
+    }
+
+    fn episodes(&mut self, rows: &EpisodeRows<'_>) {
+        self.walker.episodes(rows);
+    }
+
+    fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
+        if obs.cols < QPOS + QVEL {
+            return Err(format!(
+                "the ant-maze expert needs the ant's qpos and qvel ({} columns), got {}",
+                QPOS + QVEL,
+                obs.cols
+            )
+            .into());
+        }
+        self.walker.act(&self.inputs(obs))
+    }
+}
