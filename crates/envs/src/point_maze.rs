@@ -69,6 +69,11 @@ pub enum TieRule {
     /// from the cell's centre along the move): S_0's position noise then sends the demos
     /// down either route about equally, and the choice stays a function of the state.
     Side,
+    /// A fair coin per episode: the first or the last of them, the same all episode long
+    /// (demos down both routes from the same states: a multimodal expert). The planner draws
+    /// the coins when it samples (`[demos] sample = true`, from the demo seed); acting by its
+    /// mean (an oracle's labels, `funnel eval --actor expert`) it takes the first.
+    Random,
 }
 
 fn default_horizon() -> usize {

@@ -127,6 +127,7 @@ pub fn make_expert_acting(
     };
     if let (Some(name), Some(_)) = (chosen, sample_seed)
         && name != mjrl::DapgExpert::NAME
+        && name != maze::PointMazeExpert::NAME
     {
         return Err(ExpertError::NoDistribution {
             env: world.spec().id.clone(),
@@ -144,7 +145,11 @@ pub fn make_expert_acting(
             &ant::default_walker(),
         )?)),
         Some(maze::PointMazeExpert::NAME) => {
-            Ok(Box::new(maze::PointMazeExpert::new(world.as_ref())?))
+            let planner = maze::PointMazeExpert::new(world.as_ref())?;
+            Ok(Box::new(match sample_seed {
+                Some(seed) => planner.sampling(seed)?,
+                None => planner,
+            }))
         }
         Some(fetch::FetchPushExpert::NAME) => {
             Ok(Box::new(fetch::FetchPushExpert::new(world.as_ref())?))

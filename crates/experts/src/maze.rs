@@ -114,6 +114,19 @@ impl GridPlanner {
     /// The cells from `(row, col)` (inclusive) to the goal cell along a shortest path, for an
     /// agent at `xy` (which [`TieRule::Side`] reads).
     pub fn path(&self, row: usize, col: usize, xy: [f64; 2]) -> Vec<(usize, usize)> {
+        self.path_taking(row, col, xy, false)
+    }
+
+    /// [`Self::path`]; under [`TieRule::Random`] taking the last of equally short next cells
+    /// when `last` (the episode's coin), the first otherwise.
+    pub fn path_taking(
+        &self,
+        row: usize,
+        col: usize,
+        xy: [f64; 2],
+        last: bool,
+    ) -> Vec<(usize, usize)> {
+        let last = last && self.ties == TieRule::Random;
         let mut path = vec![(row, col)];
         let Some(mut d) = self.distance(row, col) else {
             return path;
@@ -129,7 +142,7 @@ impl GridPlanner {
                     continue;
                 }
                 let score = match self.ties {
-                    TieRule::First => 0.0,
+                    TieRule::First | TieRule::Random => 0.0,
                     TieRule::Side => {
                         // the agent's offset from this cell's centre along the move
                         let centre = self.maze.cell_center(r as usize, c as usize);
@@ -137,7 +150,7 @@ impl GridPlanner {
                             + (nr - r) as f64 * (xy[1] - centre[1])
                     }
                 };
-                if next.is_none() || score > best {
+                if next.is_none() || score > best || (last && score == best) {
                     (next, best) = (Some((nr, nc)), score);
                 }
             }
@@ -151,12 +164,17 @@ impl GridPlanner {
     /// The polyline the agent at `xy` follows: its cell's centre, the centres of the next
     /// cells on a shortest path, and the goal target.
     pub fn polyline(&self, xy: [f64; 2]) -> Vec<[f64; 2]> {
+        self.polyline_taking(xy, false)
+    }
+
+    /// [`Self::polyline`] along [`Self::path_taking`].
+    pub fn polyline_taking(&self, xy: [f64; 2], last: bool) -> Vec<[f64; 2]> {
         let (r, c) = self.maze.locate(xy);
         if self.maze.is_wall(r, c) {
             return vec![self.target];
         }
         let mut line: Vec<[f64; 2]> = self
-            .path(r as usize, c as usize, xy)
+            .path_taking(r as usize, c as usize, xy, last)
             .iter()
             .map(|&(r, c)| self.maze.cell_center(r, c))
             .collect();
@@ -166,7 +184,12 @@ impl GridPlanner {
 
     /// The point the agent at `xy` should head for now (pure pursuit on [`Self::polyline`]).
     pub fn aim(&self, xy: [f64; 2]) -> [f64; 2] {
-        let line = self.polyline(xy);
+        self.aim_taking(xy, false)
+    }
+
+    /// [`Self::aim`] along [`Self::polyline_taking`].
+    pub fn aim_taking(&self, xy: [f64; 2], last: bool) -> [f64; 2] {
+        let line = self.polyline_taking(xy, last);
         let Some(&last) = line.last() else {
             return self.target;
         };
@@ -242,6 +265,21 @@ pub struct PointMazeExpert {
     /// The maze it plans in and the env's id (for retargeting).
     task: MazeTask,
     env: String,
+    /// Sampling under [`TieRule::Random`]: the coins' seed and the episode of each next row.
+    coins: Option<Coins>,
+}
+
+#[derive(Debug, Clone)]
+struct Coins {
+    seed: u64,
+    rows: Vec<usize>,
+}
+
+impl Coins {
+    /// The coin of episode `e`: take the last of equally short next cells.
+    fn last(&self, e: usize) -> bool {
+        funnel_core::seed::derive_indexed(self.seed, "tie", e as u64) & 1 == 1
+    }
 }
 
 impl PointMazeExpert {
@@ -270,7 +308,29 @@ impl PointMazeExpert {
             agent: point.agent().clone(),
             task: task.clone(),
             env,
+            coins: None,
         })
+    }
+
+    /// The planner drawing a coin per episode from `seed` (`[demos] sample = true`); an error
+    /// unless the maze breaks ties at random, the only choice of the planner that is not a
+    /// function of the state.
+    pub fn sampling(mut self, seed: u64) -> Result<Self, ExpertError> {
+        if self.planner.ties != TieRule::Random {
+            return Err(ExpertError::NoDistribution {
+                env: self.env.clone(),
+                name: format!(
+                    "{} (its [planner] ties = \"{}\"; only \"random\" samples)",
+                    Self::NAME,
+                    format!("{:?}", self.planner.ties).to_lowercase()
+                ),
+            });
+        }
+        self.coins = Some(Coins {
+            seed,
+            rows: Vec::new(),
+        });
+        Ok(self)
     }
 
     pub fn planner(&self) -> &GridPlanner {
@@ -279,9 +339,14 @@ impl PointMazeExpert {
 
     /// The action for one observation.
     pub fn action(&self, obs: &[f32]) -> [f32; 2] {
+        self.action_taking(obs, false)
+    }
+
+    /// [`Self::action`] along the path of [`GridPlanner::aim_taking`].
+    fn action_taking(&self, obs: &[f32], last: bool) -> [f32; 2] {
         let xy = [f64::from(obs[0]), f64::from(obs[1])];
         let heading = f64::from(obs[2]);
-        let aim = self.planner.aim(xy);
+        let aim = self.planner.aim_taking(xy, last);
         let (dx, dy) = (aim[0] - xy[0], aim[1] - xy[1]);
         let dist = (dx * dx + dy * dy).sqrt();
         let error = wrap(dy.atan2(dx) - heading);
@@ -321,6 +386,13 @@ impl Actor for PointMazeExpert {
         }
     }
 
+    fn episodes(&mut self, rows: &funnel_envs::EpisodeRows<'_>) {
+        if let Some(c) = &mut self.coins {
+            c.rows.clear();
+            c.rows.extend_from_slice(rows.episode);
+        }
+    }
+
     fn act(&mut self, obs: &Batch) -> Result<Batch, ActError> {
         if obs.cols < 3 {
             return Err(format!(
@@ -329,9 +401,18 @@ impl Actor for PointMazeExpert {
             )
             .into());
         }
+        // sampling: each row's episode coin (rows of no known episode take the first)
+        let coins: Vec<bool> = match &mut self.coins {
+            Some(c) if c.rows.len() == obs.rows => {
+                let out = c.rows.iter().map(|&e| c.last(e)).collect();
+                c.rows.clear();
+                out
+            }
+            _ => vec![false; obs.rows],
+        };
         let rows: Vec<[f32; 2]> = (0..obs.rows)
             .into_par_iter()
-            .map(|i| self.action(obs.row(i)))
+            .map(|i| self.action_taking(obs.row(i), coins[i]))
             .collect();
         Ok(Batch::from_rows(2, &rows))
     }

@@ -42,38 +42,61 @@ fn expert_lookup() {
 #[test]
 fn the_two_route_maze_sends_the_demos_down_both_routes() {
     use funnel_envs::point_maze::TieRule;
+    use funnel_experts::{Acting, make_expert_acting};
     let w = load_world("point-tworoutes", &funnel_core::paths::configs_dir()).expect("maze");
     let task = w.maze_task().expect("maze");
     let first = GridPlanner::new(task, "point-tworoutes").expect("planner");
     let side = first.clone().with_ties(TieRule::Side);
+    let coin = first.clone().with_ties(TieRule::Random);
     // from the start cell (4, 2) both (4, 1) and (4, 3) are 5 cells from the goal (1, 2)
     assert_eq!(first.distance(4, 1), first.distance(4, 3));
     let next = |p: &GridPlanner, x: f64| p.path(4, 2, [x, 0.0])[1];
     assert_eq!(next(&first, -0.05), next(&first, 0.05));
     assert_eq!(next(&side, -0.05), (4, 1));
     assert_eq!(next(&side, 0.05), (4, 3));
-    // where the next cell is unique, both rules agree
+    // the random rule: the coin picks the first or the last tie wherever the agent is
+    for x in [-0.05, 0.05] {
+        assert_eq!(coin.path_taking(4, 2, [x, 0.0], false)[1], (4, 1));
+        assert_eq!(coin.path_taking(4, 2, [x, 0.0], true)[1], (4, 3));
+        // the other rules ignore the coin
+        assert_eq!(first.path_taking(4, 2, [x, 0.0], true)[1], (4, 1));
+    }
+    // where the next cell is unique, the rules agree
     assert_eq!(
         first.path(2, 1, [-4.0, -8.0]),
         side.path(2, 1, [-4.0, -8.0])
     );
-    // the expert's demos from S_0 take both routes
-    let mut expert = make_expert(&w, "expert").expect("planner");
-    let set = funnel_experts::demos::collect(
-        w.as_ref(),
-        expert.as_mut(),
-        20,
-        0,
-        Default::default(),
-        &|_| {},
-    )
-    .expect("demos");
-    let mut left = 0;
-    for e in 0..20i64 {
-        // the x of the episode's step 30: about one cell to the side
-        let rows: Vec<usize> = (0..set.len()).filter(|&i| set.episode[i] == e).collect();
-        let x = set.obs[rows[30] * 7];
-        left += usize::from(x < 0.0);
-    }
+    assert_eq!(
+        first.path(2, 1, [-4.0, -8.0]),
+        coin.path_taking(2, 1, [-4.0, -8.0], true)
+    );
+    // demos with the sampling planner (a coin per episode) take both routes; the planner
+    // acting by its mean takes the first
+    let went_left = |acting: Acting| {
+        let mut expert = make_expert_acting(&w, "expert", acting).expect("planner");
+        let set = funnel_experts::demos::collect(
+            w.as_ref(),
+            expert.as_mut(),
+            20,
+            0,
+            Default::default(),
+            &|_| {},
+        )
+        .expect("demos");
+        (0..20i64)
+            .filter(|&e| {
+                // the x of the episode's step 30: about one cell to the side
+                let rows: Vec<usize> = (0..set.len()).filter(|&i| set.episode[i] == e).collect();
+                set.obs[rows[30] * 7] < 0.0
+            })
+            .count()
+    };
+    let left = went_left(Acting::Sample(5));
     assert!((5..=15).contains(&left), "{left} of 20 demos went left");
+    assert_eq!(
+        went_left(Acting::Sample(5)),
+        left,
+        "the same seed, the same coins"
+    );
+    assert_eq!(went_left(Acting::Mean), 20);
 }
