@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use funnel_envs::ant_arena::{AntArenaWorld, WALKER_OBS, walker_input};
 use funnel_envs::ant_maze::AntMazeWorld;
-use funnel_envs::maze::{Goal, MazeTask};
+use funnel_envs::maze::MazeTask;
 use funnel_envs::{ActError, Actor, Batch, EpisodeRows, TaskGoal, World};
 use funnel_rl::policy::RlPolicy;
 
@@ -156,25 +156,12 @@ impl Actor for AntMazeExpert {
 
     /// Plans towards a goal given as the torso's `x`, `y` (observation components 0 and 1).
     fn retarget(&mut self, goal: &TaskGoal) -> bool {
-        let [x, y] = goal.value[..] else {
-            return false;
-        };
-        if goal.indices != [0, 1] {
-            return false;
-        }
-        let task = MazeTask {
-            goal: Goal::Point {
-                xy: [f64::from(x), f64::from(y)],
-                radius: f64::EPSILON,
-            },
-            ..self.task.clone()
-        };
-        match GridPlanner::new(&task, &self.env) {
-            Ok(planner) => {
-                self.planner = planner.with_ties(self.planner.ties());
+        match self.planner.towards(&self.task, &self.env, goal) {
+            Some(planner) => {
+                self.planner = planner;
                 true
             }
-            Err(_) => false,
+            None => false,
         }
     }
 

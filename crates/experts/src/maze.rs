@@ -98,9 +98,26 @@ impl GridPlanner {
         self
     }
 
-    /// How it breaks ties between equally short next cells.
-    pub fn ties(&self) -> TieRule {
-        self.ties
+    /// The same planner in `task`'s maze of env `env` heading for `goal`, a point given as
+    /// observation components 0 and 1 (`x`, `y`); `None` for another kind of goal or a point
+    /// the planner cannot reach.
+    pub fn towards(&self, task: &MazeTask, env: &str, goal: &TaskGoal) -> Option<Self> {
+        let [x, y] = goal.value[..] else {
+            return None;
+        };
+        if goal.indices != [0, 1] {
+            return None;
+        }
+        let task = MazeTask {
+            goal: Goal::Point {
+                xy: [f64::from(x), f64::from(y)],
+                radius: f64::EPSILON,
+            },
+            ..task.clone()
+        };
+        GridPlanner::new(&task, env)
+            .ok()
+            .map(|p| p.with_ties(self.ties))
     }
 
     /// Grid distance (in cells) from `(row, col)` to the goal cell.
@@ -364,25 +381,12 @@ impl Actor for PointMazeExpert {
 
     /// Plans towards a goal given as the agent's `x`, `y` (observation components 0 and 1).
     fn retarget(&mut self, goal: &TaskGoal) -> bool {
-        let [x, y] = goal.value[..] else {
-            return false;
-        };
-        if goal.indices != [0, 1] {
-            return false;
-        }
-        let task = MazeTask {
-            goal: Goal::Point {
-                xy: [f64::from(x), f64::from(y)],
-                radius: f64::EPSILON,
-            },
-            ..self.task.clone()
-        };
-        match GridPlanner::new(&task, &self.env) {
-            Ok(planner) => {
-                self.planner = planner.with_ties(self.planner.ties);
+        match self.planner.towards(&self.task, &self.env, goal) {
+            Some(planner) => {
+                self.planner = planner;
                 true
             }
-            Err(_) => false,
+            None => false,
         }
     }
 
