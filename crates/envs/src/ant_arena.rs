@@ -12,7 +12,8 @@
 //!
 //! Task: a target at a distance uniform in [`min_distance`, `max_distance`] in a uniform
 //! direction from the torso; once the torso is within `reach` of it, the next one is drawn
-//! the same way from where the torso is. Reward per step: the distance to the target gained,
+//! the same way from where the torso is, its direction turned from the last one's by at most
+//! `max_turn` degrees (a maze's path goes on ahead or turns a corner). Reward per step: the distance to the target gained,
 //! per second, minus `ctrl_cost * |a|^2`. An episode ends at the horizon, or when the ant
 //! lies on its back (its torso's up axis below the horizontal: terminated, no success).
 //! Success: `success_targets` targets reached (the episode goes on).
@@ -82,6 +83,8 @@ pub struct TargetsConfig {
     pub max_distance: f64,
     /// A target this close to the torso is reached.
     pub reach: f64,
+    /// Largest turn (degrees) from one target's direction to the next's; 180: any direction.
+    pub max_turn: f64,
     /// Targets reached for success.
     pub success_targets: usize,
     /// Weight of `|a|^2` in the reward.
@@ -94,8 +97,9 @@ impl Default for TargetsConfig {
             min_distance: 2.0,
             max_distance: 6.0,
             reach: 1.0,
+            max_turn: 180.0,
             success_targets: 3,
-            ctrl_cost: 0.01,
+            ctrl_cost: 0.001,
         }
     }
 }
@@ -228,6 +232,13 @@ impl AntArenaWorld {
                 ),
             ));
         }
+        if !(t.max_turn.is_finite() && (0.0..=180.0).contains(&t.max_turn)) {
+            return Err(invalid(
+                path,
+                "targets.max_turn",
+                format!("must be 0 to 180 degrees, got {}", t.max_turn),
+            ));
+        }
         if t.reach >= t.min_distance {
             return Err(invalid(
                 path,
@@ -317,6 +328,7 @@ impl World for AntArenaWorld {
             data: MjData::new(self.shared.model.clone()),
             t: 0,
             target: [0.0; 2],
+            direction: 0.0,
             reached: 0,
             rng: seed::rng(0),
         })
@@ -361,6 +373,8 @@ struct AntArenaEnv {
     data: MjData<Arc<MjModel>>,
     t: usize,
     target: [f64; 2],
+    /// The direction the target was drawn in (radians).
+    direction: f64,
     reached: usize,
     /// The targets' stream, seeded by the start state.
     rng: Rng,
@@ -377,12 +391,19 @@ impl AntArenaEnv {
         (self.target[0] - x).hypot(self.target[1] - y)
     }
 
-    fn next_target(&mut self) {
+    /// The next target: the first in any direction, later ones turned from the last's
+    /// direction by at most `max_turn`.
+    fn next_target(&mut self, first: bool) {
         let t = &self.shared.targets;
         let d = self.rng.random_range(t.min_distance..=t.max_distance);
-        let angle = self
-            .rng
-            .random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let pi = std::f64::consts::PI;
+        let angle = if first {
+            self.rng.random_range(-pi..pi)
+        } else {
+            let turn = t.max_turn.to_radians();
+            self.direction + self.rng.random_range(-turn..=turn)
+        };
+        self.direction = angle;
         let [x, y] = self.xy();
         self.target = [x + d * angle.cos(), y + d * angle.sin()];
     }
@@ -404,7 +425,7 @@ impl Env for AntArenaEnv {
         self.rng = seed::rng(seed::from_bytes(&bytes));
         self.t = 0;
         self.reached = 0;
-        self.next_target();
+        self.next_target(true);
         self.observe()
     }
 
@@ -424,7 +445,7 @@ impl Env for AntArenaEnv {
             (before - after) / self.shared.step_seconds - self.shared.targets.ctrl_cost * ctrl;
         if after <= self.shared.targets.reach {
             self.reached += 1;
-            self.next_target();
+            self.next_target(false);
         }
         let fell = up_z(self.data.qpos()) < 0.0;
         Step {

@@ -65,6 +65,13 @@ fn the_walker_sees_the_same_state_at_any_heading_and_place() {
 fn the_reward_is_the_distance_gained_per_second() {
     let w = arena();
     assert_eq!(w.spec().obs_labels[27..], ["target_x", "target_y"]);
+    let ctrl_cost = w
+        .as_any()
+        .downcast_ref::<AntArenaWorld>()
+        .expect("an arena")
+        .targets()
+        .ctrl_cost;
+    assert!(ctrl_cost > 0.0);
     let mut env = w.make_env();
     let start = w.sample_train_start(&mut seed::rng(5));
     let mut obs = env.reset(&start);
@@ -78,7 +85,7 @@ fn the_reward_is_the_distance_gained_per_second() {
         let step = env.step(&a);
         let after = f64::from(step.obs[27].hypot(step.obs[28]));
         let ctrl: f64 = a.iter().map(|&v| f64::from(v) * f64::from(v)).sum();
-        let expected = (before - after) / seconds - 0.01 * ctrl;
+        let expected = (before - after) / seconds - ctrl_cost * ctrl;
         assert!(
             (step.reward - expected).abs() < 1e-3,
             "{} vs {expected}",
@@ -120,6 +127,7 @@ fn bad_arena_settings_are_refused_by_name() {
         ("max_distance = 1.0", "targets.max_distance"),
         ("ctrl_cost = -1.0", "targets.ctrl_cost"),
         ("min_distance = 0.0", "targets.min_distance"),
+        ("max_turn = 270.0", "targets.max_turn"),
     ];
     for (i, (line, field)) in cases.iter().enumerate() {
         let id = format!("arena{i}");
