@@ -18,6 +18,12 @@
 //! lies on its back (its torso's up axis below the horizontal: terminated, no success).
 //! Success: `success_targets` targets reached (the episode goes on).
 //!
+//! Path mode (`[path]`, `configs/envs/ant-arena-path.toml`): instead of targets, a random path
+//! of straight segments joined by right-angle turns, grown as the ant goes; the target shown
+//! is the point `lookahead` further along the path than its point nearest the torso (as a maze
+//! expert's pure-pursuit aim), the reward the path length gained per second, success
+//! `success_distance` of path covered.
+//!
 //! Randomness: S_0 is the ant mazes' (the initial pose plus U(-q, q) on every qpos component
 //! and `qvel_noise * N(0, 1)` on every qvel one) at the origin; the targets are drawn from a
 //! stream seeded by the start state itself, so an episode is a function of its start.
@@ -49,8 +55,35 @@ pub struct AntArenaConfig {
     pub start: ArenaStartConfig,
     #[serde(default)]
     pub targets: TargetsConfig,
+    /// A path to follow instead of targets to reach.
+    #[serde(default)]
+    pub path: Option<PathConfig>,
     #[serde(default)]
     pub ant: AntConfig,
+}
+
+/// A random path of straight segments joined by right-angle turns, as a maze's corridors
+/// (`[path]`): the walker is shown the point `lookahead` further along it than the point of
+/// the path nearest the torso (a maze expert's pure-pursuit aim), and the reward is the length
+/// of path gained per second. The targets' `ctrl_cost` still applies.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PathConfig {
+    /// The shortest and longest segment.
+    pub segment: [f64; 2],
+    pub lookahead: f64,
+    /// Path covered for success.
+    pub success_distance: f64,
+}
+
+impl Default for PathConfig {
+    fn default() -> Self {
+        Self {
+            segment: [8.0, 24.0],
+            lookahead: 6.0,
+            success_distance: 48.0,
+        }
+    }
 }
 
 fn default_horizon() -> usize {
@@ -176,6 +209,7 @@ struct Shared {
     spec: EnvSpec,
     model: Arc<MjModel>,
     targets: TargetsConfig,
+    path: Option<PathConfig>,
     frame_skip: usize,
     step_seconds: f64,
 }
@@ -249,6 +283,31 @@ impl AntArenaWorld {
                 ),
             ));
         }
+        if let Some(p) = &cfg.path {
+            let [lo, hi] = p.segment;
+            if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi >= lo) {
+                return Err(invalid(
+                    path,
+                    "path.segment",
+                    format!(
+                        "must be [shortest, longest] with 0 < shortest <= longest, got {:?}",
+                        p.segment
+                    ),
+                ));
+            }
+            for (field, v) in [
+                ("path.lookahead", p.lookahead),
+                ("path.success_distance", p.success_distance),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(invalid(
+                        path,
+                        field,
+                        format!("must be a positive number, got {v}"),
+                    ));
+                }
+            }
+        }
         let (model, _) = compile(ctx, &cfg.ant, &[], 0.0, assets)?;
         let dims = (
             model.ffi().nq as usize,
@@ -279,6 +338,7 @@ impl AntArenaWorld {
                 spec,
                 model: Arc::new(model),
                 targets: cfg.targets.clone(),
+                path: cfg.path.clone(),
                 frame_skip: cfg.ant.frame_skip,
                 step_seconds: cfg.ant.step_seconds(),
             }),
@@ -330,6 +390,10 @@ impl World for AntArenaWorld {
             target: [0.0; 2],
             direction: 0.0,
             reached: 0,
+            corners: Vec::new(),
+            lengths: Vec::new(),
+            segment: 0,
+            progress: 0.0,
             rng: seed::rng(0),
         })
     }
@@ -376,7 +440,14 @@ struct AntArenaEnv {
     /// The direction the target was drawn in (radians).
     direction: f64,
     reached: usize,
-    /// The targets' stream, seeded by the start state.
+    /// The path (in path mode): its corners from the start on, grown as the ant goes.
+    corners: Vec<[f64; 2]>,
+    /// The path length at each corner.
+    lengths: Vec<f64>,
+    /// The segment the torso was last nearest, and the path length there.
+    segment: usize,
+    progress: f64,
+    /// The targets' (or the path's) stream, seeded by the start state.
     rng: Rng,
 }
 
@@ -409,6 +480,62 @@ impl AntArenaEnv {
     }
 }
 
+/// Path mode: a path of straight segments with right-angle turns.
+impl AntArenaEnv {
+    /// Adds segments until the path reaches `length`.
+    fn grow(&mut self, p: &PathConfig, length: f64) {
+        while self.lengths.last().is_some_and(|&l| l < length) {
+            let d = self.rng.random_range(p.segment[0]..=p.segment[1]);
+            if self.lengths.len() > 1 {
+                let turn = if self.rng.random_bool(0.5) { 1.0 } else { -1.0 };
+                self.direction += turn * std::f64::consts::FRAC_PI_2;
+            }
+            let [x, y] = self.corners[self.corners.len() - 1];
+            self.corners
+                .push([x + d * self.direction.cos(), y + d * self.direction.sin()]);
+            let l = self.lengths[self.lengths.len() - 1] + d;
+            self.lengths.push(l);
+        }
+    }
+
+    fn start_path(&mut self, p: &PathConfig) {
+        self.direction = self
+            .rng
+            .random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        self.corners = vec![self.xy()];
+        self.lengths = vec![0.0];
+        self.segment = 0;
+        self.progress = 0.0;
+        self.grow(p, p.lookahead);
+        self.aim_along(p);
+    }
+
+    /// Follows the torso to its nearest point on this segment or the next two; the aim is
+    /// `lookahead` further along the path.
+    fn aim_along(&mut self, p: &PathConfig) {
+        let xy = self.xy();
+        let mut best = (f64::INFINITY, self.segment, self.progress);
+        for i in self.segment..(self.segment + 3).min(self.corners.len() - 1) {
+            let (a, b) = (self.corners[i], self.corners[i + 1]);
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let len2 = dx * dx + dy * dy;
+            let u = (((xy[0] - a[0]) * dx + (xy[1] - a[1]) * dy) / len2).clamp(0.0, 1.0);
+            let q = [a[0] + u * dx, a[1] + u * dy];
+            let d = (xy[0] - q[0]).hypot(xy[1] - q[1]);
+            if d < best.0 {
+                best = (d, i, self.lengths[i] + u * len2.sqrt());
+            }
+        }
+        (_, self.segment, self.progress) = best;
+        let ahead = self.progress + p.lookahead;
+        self.grow(p, ahead + p.lookahead);
+        let i = self.lengths.partition_point(|&l| l <= ahead).max(1) - 1;
+        let (a, b) = (self.corners[i], self.corners[i + 1]);
+        let u = (ahead - self.lengths[i]) / (self.lengths[i + 1] - self.lengths[i]);
+        self.target = [a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1])];
+    }
+}
+
 impl Env for AntArenaEnv {
     fn spec(&self) -> &EnvSpec {
         &self.shared.spec
@@ -425,12 +552,19 @@ impl Env for AntArenaEnv {
         self.rng = seed::rng(seed::from_bytes(&bytes));
         self.t = 0;
         self.reached = 0;
-        self.next_target(true);
+        match self.shared.path.clone() {
+            Some(p) => self.start_path(&p),
+            None => self.next_target(true),
+        }
         self.observe()
     }
 
     fn step(&mut self, action: &[f32]) -> Step {
-        let before = self.distance();
+        let path = self.shared.path.clone();
+        let before = match &path {
+            Some(_) => -self.progress,
+            None => self.distance(),
+        };
         let mut ctrl = 0.0;
         for (c, &a) in self.data.ctrl_mut().iter_mut().zip(action) {
             *c = clip_action(a);
@@ -440,10 +574,17 @@ impl Env for AntArenaEnv {
             self.data.step();
         }
         self.t += 1;
-        let after = self.distance();
+        // the distance still to go falls by the path gained (path mode) or by the approach
+        let after = match &path {
+            Some(p) => {
+                self.aim_along(p);
+                -self.progress
+            }
+            None => self.distance(),
+        };
         let reward =
             (before - after) / self.shared.step_seconds - self.shared.targets.ctrl_cost * ctrl;
-        if after <= self.shared.targets.reach {
+        if path.is_none() && after <= self.shared.targets.reach {
             self.reached += 1;
             self.next_target(false);
         }
@@ -458,7 +599,10 @@ impl Env for AntArenaEnv {
     }
 
     fn success(&self) -> bool {
-        self.reached >= self.shared.targets.success_targets
+        match &self.shared.path {
+            Some(p) => self.progress >= p.success_distance,
+            None => self.reached >= self.shared.targets.success_targets,
+        }
     }
 
     fn observe(&self) -> Vec<f32> {
@@ -475,5 +619,95 @@ impl Env for AntArenaEnv {
 
     fn t(&self) -> usize {
         self.t
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An arena episode on the shipped path arena with the path replaced by `corners`.
+    fn on_path(corners: Vec<[f64; 2]>) -> AntArenaEnv {
+        let w = crate::load_shipped("ant-arena-path").expect("ant-arena-path");
+        let arena = w
+            .as_any()
+            .downcast_ref::<AntArenaWorld>()
+            .expect("an arena");
+        let mut env = AntArenaEnv {
+            shared: arena.shared.clone(),
+            data: MjData::new(arena.shared.model.clone()),
+            t: 0,
+            target: [0.0; 2],
+            direction: 0.0,
+            reached: 0,
+            corners: Vec::new(),
+            lengths: Vec::new(),
+            segment: 0,
+            progress: 0.0,
+            rng: seed::rng(0),
+        };
+        env.reset(&w.sample_train_start(&mut seed::rng(1)));
+        let mut lengths = vec![0.0];
+        for pair in corners.windows(2) {
+            let l = lengths[lengths.len() - 1];
+            lengths.push(l + (pair[1][0] - pair[0][0]).hypot(pair[1][1] - pair[0][1]));
+        }
+        env.corners = corners;
+        env.lengths = lengths;
+        env.segment = 0;
+        env.progress = 0.0;
+        env
+    }
+
+    fn put(env: &mut AntArenaEnv, xy: [f64; 2]) {
+        env.data.qpos_mut()[0] = xy[0];
+        env.data.qpos_mut()[1] = xy[1];
+    }
+
+    #[test]
+    fn the_path_aim_is_the_lookahead_beyond_the_nearest_point() {
+        let mut env = on_path(vec![[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [30.0, 10.0]]);
+        let p = env.shared.path.clone().expect("path mode");
+        assert_eq!(p.lookahead, 6.0);
+        put(&mut env, [3.0, 1.0]);
+        env.aim_along(&p);
+        assert!((env.progress - 3.0).abs() < 1e-12);
+        assert!((env.target[0] - 9.0).abs() < 1e-12 && env.target[1].abs() < 1e-12);
+        // past the corner, nearer the second segment: the aim goes round it
+        put(&mut env, [9.5, 2.0]);
+        env.aim_along(&p);
+        assert_eq!(env.segment, 1);
+        assert!((env.progress - 12.0).abs() < 1e-12);
+        assert!((env.target[0] - 10.0).abs() < 1e-12 && (env.target[1] - 8.0).abs() < 1e-12);
+        // the aim crosses the next corner
+        put(&mut env, [10.0, 7.0]);
+        env.aim_along(&p);
+        assert!((env.progress - 17.0).abs() < 1e-12);
+        assert!((env.target[0] - 13.0).abs() < 1e-12 && (env.target[1] - 10.0).abs() < 1e-12);
+        // a new path grows ahead of the aim, in right-angle turns
+        let mut fresh = on_path(vec![]);
+        fresh.reset(&fresh_start());
+        assert!(fresh.lengths[fresh.lengths.len() - 1] >= 2.0 * p.lookahead);
+        fresh.grow(&p, 200.0);
+        for w in fresh.corners.windows(3) {
+            let (a, b) = (
+                [w[1][0] - w[0][0], w[1][1] - w[0][1]],
+                [w[2][0] - w[1][0], w[2][1] - w[1][1]],
+            );
+            let dot = a[0] * b[0] + a[1] * b[1];
+            assert!(
+                dot.abs() < 1e-6 * a[0].hypot(a[1]) * b[0].hypot(b[1]),
+                "{w:?}"
+            );
+        }
+        for pair in fresh.lengths.windows(2) {
+            let d = pair[1] - pair[0];
+            assert!((p.segment[0]..=p.segment[1]).contains(&d), "{d}");
+        }
+    }
+
+    fn fresh_start() -> StartState {
+        let w = crate::load_shipped("ant-arena-path").expect("ant-arena-path");
+        w.sample_train_start(&mut seed::rng(2))
     }
 }
