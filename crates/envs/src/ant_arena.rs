@@ -34,10 +34,9 @@ use std::sync::Arc;
 use funnel_core::seed::{self, Rng};
 use mujoco_rs::prelude::{MjData, MjModel};
 use rand::Rng as _;
-use rand_distr::StandardNormal;
 use serde::Deserialize;
 
-use crate::ant_maze::{AntConfig, NQ, NU, NV, compile};
+use crate::ant_maze::{AntConfig, NQ, NU, NV, compile, noisy_pose};
 use crate::build::{BuildContext, invalid, parse_toml};
 use crate::types::clip_action;
 use crate::{Env, EnvError, EnvSpec, StartGroup, StartState, Step, SuccessRule, World};
@@ -383,33 +382,16 @@ impl World for AntArenaWorld {
     }
 
     fn make_env(&self) -> Box<dyn Env> {
-        Box::new(AntArenaEnv {
-            shared: self.shared.clone(),
-            data: MjData::new(self.shared.model.clone()),
-            t: 0,
-            target: [0.0; 2],
-            direction: 0.0,
-            reached: 0,
-            corners: Vec::new(),
-            lengths: Vec::new(),
-            segment: 0,
-            progress: 0.0,
-            rng: seed::rng(0),
-        })
+        Box::new(AntArenaEnv::new(self.shared.clone()))
     }
 
     fn sample_train_start(&self, rng: &mut Rng) -> StartState {
-        let q = self.noise.qpos_noise;
-        let mut qpos = self.qpos0.clone();
-        for v in &mut qpos {
-            if q > 0.0 {
-                *v += rng.random_range(-q..=q);
-            }
-        }
-        let qvel = (0..NV)
-            .map(|_| self.noise.qvel_noise * rng.sample::<f64, _>(StandardNormal))
-            .collect();
-        StartState { qpos, qvel }
+        noisy_pose(
+            &self.qpos0,
+            self.noise.qpos_noise,
+            self.noise.qvel_noise,
+            rng,
+        )
     }
 
     fn robust_groups(&self) -> &[StartGroup] {
@@ -452,6 +434,23 @@ struct AntArenaEnv {
 }
 
 impl AntArenaEnv {
+    /// An episode to be reset.
+    fn new(shared: Arc<Shared>) -> Self {
+        Self {
+            data: MjData::new(shared.model.clone()),
+            shared,
+            t: 0,
+            target: [0.0; 2],
+            direction: 0.0,
+            reached: 0,
+            corners: Vec::new(),
+            lengths: Vec::new(),
+            segment: 0,
+            progress: 0.0,
+            rng: seed::rng(0),
+        }
+    }
+
     fn xy(&self) -> [f64; 2] {
         let q = self.data.qpos();
         [q[0], q[1]]
@@ -633,19 +632,7 @@ mod tests {
             .as_any()
             .downcast_ref::<AntArenaWorld>()
             .expect("an arena");
-        let mut env = AntArenaEnv {
-            shared: arena.shared.clone(),
-            data: MjData::new(arena.shared.model.clone()),
-            t: 0,
-            target: [0.0; 2],
-            direction: 0.0,
-            reached: 0,
-            corners: Vec::new(),
-            lengths: Vec::new(),
-            segment: 0,
-            progress: 0.0,
-            rng: seed::rng(0),
-        };
+        let mut env = AntArenaEnv::new(arena.shared.clone());
         env.reset(&w.sample_train_start(&mut seed::rng(1)));
         let mut lengths = vec![0.0];
         for pair in corners.windows(2) {

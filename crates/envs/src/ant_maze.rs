@@ -280,20 +280,31 @@ impl AntMazeWorld {
     }
 
     fn noisy_start(&self, xy: [f64; 2], rng: &mut Rng) -> StartState {
-        let q = self.noise.qpos_noise;
-        let mut qpos = self.qpos0.clone();
-        for v in &mut qpos {
-            if q > 0.0 {
-                *v += rng.random_range(-q..=q);
-            }
-        }
-        qpos[0] += xy[0];
-        qpos[1] += xy[1];
-        let qvel = (0..NV)
-            .map(|_| self.noise.qvel_noise * rng.sample::<f64, _>(StandardNormal))
-            .collect();
-        StartState { qpos, qvel }
+        let mut s = noisy_pose(
+            &self.qpos0,
+            self.noise.qpos_noise,
+            self.noise.qvel_noise,
+            rng,
+        );
+        s.qpos[0] += xy[0];
+        s.qpos[1] += xy[1];
+        s
     }
+}
+
+/// The ant's initial pose `qpos0` with S_0's noise (the reference's reset): U(-q, q) on every
+/// qpos component, then `qvel_noise * N(0, 1)` on every velocity.
+pub(crate) fn noisy_pose(qpos0: &[f64], q: f64, qvel_noise: f64, rng: &mut Rng) -> StartState {
+    let mut qpos = qpos0.to_vec();
+    for v in &mut qpos {
+        if q > 0.0 {
+            *v += rng.random_range(-q..=q);
+        }
+    }
+    let qvel = (0..NV)
+        .map(|_| qvel_noise * rng.sample::<f64, _>(StandardNormal))
+        .collect();
+    StartState { qpos, qvel }
 }
 
 /// The edited ant with walls (boxes over `walls`, `height` half-high), compiled; the wall
