@@ -308,18 +308,6 @@ impl AntArenaWorld {
             }
         }
         let (model, _) = compile(ctx, &cfg.ant, &[], 0.0, assets)?;
-        let dims = (
-            model.ffi().nq as usize,
-            model.ffi().nv as usize,
-            model.ffi().nu as usize,
-        );
-        if dims != (NQ, NV, NU) {
-            return Err(invalid(
-                path,
-                "ant.model",
-                format!("an ant has nq, nv, nu = {NQ}, {NV}, {NU}; this model has {dims:?}"),
-            ));
-        }
         let qpos0 = MjData::new(Arc::new(model.clone())).qpos().to_vec();
         let labels = obs_labels(&model);
         debug_assert_eq!(labels.len(), WALKER_OBS);

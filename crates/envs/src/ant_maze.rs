@@ -212,18 +212,6 @@ impl AntMazeWorld {
         }
         let height = a.wall_height * task.maze.scale() / 2.0;
         let (model, walls) = compile(ctx, a, &task.maze.wall_rects(), height, assets)?;
-        let dims = (
-            model.ffi().nq as usize,
-            model.ffi().nv as usize,
-            model.ffi().nu as usize,
-        );
-        if dims != (NQ, NV, NU) {
-            return Err(invalid(
-                path,
-                "ant.model",
-                format!("an ant has nq, nv, nu = {NQ}, {NV}, {NU}; this model has {dims:?}"),
-            ));
-        }
         let ngeom = model.ffi().ngeom as usize;
         let ant_geoms = (0..ngeom)
             .filter(|g| model.geom_bodyid()[*g] != 0)
@@ -308,7 +296,8 @@ pub(crate) fn noisy_pose(qpos0: &[f64], q: f64, qvel_noise: f64, rng: &mut Rng) 
 }
 
 /// The edited ant with walls (boxes over `walls`, `height` half-high), compiled; the wall
-/// geoms' ids. The ant arena compiles it without walls.
+/// geoms' ids. The ant arena compiles it without walls. An error unless the model is an ant
+/// (a free joint and 8 hinges, 8 motors).
 pub(crate) fn compile(
     ctx: &BuildContext,
     a: &AntConfig,
@@ -346,6 +335,18 @@ pub(crate) fn compile(
         geom.solimp_mut()[..3].copy_from_slice(&a.solimp);
     }
     let model = spec.compile().map_err(|e| mujoco_error(&e))?;
+    let dims = (
+        model.ffi().nq as usize,
+        model.ffi().nv as usize,
+        model.ffi().nu as usize,
+    );
+    if dims != (NQ, NV, NU) {
+        return Err(invalid(
+            ctx.path,
+            "ant.model",
+            format!("an ant has nq, nv, nu = {NQ}, {NV}, {NU}; this model has {dims:?}"),
+        ));
+    }
     let walls = names
         .iter()
         .map(|n| {
