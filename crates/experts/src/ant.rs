@@ -156,13 +156,7 @@ impl Actor for AntMazeExpert {
 
     /// Plans towards a goal given as the torso's `x`, `y` (observation components 0 and 1).
     fn retarget(&mut self, goal: &TaskGoal) -> bool {
-        match self.planner.towards(&self.task, &self.env, goal) {
-            Some(planner) => {
-                self.planner = planner;
-                true
-            }
-            None => false,
-        }
+        self.planner.retarget(&self.task, &self.env, goal)
     }
 
     fn episodes(&mut self, rows: &EpisodeRows<'_>) {

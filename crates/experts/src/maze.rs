@@ -98,15 +98,15 @@ impl GridPlanner {
         self
     }
 
-    /// The same planner in `task`'s maze of env `env` heading for `goal`, a point given as
-    /// observation components 0 and 1 (`x`, `y`); `None` for another kind of goal or a point
-    /// the planner cannot reach.
-    pub fn towards(&self, task: &MazeTask, env: &str, goal: &TaskGoal) -> Option<Self> {
+    /// Plans in `task`'s maze of env `env` towards `goal`, a point given as observation
+    /// components 0 and 1 (`x`, `y`), keeping its tie rule; `false` (and the plan unchanged)
+    /// for another kind of goal or a point it cannot reach.
+    pub fn retarget(&mut self, task: &MazeTask, env: &str, goal: &TaskGoal) -> bool {
         let [x, y] = goal.value[..] else {
-            return None;
+            return false;
         };
         if goal.indices != [0, 1] {
-            return None;
+            return false;
         }
         let task = MazeTask {
             goal: Goal::Point {
@@ -115,9 +115,13 @@ impl GridPlanner {
             },
             ..task.clone()
         };
-        GridPlanner::new(&task, env)
-            .ok()
-            .map(|p| p.with_ties(self.ties))
+        match GridPlanner::new(&task, env) {
+            Ok(planner) => {
+                *self = planner.with_ties(self.ties);
+                true
+            }
+            Err(_) => false,
+        }
     }
 
     /// Grid distance (in cells) from `(row, col)` to the goal cell.
@@ -381,13 +385,7 @@ impl Actor for PointMazeExpert {
 
     /// Plans towards a goal given as the agent's `x`, `y` (observation components 0 and 1).
     fn retarget(&mut self, goal: &TaskGoal) -> bool {
-        match self.planner.towards(&self.task, &self.env, goal) {
-            Some(planner) => {
-                self.planner = planner;
-                true
-            }
-            None => false,
-        }
+        self.planner.retarget(&self.task, &self.env, goal)
     }
 
     fn episodes(&mut self, rows: &funnel_envs::EpisodeRows<'_>) {
