@@ -7,12 +7,15 @@
 //! * [`sweep`]: sweep files expanded into jobs with resolved configs ([`sweep::plan`]).
 //! * [`envs`]: env ids (the file stems of `configs/envs/`).
 //! * [`rl`]: `configs/rl/<name>.toml` ([`rl::RlConfig`]): one reinforcement-learning run.
+//! * [`adversarial`]: the adversarial methods of imitation across dynamics (RIME and its
+//!   baselines), [`adversarial::AdversarialConfig`].
 //! * [`identity`]: a config's identity, the hash of its canonical form (defaults left out).
 //!
 //! Invariant: serde and file reading only. This crate links neither libtorch nor MuJoCo, so
 //! the coordinator plans sweeps without them; the crates that act on a config (models,
 //! traces, trainers) depend on it, never the other way round.
 
+pub mod adversarial;
 pub mod dagger;
 pub mod dart;
 pub mod envs;

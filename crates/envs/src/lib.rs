@@ -29,7 +29,7 @@ mod error;
 mod types;
 
 pub use error::EnvError;
-pub use registry::{available_envs, load_shipped, load_world};
+pub use registry::{available_envs, load_shipped, load_world, load_world_with};
 pub use rollout::{EpisodeActions, EpisodeResult, RolloutError, RolloutOptions, run_episodes};
 pub use types::{
     ActError, Actor, Batch, Env, EnvSpec, EpisodeRows, EvalTrials, Landmark, StartGroup,

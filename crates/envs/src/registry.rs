@@ -92,6 +92,17 @@ pub fn load_shipped(id: &str) -> Result<Arc<dyn World>, EnvError> {
 
 /// Loads env `id` from `configs_dir/envs/<id>.toml`.
 pub fn load_world(id: &str, configs_dir: &Path) -> Result<Arc<dyn World>, EnvError> {
+    load_world_with(id, configs_dir, &toml::Table::new())
+}
+
+/// Loads env `id` with `overrides` merged over its resolved config as an `extends` child's
+/// fields are (a grid of dynamics: `gravity_scale = 0.35`). The world keeps the id; its config
+/// hash is that of the merged text, so results of different overrides are told apart.
+pub fn load_world_with(
+    id: &str,
+    configs_dir: &Path,
+    overrides: &toml::Table,
+) -> Result<Arc<dyn World>, EnvError> {
     let path = config_path(id, configs_dir);
     if !path.is_file() {
         let available = available_envs(configs_dir);
@@ -105,7 +116,16 @@ pub fn load_world(id: &str, configs_dir: &Path) -> Result<Arc<dyn World>, EnvErr
             },
         });
     }
-    let text = resolved_text(&path, configs_dir, 0)?;
+    let mut text = resolved_text(&path, configs_dir, 0)?;
+    if !overrides.is_empty() {
+        let mut merged: toml::Table = parse_toml(&path, &text)?;
+        merge(&mut merged, overrides.clone());
+        text = toml::to_string(&merged).map_err(|e| EnvError::Invalid {
+            path: path.clone(),
+            field: "overrides".into(),
+            message: format!("cannot write the merged config: {e}"),
+        })?;
+    }
     let kind = parse_toml::<KindOnly>(&path, &text)?.kind;
     let builder = KINDS
         .iter()

@@ -69,7 +69,15 @@ impl Adam {
     /// If a trainable variable is not a contiguous `f32` CPU tensor (every var store of funnel
     /// holds only those).
     pub fn new(vs: &VarStore, lr: f64, weight_decay: f64) -> Self {
-        let params = vs.trainable_variables();
+        Self::over(vs.trainable_variables(), lr, weight_decay)
+    }
+
+    /// Adam as [`Adam::new`] over some of a var store's variables only (networks that share
+    /// a trunk between heads, each head with its own optimiser over the trunk and itself).
+    ///
+    /// # Panics
+    /// As [`Adam::new`].
+    pub fn over(params: Vec<Tensor>, lr: f64, weight_decay: f64) -> Self {
         for p in &params {
             assert!(
                 is_plain_f32(p),

@@ -83,6 +83,10 @@ pub struct ObsNormalizer {
     pub clip: f64,
     /// Off: observations pass unchanged.
     pub enabled: bool,
+    /// The statistics no longer change (adversarial imitation freezes them after its first
+    /// updates, so that the discriminators see one fixed input scale).
+    #[serde(default)]
+    pub frozen: bool,
 }
 
 impl ObsNormalizer {
@@ -91,12 +95,13 @@ impl ObsNormalizer {
             stats: RunningMeanStd::new(dim),
             clip,
             enabled,
+            frozen: false,
         }
     }
 
-    /// Updates the statistics with `rows` observations (when enabled).
+    /// Updates the statistics with `rows` observations (when enabled and not frozen).
     pub fn observe(&mut self, obs: &[f32], rows: usize) {
-        if self.enabled {
+        if self.enabled && !self.frozen {
             self.stats.update(obs, rows);
         }
     }

@@ -99,18 +99,32 @@ impl Ppo {
         starts: &str,
         update: usize,
     ) -> Self {
-        let spec = world.spec().clone();
+        let envs = VecEnv::new(world, cfg.num_envs, seed, starts);
+        Self::on_envs(envs, cfg, total_steps, seed, ac, update)
+    }
+
+    /// A run on `envs` (of one world or several, [`VecEnv::mixed`]) after `update` updates
+    /// (0: a fresh run) with these networks; a rollout is `num_steps` steps of every env and
+    /// `total_steps` counts the steps of all of them.
+    pub fn on_envs(
+        envs: VecEnv,
+        cfg: &PpoConfig,
+        total_steps: u64,
+        seed: u64,
+        ac: ActorCritic,
+        update: usize,
+    ) -> Self {
         let opt = Adam::new(&ac.vs, cfg.learning_rate, 0.0).with_eps(cfg.adam_eps);
         let dense = |prefix| {
             DenseNet::from_var_store(&ac.vs, prefix, Activation::Tanh)
                 .expect("the actor-critic's own MLPs")
         };
         let (actor, critic) = (dense("actor"), dense("critic"));
-        let envs = VecEnv::new(world, cfg.num_envs, seed, starts);
+        let batch = envs.len() * cfg.num_steps;
         Self {
-            obs_norm: ObsNormalizer::new(spec.obs_dim, cfg.obs_clip, cfg.normalize_obs),
+            obs_norm: ObsNormalizer::new(envs.obs_dim(), cfg.obs_clip, cfg.normalize_obs),
             rewards: RewardScaler::new(
-                cfg.num_envs,
+                envs.len(),
                 cfg.gamma,
                 cfg.reward_clip,
                 cfg.normalize_reward,
@@ -121,7 +135,7 @@ impl Ppo {
             ac,
             opt,
             update,
-            steps: update as u64 * cfg.batch_size() as u64,
+            steps: update as u64 * batch as u64,
             envs,
             actor,
             critic,
@@ -129,9 +143,19 @@ impl Ppo {
         }
     }
 
+    /// Env steps of one rollout (every env's `num_steps`).
+    pub fn batch_size(&self) -> usize {
+        self.envs.len() * self.cfg.num_steps
+    }
+
+    /// The envs the run acts in.
+    pub fn envs(&self) -> &VecEnv {
+        &self.envs
+    }
+
     /// Updates of the whole run: enough for `total_steps` env steps.
     pub fn num_updates(&self) -> usize {
-        self.total_steps.div_ceil(self.cfg.batch_size() as u64) as usize
+        self.total_steps.div_ceil(self.batch_size() as u64) as usize
     }
 
     pub fn finished(&self) -> bool {
@@ -146,8 +170,18 @@ impl Ppo {
         obs
     }
 
-    /// One rollout and one optimisation: the next update of the run.
+    /// One rollout and one optimisation on the env's rewards: the next update of the run.
     pub fn train_update(&mut self) -> UpdateLog {
+        self.update_with(None)
+    }
+
+    /// One rollout, its rewards from `reward` ([`RewardFn`]) instead of the envs', and one
+    /// optimisation. What `reward` returns beside the rewards joins the update's numbers.
+    pub fn train_update_rewarded(&mut self, reward: &mut RewardFn<'_>) -> UpdateLog {
+        self.update_with(Some(reward))
+    }
+
+    fn update_with(&mut self, reward: Option<&mut RewardFn<'_>>) -> UpdateLog {
         let t0 = Instant::now();
         let k = self.update + 1;
         let cfg = self.cfg.clone();
@@ -157,8 +191,20 @@ impl Ppo {
             cfg.learning_rate
         };
         self.opt.set_lr(lr);
-        let (batch, episodes) = self.rollout(k);
+        let rollout = self.collect(k);
         let rollout_seconds = t0.elapsed().as_secs_f64();
+        let mut extra = BTreeMap::new();
+        let rewards = match reward {
+            Some(f) => {
+                let (r, stats) = f(&rollout, &self.obs_norm, k);
+                assert_eq!(r.len(), rollout.rows, "one reward per row of the rollout");
+                extra = stats;
+                r
+            }
+            None => self.scaled_env_rewards(&rollout),
+        };
+        let episodes = rollout.episodes.clone();
+        let batch = self.finish(rollout, rewards);
         let stats = self.optimise(&batch, k);
         self.update = k;
         self.steps += batch.rows as u64;
@@ -175,6 +221,7 @@ impl Ppo {
             .map(|(k, v)| (k.to_string(), v))
             .collect();
         stats.insert("lr".into(), lr);
+        stats.extend(extra);
         UpdateLog::new(
             k,
             self.steps,
@@ -185,7 +232,19 @@ impl Ppo {
         )
     }
 
-    fn rollout(&mut self, k: usize) -> (Batch, Vec<Episode>) {
+    /// The envs' rewards scaled by the running std of each env's discounted return, in step
+    /// order.
+    fn scaled_env_rewards(&mut self, r: &Rollout) -> Vec<f32> {
+        (0..r.rows)
+            .map(|row| {
+                let i = row % r.envs;
+                self.rewards.scale(i, r.env_rewards[row], r.terminated[row]) as f32
+            })
+            .collect()
+    }
+
+    /// `num_steps` steps of every env with actions drawn from the policy.
+    fn collect(&mut self, k: usize) -> Rollout {
         let cfg = self.cfg.clone();
         let (n, t_max) = (self.envs.len(), cfg.num_steps);
         let (od, ad) = (self.envs.obs_dim(), self.envs.act_dim());
@@ -196,9 +255,24 @@ impl Ppo {
         }
         let std: Vec<f32> = self.ac.log_std_values().iter().map(|l| l.exp()).collect();
         let log_std_sum: f64 = self.ac.log_std_values().iter().map(|&l| f64::from(l)).sum();
-        let mut b = Batch::with_capacity(n * t_max, od, ad);
-        let mut dones = Vec::with_capacity(n * t_max);
-        let mut episodes = Vec::new();
+        let rows = n * t_max;
+        let mut r = Rollout {
+            rows,
+            envs: n,
+            obs_dim: od,
+            act_dim: ad,
+            obs: Vec::with_capacity(rows * od),
+            actions: Vec::with_capacity(rows * ad),
+            log_probs: Vec::with_capacity(rows),
+            values: Vec::with_capacity(rows),
+            env_rewards: Vec::with_capacity(rows),
+            terminated: Vec::with_capacity(rows),
+            dones: Vec::with_capacity(rows),
+            final_values: Vec::with_capacity(rows),
+            next_values: Vec::new(),
+            world: (0..n).map(|i| self.envs.world_of(i)).collect(),
+            episodes: Vec::new(),
+        };
         let mut obs = match self.obs.take() {
             Some(obs) => obs,
             None => self.fresh_observations(),
@@ -217,55 +291,77 @@ impl Ppo {
                 log_probs[i] = lp as f32;
             }
             let step = self.envs.step(&actions);
-            let mut rewards: Vec<f32> = (0..n)
-                .map(|i| self.rewards.scale(i, step.rewards[i], step.terminated[i]) as f32)
-                .collect();
-            for (i, fin) in step.final_obs.iter().enumerate() {
-                if let Some(fin) = fin {
-                    let mut f = fin.clone();
-                    self.obs_norm.observe(&f, 1);
-                    self.obs_norm.apply(&mut f);
-                    let v = self.critic.forward(&f, 1)[0];
-                    rewards[i] += (cfg.gamma as f32) * v;
-                }
+            for fin in &step.final_obs {
+                let v = match fin {
+                    Some(fin) => {
+                        let mut f = fin.clone();
+                        self.obs_norm.observe(&f, 1);
+                        self.obs_norm.apply(&mut f);
+                        self.critic.forward(&f, 1)[0]
+                    }
+                    None => 0.0,
+                };
+                r.final_values.push(v);
             }
-            b.obs.extend_from_slice(&obs);
-            b.actions.extend_from_slice(&actions);
-            b.log_probs.extend_from_slice(&log_probs);
-            b.values.extend_from_slice(&values);
-            b.rewards.extend_from_slice(&rewards);
-            dones.extend((0..n).map(|i| step.terminated[i] || step.truncated[i]));
-            episodes.extend(step.episodes);
+            r.obs.extend_from_slice(&obs);
+            r.actions.extend_from_slice(&actions);
+            r.log_probs.extend_from_slice(&log_probs);
+            r.values.extend_from_slice(&values);
+            r.env_rewards.extend_from_slice(&step.rewards);
+            r.terminated.extend_from_slice(&step.terminated);
+            r.dones
+                .extend((0..n).map(|i| step.terminated[i] || step.truncated[i]));
+            r.episodes.extend(step.episodes);
             obs = self.fresh_observations();
         }
-        let next_values = self.critic.forward(&obs, n);
+        r.next_values = self.critic.forward(&obs, n);
         self.obs = Some(obs);
+        r
+    }
+
+    /// The rollout with its rewards (a truncated episode's last reward gets `gamma` times the
+    /// value of the observation it ended in), GAE advantages and returns.
+    fn finish(&self, r: Rollout, rewards: Vec<f32>) -> Batch {
+        let (n, t_max) = (r.envs, r.rows / r.envs.max(1));
+        let (gamma, lambda) = (self.cfg.gamma as f32, self.cfg.gae_lambda as f32);
+        let rewards: Vec<f32> = rewards
+            .iter()
+            .zip(&r.final_values)
+            .map(|(rw, v)| rw + gamma * v)
+            .collect();
         // GAE over each env's sequence (row t * n + i is env i at step t)
-        let (gamma, lambda) = (cfg.gamma as f32, cfg.gae_lambda as f32);
-        b.advantages = vec![0f32; n * t_max];
-        for (i, &bootstrap) in next_values.iter().enumerate() {
+        let mut advantages = vec![0f32; r.rows];
+        for (i, &bootstrap) in r.next_values.iter().enumerate() {
             let mut last = 0f32;
             for t in (0..t_max).rev() {
-                let r = t * n + i;
-                let not_done = if dones[r] { 0.0 } else { 1.0 };
+                let row = t * n + i;
+                let not_done = if r.dones[row] { 0.0 } else { 1.0 };
                 let next_v = if t + 1 == t_max {
                     bootstrap
                 } else {
-                    b.values[r + n]
+                    r.values[row + n]
                 };
-                let delta = b.rewards[r] + gamma * next_v * not_done - b.values[r];
+                let delta = rewards[row] + gamma * next_v * not_done - r.values[row];
                 last = delta + gamma * lambda * not_done * last;
-                b.advantages[r] = last;
+                advantages[row] = last;
             }
         }
-        b.returns = b
-            .advantages
+        let returns = advantages
             .iter()
-            .zip(&b.values)
+            .zip(&r.values)
             .map(|(a, v)| a + v)
             .collect();
-        b.rows = n * t_max;
-        (b, episodes)
+        Batch {
+            rows: r.rows,
+            obs_dim: r.obs_dim,
+            act_dim: r.act_dim,
+            obs: r.obs,
+            actions: r.actions,
+            log_probs: r.log_probs,
+            values: r.values,
+            advantages,
+            returns,
+        }
     }
 
     /// The epochs of minibatch steps; returns the mean policy loss, value loss, entropy,
@@ -418,6 +514,40 @@ impl Learner for Ppo {
     }
 }
 
+/// What the reward of an adversarial learner is computed from: the rollout, the observation
+/// normaliser it was normalised with and the update's number (1-based); it returns one reward
+/// per row and numbers for the update's log.
+pub type RewardFn<'a> =
+    dyn FnMut(&Rollout, &ObsNormalizer, usize) -> (Vec<f32>, BTreeMap<String, f64>) + 'a;
+
+/// A rollout before its rewards: `num_steps` steps of every env, row `t * envs + i` for env
+/// `i` at step `t`.
+pub struct Rollout {
+    pub rows: usize,
+    pub envs: usize,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    /// The observations acted on, normalised as the policy saw them.
+    pub obs: Vec<f32>,
+    /// The actions taken (drawn from the Gaussian, not clipped).
+    pub actions: Vec<f32>,
+    pub log_probs: Vec<f32>,
+    pub values: Vec<f32>,
+    /// The envs' own rewards.
+    pub env_rewards: Vec<f64>,
+    /// The step ended its episode inside the task (a fall).
+    pub terminated: Vec<bool>,
+    /// The step ended its episode (terminated or truncated by the horizon).
+    pub dones: Vec<bool>,
+    /// The value of the observation a truncated episode ended in (0 elsewhere).
+    final_values: Vec<f32>,
+    next_values: Vec<f32>,
+    /// The world of each env (`world[i]` for env `i`).
+    pub world: Vec<usize>,
+    /// The episodes that ended during the rollout.
+    pub episodes: Vec<Episode>,
+}
+
 /// A rollout's samples, row `t * num_envs + i` for env `i` at step `t`.
 struct Batch {
     rows: usize,
@@ -427,24 +557,6 @@ struct Batch {
     actions: Vec<f32>,
     log_probs: Vec<f32>,
     values: Vec<f32>,
-    rewards: Vec<f32>,
     advantages: Vec<f32>,
     returns: Vec<f32>,
-}
-
-impl Batch {
-    fn with_capacity(rows: usize, obs_dim: usize, act_dim: usize) -> Self {
-        Self {
-            rows: 0,
-            obs_dim,
-            act_dim,
-            obs: Vec::with_capacity(rows * obs_dim),
-            actions: Vec::with_capacity(rows * act_dim),
-            log_probs: Vec::with_capacity(rows),
-            values: Vec::with_capacity(rows),
-            rewards: Vec::with_capacity(rows),
-            advantages: Vec::new(),
-            returns: Vec::new(),
-        }
-    }
 }

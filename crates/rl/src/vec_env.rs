@@ -1,6 +1,7 @@
-//! Many episodes of one world stepped together: each env steps on its own thread of the rayon
-//! pool, ended episodes restart at once from a fresh S_0 start, and every episode's raw return,
-//! length and success are recorded.
+//! Many episodes stepped together: each env steps on its own thread of the rayon pool, ended
+//! episodes restart at once from a fresh S_0 start, and every episode's raw return, length and
+//! success are recorded. The envs are of one world, or of several worlds of one observation
+//! and action shape (one policy in several dynamics, [`VecEnv::mixed`]).
 //!
 //! Starts are seeded per env and per episode (`derive(seed, "starts", env)`, then the episode
 //! number), so a run's episodes do not depend on how steps were split between threads.
@@ -35,6 +36,8 @@ pub struct VecStep {
 }
 
 struct Slot {
+    /// Index into `VecEnv::worlds`.
+    world: usize,
     env: Box<dyn Env>,
     obs: Vec<f32>,
     ret: f64,
@@ -42,36 +45,96 @@ struct Slot {
     seed: u64,
 }
 
-/// `n` envs of one world.
+/// Envs of one or more worlds, stepped together.
 pub struct VecEnv {
-    world: Arc<dyn World>,
+    worlds: Vec<Arc<dyn World>>,
     slots: Vec<Slot>,
     obs_dim: usize,
+    act_dim: usize,
+}
+
+/// Worlds that one policy cannot act in together.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("env '{env}' has {got}, env '{first}' has {want}: one policy cannot act in both")]
+pub struct ShapeMismatch {
+    pub first: String,
+    pub env: String,
+    pub want: String,
+    pub got: String,
 }
 
 impl VecEnv {
     /// `n` envs, each reset to its first start; `label` separates the streams of different
     /// uses of one seed (training, a resumed run).
     pub fn new(world: Arc<dyn World>, n: usize, run_seed: u64, label: &str) -> Self {
-        let obs_dim = world.spec().obs_dim;
-        let slots = (0..n)
+        Self::build(vec![world], n, run_seed, label)
+    }
+
+    /// `per_world` envs of each world (envs `w * per_world ..` are of world `w`), seeded as
+    /// [`VecEnv::new`] seeds its envs, by their index.
+    pub fn mixed(
+        worlds: Vec<Arc<dyn World>>,
+        per_world: usize,
+        run_seed: u64,
+        label: &str,
+    ) -> Result<Self, ShapeMismatch> {
+        if let Some(first) = worlds.first() {
+            let a = first.spec();
+            for w in &worlds[1..] {
+                let b = w.spec();
+                if (a.obs_dim, a.act_dim) != (b.obs_dim, b.act_dim) {
+                    let shape = |s: &funnel_envs::EnvSpec| {
+                        format!(
+                            "{} observation and {} action components",
+                            s.obs_dim, s.act_dim
+                        )
+                    };
+                    return Err(ShapeMismatch {
+                        first: a.id.clone(),
+                        env: b.id.clone(),
+                        want: shape(a),
+                        got: shape(b),
+                    });
+                }
+            }
+        }
+        Ok(Self::build(worlds, per_world, run_seed, label))
+    }
+
+    fn build(worlds: Vec<Arc<dyn World>>, per_world: usize, run_seed: u64, label: &str) -> Self {
+        let (obs_dim, act_dim) = worlds
+            .first()
+            .map_or((0, 0), |w| (w.spec().obs_dim, w.spec().act_dim));
+        let slots = (0..worlds.len() * per_world)
             .map(|i| {
+                let world = i / per_world.max(1);
                 let mut slot = Slot {
-                    env: world.make_env(),
+                    world,
+                    env: worlds[world].make_env(),
                     obs: Vec::new(),
                     ret: 0.0,
                     episode: 0,
                     seed: seed::derive_indexed(run_seed, label, i as u64),
                 };
-                restart(world.as_ref(), &mut slot);
+                restart(worlds[world].as_ref(), &mut slot);
                 slot
             })
             .collect();
         Self {
-            world,
+            worlds,
             slots,
             obs_dim,
+            act_dim,
         }
+    }
+
+    /// The world env `i` is of (its index among the worlds given).
+    pub fn world_of(&self, i: usize) -> usize {
+        self.slots[i].world
+    }
+
+    pub fn worlds(&self) -> &[Arc<dyn World>] {
+        &self.worlds
     }
 
     pub fn len(&self) -> usize {
@@ -87,7 +150,7 @@ impl VecEnv {
     }
 
     pub fn act_dim(&self) -> usize {
-        self.world.spec().act_dim
+        self.act_dim
     }
 
     /// The current observation of every env, row after row.
@@ -107,7 +170,7 @@ impl VecEnv {
             self.slots.len() * act_dim,
             "one action row per env"
         );
-        let world = self.world.as_ref();
+        let worlds = &self.worlds;
         let one = |(slot, a): (&mut Slot, &[f32])| {
             let step = slot.env.step(a);
             slot.ret += step.reward;
@@ -123,7 +186,7 @@ impl VecEnv {
                 if step.truncated() {
                     final_obs = Some(step.obs);
                 }
-                restart(world, slot);
+                restart(worlds[slot.world].as_ref(), slot);
             } else {
                 slot.obs = step.obs;
             }

@@ -6,6 +6,7 @@ use std::sync::Arc;
 use anyhow::{Context as _, Result};
 use funnel_envs::World;
 
+pub mod adversarial;
 pub mod demos;
 pub mod envs;
 pub mod eval;
@@ -51,6 +52,8 @@ pub enum Command {
     Report(report::Args),
     /// Reinforcement learning on an env's reward: `funnel rl train`, `funnel rl eval`.
     Rl(rl::Args),
+    /// Adversarial imitation across dynamics (RIME and its baselines): `funnel adversarial train`.
+    Adversarial(adversarial::Args),
 }
 
 impl Command {
@@ -65,6 +68,7 @@ impl Command {
             Command::Sweep(a) => a.run(ctx),
             Command::Report(a) => a.run(ctx),
             Command::Rl(a) => a.run(ctx),
+            Command::Adversarial(a) => a.run(ctx),
         }
     }
 }

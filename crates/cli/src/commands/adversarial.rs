@@ -1,0 +1,155 @@
+//! `funnel adversarial train`: one run of an adversarial method of imitation across dynamics
+//! (RIME, GAIL-single, GAIL-mixture, OMME, RIME+WSD) from
+//! `configs/experiments/<method>/<study>.toml`, with a progress bar, resumable.
+
+use std::path::PathBuf;
+
+use anyhow::{Context as _, Result};
+use funnel_adversarial::run::{self, RunOptions};
+use funnel_config::adversarial::AdversarialConfig;
+
+use super::Context;
+
+/// Adversarial imitation across dynamics: one policy for every sampled env.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    command: AdversarialCommand,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum AdversarialCommand {
+    /// Train from a config into a directory (run again to resume or to see the result).
+    Train(TrainArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct TrainArgs {
+    /// The config (configs/experiments/<method>/<study>.toml).
+    #[arg(long)]
+    config: PathBuf,
+    /// Run seed: drives the demos, initialisation, actions, minibatches and starts.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output directory (default: runs/adversarial/<method>-<study>-seed<seed>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Env steps per sampled env instead of the config's `steps_per_env` (a short run).
+    #[arg(long)]
+    steps_per_env: Option<u64>,
+    /// Write the resume state every this many updates.
+    #[arg(long, default_value_t = 10)]
+    checkpoint_every: usize,
+}
+
+impl Args {
+    pub fn run(self, ctx: &Context) -> Result<()> {
+        match self.command {
+            AdversarialCommand::Train(a) => a.run(ctx),
+        }
+    }
+}
+
+impl TrainArgs {
+    fn run(self, ctx: &Context) -> Result<()> {
+        let mut config = AdversarialConfig::load(&self.config)?;
+        if let Some(steps) = self.steps_per_env {
+            anyhow::ensure!(steps > 0, "--steps-per-env must be at least 1");
+            config.steps_per_env = steps;
+        }
+        anyhow::ensure!(
+            self.checkpoint_every > 0,
+            "--checkpoint-every must be at least 1"
+        );
+        let stem = self
+            .config
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "study".into());
+        let out = self.out.unwrap_or_else(|| {
+            PathBuf::from(format!(
+                "runs/adversarial/{}-{stem}-seed{}",
+                config.method, self.seed
+            ))
+        });
+        let worlds = config
+            .envs
+            .iter()
+            .map(|e| ctx.load(e))
+            .collect::<Result<Vec<_>>>()?;
+        let opts = RunOptions {
+            config,
+            seed: self.seed,
+            out: out.clone(),
+            checkpoint_every: self.checkpoint_every,
+            experts_dir: funnel_core::paths::experts_dir(),
+        };
+        let total = opts.config.steps_per_env * opts.config.envs.len() as u64;
+        let bar = funnel_worker::progress::bar(total, "env steps");
+        let mut last_return = None;
+        let mut on_update = |p: &run::Progress| {
+            bar.set_position(p.log.steps);
+            if p.log.return_mean.is_some() {
+                last_return = p.log.return_mean;
+            }
+            let ret = last_return.map_or_else(|| "-".to_string(), |r| format!("{r:.1}"));
+            let d = |k: &str| p.log.stats.get(k).copied().unwrap_or(f64::NAN);
+            bar.set_message(format!(
+                "update {}/{} env return {ret} D(expert) {:.2} D(policy) {:.2}",
+                p.log.update,
+                p.num_updates,
+                d("d_expert"),
+                d("d_policy")
+            ));
+            if bar.is_hidden() && (p.log.update.is_multiple_of(10) || p.log.update == p.num_updates)
+            {
+                tracing::info!(
+                    update = p.log.update,
+                    updates = p.num_updates,
+                    steps = p.log.steps,
+                    return_mean = ret,
+                    d_expert = format!("{:.3}", d("d_expert")),
+                    d_policy = format!("{:.3}", d("d_policy")),
+                    seconds = format!("{:.2}", p.log.seconds),
+                    "training"
+                );
+            }
+            std::ops::ControlFlow::Continue(())
+        };
+        let outcome = run::train(worlds, &opts, &mut on_update)
+            .with_context(|| format!("training into {}", out.display()))?;
+        bar.finish_and_clear();
+        let log = &outcome.log;
+        if outcome.already_done {
+            println!(
+                "{} already holds this run (config {}, seed {}); nothing trained",
+                out.display(),
+                log.config_hash,
+                log.seed
+            );
+        } else if outcome.resumed_from > 0 {
+            println!("resumed after update {}", outcome.resumed_from);
+        }
+        println!(
+            "{} on {} (seed {}): {} env steps in {} updates, {:.0} s ({:.0} steps/s)",
+            log.method,
+            log.envs.join(" + "),
+            log.seed,
+            log.steps,
+            log.updates,
+            log.seconds,
+            log.steps_per_second
+        );
+        for (env, e) in log.envs.iter().zip(&log.eval) {
+            println!(
+                "  {env}: mean action, {} episodes: return {:.1} +- {:.1} (min {:.1}), length {:.0}",
+                e.episodes, e.return_mean, e.return_std, e.return_min, e.length_mean
+            );
+        }
+        println!(
+            "  wrote {}/{{policy.safetensors, curve.csv, train_log.json, demos/}}",
+            out.display()
+        );
+        Ok(())
+    }
+}

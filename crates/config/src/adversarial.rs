@@ -1,0 +1,433 @@
+//! `configs/experiments/<method>/<study>.toml` for the adversarial methods of imitation across
+//! dynamics (RIME, Chae et al. 2022, and its baselines): one policy trained by PPO in every
+//! sampled env at once, rewarded by discriminators of the experts' demos.
+//!
+//! ```toml
+//! method = "rime"
+//! envs = ["hopper-gravity0.5", "hopper-gravity1.5"]   # the sampled dynamics
+//! steps_per_env = 10_000_000
+//! [demos]
+//! episodes = 50                                       # per sampled env, from experts/<env>
+//! [ppo]                                               # funnel_config::rl::PpoConfig
+//! update_epochs = 4
+//! [discriminator]                                     # every field optional (RIME's values)
+//! [eval]
+//! parameter = "gravity"                               # the dynamics the grid scales
+//! ```
+
+use std::fmt;
+use std::path::Path;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use crate::rl::PpoConfig;
+use crate::{ConfigError, FieldError};
+
+/// The adversarial methods. Each is a choice of discriminators and of how their rewards make
+/// the reward of each sampled env.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AdversarialMethod {
+    /// One discriminator per env: env i's rollouts against expert i.
+    GailSingle,
+    /// One discriminator: every expert against every env's rollouts.
+    GailMixture,
+    /// N x N discriminators D_ij (env i against expert j); env i is rewarded by the j whose
+    /// rewards are lowest on average over the rollout.
+    Omme,
+    /// N x N discriminators D_ij; env i's reward is the minimum over j, step by step.
+    Rime,
+    /// RIME with one network per env: a shared trunk and one head per expert.
+    RimeWsd,
+}
+
+impl AdversarialMethod {
+    pub const ALL: [AdversarialMethod; 5] = [
+        AdversarialMethod::GailSingle,
+        AdversarialMethod::GailMixture,
+        AdversarialMethod::Omme,
+        AdversarialMethod::Rime,
+        AdversarialMethod::RimeWsd,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AdversarialMethod::GailSingle => "gail-single",
+            AdversarialMethod::GailMixture => "gail-mixture",
+            AdversarialMethod::Omme => "omme",
+            AdversarialMethod::Rime => "rime",
+            AdversarialMethod::RimeWsd => "rime-wsd",
+        }
+    }
+}
+
+impl fmt::Display for AdversarialMethod {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A name that is not an adversarial method.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown adversarial method '{name}'; known: {known}")]
+pub struct UnknownAdversarialMethod {
+    pub name: String,
+    pub known: String,
+}
+
+impl FromStr for AdversarialMethod {
+    type Err = UnknownAdversarialMethod;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| UnknownAdversarialMethod {
+                name: s.to_string(),
+                known: Self::ALL.map(Self::as_str).join(", "),
+            })
+    }
+}
+
+/// One adversarial run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdversarialConfig {
+    pub method: AdversarialMethod,
+    #[serde(default)]
+    pub description: String,
+    /// The sampled dynamics: env ids (`configs/envs/<id>.toml`) of one observation and
+    /// action shape, each with an expert.
+    pub envs: Vec<String>,
+    /// Env steps in each sampled env (the run takes `steps_per_env * envs.len()`).
+    pub steps_per_env: u64,
+    #[serde(default)]
+    pub demos: AdversarialDemos,
+    /// PPO of the policy; its `normalize_reward` must be off (the discriminators' rewards
+    /// have their own scale) and `num_envs` counts the envs of each sampled dynamics.
+    #[serde(default = "rime_ppo")]
+    pub ppo: PpoConfig,
+    #[serde(default)]
+    pub discriminator: DiscriminatorConfig,
+    #[serde(default)]
+    pub eval: DynamicsEval,
+}
+
+/// The demos: `episodes` successful episodes of each sampled env's expert (its mean action),
+/// collected with a seed derived from the run seed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdversarialDemos {
+    pub episodes: usize,
+    /// The experts, one per env, in the order of `envs` (a policy file or a directory holding
+    /// `policy.safetensors`); empty: `<experts dir>/<env>` for each env (the checkout's
+    /// `experts/`, or `$FUNNEL_EXPERTS`).
+    pub experts: Vec<String>,
+}
+
+impl Default for AdversarialDemos {
+    fn default() -> Self {
+        Self {
+            episodes: 50,
+            experts: Vec::new(),
+        }
+    }
+}
+
+/// RIME's PPO (its `arguments.py`): CleanRL's defaults with 4 epochs per update and no reward
+/// scaling of its own.
+pub fn rime_ppo() -> PpoConfig {
+    PpoConfig {
+        update_epochs: 4,
+        normalize_reward: false,
+        ..PpoConfig::default()
+    }
+}
+
+/// The discriminators: an MLP of (normalised state, action) to a logit, trained with binary
+/// cross-entropy (expert 1, policy 0) and a gradient penalty on uniform interpolates; the
+/// reward of a step is `-ln(1 - sigmoid(D) + 1e-8)` over the running std of its discounted
+/// return.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DiscriminatorConfig {
+    /// Hidden widths (tanh).
+    pub hidden: Vec<usize>,
+    pub learning_rate: f64,
+    /// Policy and expert samples per minibatch (each).
+    pub batch_size: usize,
+    /// Passes over the rollout per PPO update.
+    pub epochs: usize,
+    /// For the first `warmup_updates` updates, `warmup_epochs` passes instead; the
+    /// observation normaliser is updated during them and frozen after.
+    pub warmup_updates: usize,
+    pub warmup_epochs: usize,
+    /// Weight of `(||grad D(x)|| - 1)^2`.
+    pub gradient_penalty: f64,
+}
+
+impl Default for DiscriminatorConfig {
+    fn default() -> Self {
+        Self {
+            hidden: vec![100, 100],
+            learning_rate: 1e-3,
+            batch_size: 128,
+            epochs: 5,
+            warmup_updates: 10,
+            warmup_epochs: 100,
+            gradient_penalty: 10.0,
+        }
+    }
+}
+
+/// Which dynamics parameter a grid scales.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DynamicsParameter {
+    Gravity,
+    Mass,
+}
+
+impl DynamicsParameter {
+    /// The env config field that scales it.
+    pub fn field(self) -> &'static str {
+        match self {
+            DynamicsParameter::Gravity => "gravity_scale",
+            DynamicsParameter::Mass => "mass_scale",
+        }
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DynamicsParameter::Gravity => "gravity",
+            DynamicsParameter::Mass => "mass",
+        }
+    }
+}
+
+/// The evaluation over a grid of dynamics: the trained policy's mean action, `episodes`
+/// episodes per grid value, the env's own return.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DynamicsEval {
+    /// The nominal env the grid scales (its `gravity_scale` / `mass_scale` set to each grid
+    /// value): required.
+    pub env: String,
+    pub parameters: Vec<DynamicsParameter>,
+    /// The scales of each parameter (RIME: 0.10 .. 2.30 by 0.05 for one parameter; 0.5 ..
+    /// 1.5 by 0.2 on both for the 2-D grid).
+    pub scales: Vec<f64>,
+    pub episodes: usize,
+}
+
+impl Default for DynamicsEval {
+    fn default() -> Self {
+        Self {
+            env: String::new(),
+            parameters: vec![DynamicsParameter::Gravity],
+            scales: (0..45).map(|i| 0.10 + 0.05 * f64::from(i)).collect(),
+            episodes: 10,
+        }
+    }
+}
+
+impl AdversarialConfig {
+    /// Reads, parses and validates `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        Self::parse(&crate::error::read(path)?, path)
+    }
+
+    /// Parses and validates config text (`path` is used in messages).
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|source| ConfigError::Parse {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        cfg.validate().map_err(|source| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(cfg)
+    }
+
+    pub fn validate(&self) -> Result<(), FieldError> {
+        if self.envs.is_empty() || self.envs.iter().any(String::is_empty) {
+            return Err(FieldError::new("envs", "must name at least one env"));
+        }
+        if let Some(dup) = self
+            .envs
+            .iter()
+            .enumerate()
+            .find(|(i, e)| self.envs[..*i].contains(e))
+        {
+            return Err(FieldError::new(
+                "envs",
+                format!("'{}' is listed twice", dup.1),
+            ));
+        }
+        if self.steps_per_env == 0 {
+            return Err(FieldError::new("steps_per_env", "must be at least 1"));
+        }
+        let d = &self.demos;
+        if d.episodes == 0 {
+            return Err(FieldError::new("demos.episodes", "must be at least 1"));
+        }
+        if !d.experts.is_empty() && d.experts.len() != self.envs.len() {
+            return Err(FieldError::new(
+                "demos.experts",
+                format!(
+                    "lists {} experts for {} envs: one per env, or none for experts/<env>",
+                    d.experts.len(),
+                    self.envs.len()
+                ),
+            ));
+        }
+        self.ppo.validate().map_err(|e| e.under("ppo"))?;
+        if self.ppo.normalize_reward {
+            return Err(FieldError::new(
+                "ppo.normalize_reward",
+                "must be false: the discriminators' rewards are scaled by their own returns",
+            ));
+        }
+        let disc = &self.discriminator;
+        if disc.hidden.is_empty() || disc.hidden.contains(&0) {
+            return Err(FieldError::new(
+                "discriminator.hidden",
+                "must list at least one positive width",
+            ));
+        }
+        for (field, v) in [
+            ("batch_size", disc.batch_size),
+            ("epochs", disc.epochs),
+            ("warmup_epochs", disc.warmup_epochs),
+        ] {
+            if v == 0 {
+                return Err(FieldError::new(
+                    format!("discriminator.{field}"),
+                    "must be at least 1",
+                ));
+            }
+        }
+        if disc.batch_size > self.ppo.batch_size() {
+            return Err(FieldError::new(
+                "discriminator.batch_size",
+                format!(
+                    "{} is more than a rollout of one env ({} steps)",
+                    disc.batch_size,
+                    self.ppo.batch_size()
+                ),
+            ));
+        }
+        if !(disc.learning_rate.is_finite() && disc.learning_rate > 0.0) {
+            return Err(FieldError::new(
+                "discriminator.learning_rate",
+                format!("must be positive, got {}", disc.learning_rate),
+            ));
+        }
+        if !(disc.gradient_penalty.is_finite() && disc.gradient_penalty >= 0.0) {
+            return Err(FieldError::new(
+                "discriminator.gradient_penalty",
+                format!("must be >= 0, got {}", disc.gradient_penalty),
+            ));
+        }
+        let e = &self.eval;
+        if e.env.is_empty() {
+            return Err(FieldError::new(
+                "eval.env",
+                "must name the nominal env the grid scales (e.g. \"hopper\")",
+            ));
+        }
+        if e.episodes == 0 {
+            return Err(FieldError::new("eval.episodes", "must be at least 1"));
+        }
+        if e.parameters.is_empty() || e.parameters.len() > 2 {
+            return Err(FieldError::new(
+                "eval.parameters",
+                "must list one parameter (a 1-D grid) or two (a 2-D grid)",
+            ));
+        }
+        if e.parameters.len() == 2 && e.parameters[0] == e.parameters[1] {
+            return Err(FieldError::new(
+                "eval.parameters",
+                "a 2-D grid needs two different parameters",
+            ));
+        }
+        if e.scales.is_empty() || e.scales.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(FieldError::new("eval.scales", "must list positive scales"));
+        }
+        Ok(())
+    }
+
+    /// The resolved config as TOML, every field written out (saved with checkpoints).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// The identity of the resolved config (hash of its full TOML).
+    pub fn hash(&self) -> String {
+        funnel_core::hash::short_hash(self.to_toml().as_bytes())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<AdversarialConfig, String> {
+        AdversarialConfig::parse(text, Path::new("x.toml")).map_err(|e| match e {
+            ConfigError::Invalid { source, .. } => source.to_string(),
+            other => format!("{other}: {:?}", std::error::Error::source(&other)),
+        })
+    }
+
+    const TOP: &str = "method = \"rime\"\nenvs = [\"a\", \"b\"]\nsteps_per_env = 4096\n";
+    const EVAL: &str = "[eval]\nenv = \"a\"\n";
+
+    /// The minimal config with `section` (a TOML table) added.
+    fn with(section: &str) -> String {
+        format!("{TOP}{section}{EVAL}")
+    }
+
+    #[test]
+    fn defaults_are_rimes() {
+        let c = parse(&with("")).expect("valid");
+        assert_eq!(c.method, AdversarialMethod::Rime);
+        assert_eq!((c.ppo.update_epochs, c.ppo.normalize_reward), (4, false));
+        let d = &c.discriminator;
+        assert_eq!((d.batch_size, d.epochs, d.warmup_epochs), (128, 5, 100));
+        assert_eq!(
+            (d.hidden.clone(), d.gradient_penalty),
+            (vec![100, 100], 10.0)
+        );
+        assert_eq!(c.eval.scales.len(), 45);
+        assert!((c.eval.scales[44] - 2.30).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let cases = [
+            (with("").replace("[\"a\", \"b\"]", "[\"a\", \"a\"]"), "envs"),
+            (with("").replace("4096", "0"), "steps_per_env"),
+            (
+                with("[ppo]\nnormalize_reward = true\n"),
+                "ppo.normalize_reward",
+            ),
+            (with("[demos]\nexperts = [\"x\"]\n"), "demos.experts"),
+            (
+                with("[discriminator]\nbatch_size = 5000\n"),
+                "discriminator.batch_size",
+            ),
+            (
+                format!("{}parameters = [\"mass\", \"mass\"]\n", with("")),
+                "eval.parameters",
+            ),
+            (with("").replace("env = \"a\"", "episodes = 3"), "eval.env"),
+        ];
+        for (text, field) in cases {
+            let e = parse(&text).expect_err(field);
+            assert!(e.contains(&format!("`{field}`")), "{field}: {e}");
+        }
+        assert!(parse(&with("").replace("rime", "gail")).is_err());
+    }
+}
