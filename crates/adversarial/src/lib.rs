@@ -8,6 +8,7 @@
 //!   [`gail_single`], [`gail_mixture`], [`omme`], [`rime`], [`rime_wsd`].
 //! * [`train`]: the learner (PPO + discriminators, one update at a time).
 //! * [`run`]: a run into a directory (demos, resume, the trained policy, its evaluation).
+//! * [`grid`]: the trained policy over a grid of scaled gravity and / or mass.
 //!
 //! Adding a method = one file with a [`scheme::Scheme`], one variant of
 //! `funnel_config::adversarial::AdversarialMethod` and one arm in [`scheme::scheme`].
@@ -15,6 +16,7 @@
 pub mod discriminator;
 pub mod gail_mixture;
 pub mod gail_single;
+pub mod grid;
 pub mod omme;
 pub mod rime;
 pub mod rime_wsd;
@@ -29,6 +31,12 @@ use std::path::PathBuf;
 pub enum AdversarialError {
     #[error("invalid adversarial run: {0}")]
     Config(String),
+    #[error("cannot load env '{env}'")]
+    Env {
+        env: String,
+        #[source]
+        source: Box<funnel_envs::EnvError>,
+    },
     #[error("cannot make the demos of '{env}' with the expert {expert}")]
     Expert {
         env: String,

@@ -187,3 +187,43 @@ fn a_config_of_envs_of_other_shapes_is_refused() {
         "{text}"
     );
 }
+
+#[test]
+fn the_grid_scales_the_nominal_env_and_its_unit_cell_is_the_env_itself() {
+    use funnel_config::adversarial::{DynamicsEval, DynamicsParameter};
+    let expert = funnel_core::paths::experts_dir().join("hopper/policy.safetensors");
+    let eval = DynamicsEval {
+        env: "hopper".into(),
+        parameters: vec![DynamicsParameter::Gravity],
+        scales: vec![0.5, 1.0, 1.5],
+        episodes: 1,
+    };
+    let grid = funnel_adversarial::grid::evaluate(
+        &expert,
+        &eval,
+        &funnel_core::paths::configs_dir(),
+        3,
+        &|_, _| {},
+    )
+    .expect("the grid");
+    assert_eq!(grid.cells.len(), 3);
+    // gravity x1.0 is the shipped hopper: the same episode as on the env itself
+    let world = funnel_envs::load_shipped("hopper").expect("hopper");
+    let mut policy = funnel_rl::policy::load(&expert).expect("the expert");
+    let plain = funnel_rl::run::evaluate(world.as_ref(), &mut policy, 1, 3).expect("episodes");
+    assert_eq!(grid.cells[1].eval, plain);
+    // scaled gravity is other physics: the same policy from the same start does otherwise
+    for i in [0, 2] {
+        assert_ne!(
+            grid.cells[i].eval.return_mean, plain.return_mean,
+            "cell {i}"
+        );
+    }
+    let returns: Vec<f64> = grid.cells.iter().map(|c| c.eval.return_mean).collect();
+    assert_eq!(
+        grid.min,
+        returns.iter().copied().fold(f64::INFINITY, f64::min)
+    );
+    assert!((grid.mean - returns.iter().sum::<f64>() / 3.0).abs() < 1e-9);
+    assert_eq!(grid.to_csv().lines().count(), 4);
+}

@@ -21,6 +21,21 @@ pub struct Args {
 enum AdversarialCommand {
     /// Train from a config into a directory (run again to resume or to see the result).
     Train(TrainArgs),
+    /// Evaluate a trained run over its config's grid of dynamics: grid.{json,csv,png}.
+    Grid(GridArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct GridArgs {
+    /// A finished run directory of `funnel adversarial train`.
+    #[arg(long)]
+    run: PathBuf,
+    /// Episodes per grid cell instead of the config's `eval.episodes`.
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Seed of the episodes' starts (the same in every cell).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
 #[derive(Debug, clap::Args)]
@@ -46,6 +61,7 @@ impl Args {
     pub fn run(self, ctx: &Context) -> Result<()> {
         match self.command {
             AdversarialCommand::Train(a) => a.run(ctx),
+            AdversarialCommand::Grid(a) => a.run(ctx),
         }
     }
 }
@@ -150,6 +166,83 @@ impl TrainArgs {
             "  wrote {}/{{policy.safetensors, curve.csv, train_log.json, demos/}}",
             out.display()
         );
+        Ok(())
+    }
+}
+
+impl GridArgs {
+    fn run(self, ctx: &Context) -> Result<()> {
+        let log_path = self.run.join(run::LOG_FILE);
+        let text = std::fs::read_to_string(&log_path).with_context(|| {
+            format!(
+                "reading {} (is {} a finished `funnel adversarial train` run?)",
+                log_path.display(),
+                self.run.display()
+            )
+        })?;
+        let log: run::TrainLog = serde_json::from_str(&text)
+            .with_context(|| format!("parsing {}", log_path.display()))?;
+        let config = AdversarialConfig::parse(&log.config, &log_path)?;
+        let mut eval = config.eval.clone();
+        if let Some(n) = self.episodes {
+            anyhow::ensure!(n > 0, "--episodes must be at least 1");
+            eval.episodes = n;
+        }
+        let cells = funnel_adversarial::grid::cells(&eval).len();
+        let bar = funnel_worker::progress::bar(cells as u64, "grid cells");
+        let grid = funnel_adversarial::grid::evaluate(
+            &self.run.join(run::POLICY_FILE),
+            &eval,
+            &ctx.configs,
+            self.seed,
+            &|done, _| bar.set_position(done as u64),
+        )?;
+        bar.finish_and_clear();
+        let write = |name: &str, bytes: &[u8]| {
+            let path = self.run.join(name);
+            funnel_core::fs::write_atomic(&path, bytes)
+                .with_context(|| format!("writing {}", path.display()))
+        };
+        write(
+            "grid.json",
+            serde_json::to_string_pretty(&grid)
+                .context("encoding the grid")?
+                .as_bytes(),
+        )?;
+        write("grid.csv", grid.to_csv().as_bytes())?;
+        if let [p] = grid.parameters.as_slice() {
+            let points: Vec<(f64, f64)> = grid
+                .cells
+                .iter()
+                .map(|c| (c.scales[0].1, c.eval.return_mean))
+                .collect();
+            funnel_eval::plot::learning_curve(
+                &format!(
+                    "{} on {} (trained on {}; seed {})",
+                    log.method,
+                    grid.env,
+                    log.envs.join(", "),
+                    log.seed
+                ),
+                &format!("{} scale", p.as_str()),
+                "mean episode return",
+                &[funnel_eval::plot::Curve {
+                    label: "mean action, per grid value",
+                    points: &points,
+                }],
+                &self.run.join("grid.png"),
+            )?;
+        }
+        println!(
+            "{} over {} cells of {} ({} episodes each): mean {:.1}, min {:.1}",
+            log.method,
+            grid.cells.len(),
+            grid.env,
+            eval.episodes,
+            grid.mean,
+            grid.min
+        );
+        println!("  wrote {}/grid.{{json,csv,png}}", self.run.display());
         Ok(())
     }
 }
