@@ -14,7 +14,7 @@ use funnel_config::adversarial::AdversarialConfig;
 use funnel_core::seed;
 use funnel_envs::World;
 use funnel_experts::demos::{self, CollectOptions, DemoSet};
-use funnel_rl::run::{EvalSummary, UpdateLog};
+use funnel_rl::run::{EvalSummary, Progress, UpdateLog};
 use serde::{Deserialize, Serialize};
 
 use crate::AdversarialError;
@@ -63,14 +63,6 @@ pub struct RunOutcome {
     pub log: TrainLog,
     pub already_done: bool,
     pub resumed_from: usize,
-}
-
-/// What the trainer reports after every update (`Break` stops the run there, its state
-/// saved, to be resumed by the same call).
-pub struct Progress<'a> {
-    pub log: &'a UpdateLog,
-    pub num_updates: usize,
-    pub total_steps: u64,
 }
 
 /// The demos of sampled env `i` of the run: read from `out/demos/<env>.safetensors` when an
@@ -141,7 +133,9 @@ pub fn demos_for(
     Ok(set)
 }
 
-/// Trains `opts.config` in `worlds` (its sampled envs, in order) into `opts.out`.
+/// Trains `opts.config` in `worlds` (its sampled envs, in order) into `opts.out`; `on_update`
+/// is told every update (`Break` stops the run there, its state saved, to be resumed by the
+/// same call).
 pub fn train(
     worlds: Vec<Arc<dyn World>>,
     opts: &RunOptions,

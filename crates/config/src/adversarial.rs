@@ -106,7 +106,7 @@ pub struct AdversarialConfig {
     pub demos: AdversarialDemos,
     /// PPO of the policy; its `normalize_reward` must be off (the discriminators' rewards
     /// have their own scale) and `num_envs` counts the envs of each sampled dynamics.
-    #[serde(default = "rime_ppo")]
+    #[serde(default = "rime_ppo", deserialize_with = "over_rime_ppo")]
     pub ppo: PpoConfig,
     #[serde(default)]
     pub discriminator: DiscriminatorConfig,
@@ -143,6 +143,18 @@ pub fn rime_ppo() -> PpoConfig {
         normalize_reward: false,
         ..PpoConfig::default()
     }
+}
+
+/// A `[ppo]` section: its fields over [`rime_ppo`]'s (not over CleanRL's defaults).
+fn over_rime_ppo<'de, D: serde::Deserializer<'de>>(d: D) -> Result<PpoConfig, D::Error> {
+    use serde::de::Error as _;
+    let given = toml::Table::deserialize(d)?;
+    let mut table = toml::Table::try_from(rime_ppo()).map_err(D::Error::custom)?;
+    for (k, v) in given {
+        table.insert(k, v);
+    }
+    // unknown fields are refused by PpoConfig itself
+    PpoConfig::deserialize(toml::Value::Table(table)).map_err(D::Error::custom)
 }
 
 /// The discriminators: an MLP of (normalised state, action) to a logit, trained with binary
@@ -401,6 +413,11 @@ mod tests {
             (vec![100, 100], 10.0)
         );
         assert_eq!(c.eval.scales.len(), 45);
+        // a [ppo] section changes its fields only: the rest stay RIME's
+        let c = parse(&with("[ppo]\nnum_steps = 256\n")).expect("valid");
+        assert_eq!((c.ppo.num_steps, c.ppo.update_epochs), (256, 4));
+        assert!(!c.ppo.normalize_reward);
+        assert!(parse(&with("[ppo]\nnum_stepz = 64\n")).is_err());
         assert!((c.eval.scales[44] - 2.30).abs() < 1e-9);
     }
 

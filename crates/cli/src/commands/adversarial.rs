@@ -101,51 +101,30 @@ impl TrainArgs {
             experts_dir: funnel_core::paths::experts_dir(),
         };
         let total = opts.config.steps_per_env * opts.config.envs.len() as u64;
-        let bar = funnel_worker::progress::bar(total, "env steps");
-        let mut last_return = None;
-        let mut on_update = |p: &run::Progress| {
-            bar.set_position(p.log.steps);
-            if p.log.return_mean.is_some() {
-                last_return = p.log.return_mean;
-            }
-            let ret = last_return.map_or_else(|| "-".to_string(), |r| format!("{r:.1}"));
+        let mut progress = super::rl::UpdateProgress::new(total);
+        let mut on_update = |p: &funnel_rl::run::Progress| {
             let d = |k: &str| p.log.stats.get(k).copied().unwrap_or(f64::NAN);
-            bar.set_message(format!(
-                "update {}/{} env return {ret} D(expert) {:.2} D(policy) {:.2}",
-                p.log.update,
-                p.num_updates,
-                d("d_expert"),
-                d("d_policy")
-            ));
-            if bar.is_hidden() && (p.log.update.is_multiple_of(10) || p.log.update == p.num_updates)
-            {
-                tracing::info!(
-                    update = p.log.update,
-                    updates = p.num_updates,
-                    steps = p.log.steps,
-                    return_mean = ret,
-                    d_expert = format!("{:.3}", d("d_expert")),
-                    d_policy = format!("{:.3}", d("d_policy")),
-                    seconds = format!("{:.2}", p.log.seconds),
-                    "training"
-                );
-            }
+            progress.update(
+                p,
+                &format!(
+                    "D(expert) {:.2} D(policy) {:.2}",
+                    d("d_expert"),
+                    d("d_policy")
+                ),
+            );
             std::ops::ControlFlow::Continue(())
         };
         let outcome = run::train(worlds, &opts, &mut on_update)
             .with_context(|| format!("training into {}", out.display()))?;
-        bar.finish_and_clear();
+        progress.finish();
         let log = &outcome.log;
-        if outcome.already_done {
-            println!(
-                "{} already holds this run (config {}, seed {}); nothing trained",
-                out.display(),
-                log.config_hash,
-                log.seed
-            );
-        } else if outcome.resumed_from > 0 {
-            println!("resumed after update {}", outcome.resumed_from);
-        }
+        super::rl::print_outcome(
+            &out,
+            outcome.already_done,
+            outcome.resumed_from,
+            &log.config_hash,
+            log.seed,
+        );
         println!(
             "{} on {} (seed {}): {} env steps in {} updates, {:.0} s ({:.0} steps/s)",
             log.method,

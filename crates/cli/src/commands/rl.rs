@@ -105,47 +105,22 @@ impl TrainArgs {
             out: out.clone(),
             checkpoint_every: self.checkpoint_every,
         };
-        let bar = funnel_worker::progress::bar(total, "env steps");
-        let mut last_return = None;
+        let mut progress = UpdateProgress::new(total);
         let mut on_update = |p: &run::Progress| {
-            bar.set_length(p.total_steps);
-            bar.set_position(p.log.steps);
-            if p.log.return_mean.is_some() {
-                last_return = p.log.return_mean;
-            }
-            let ret = last_return.map_or_else(|| "-".to_string(), |r| format!("{r:.1}"));
-            bar.set_message(format!(
-                "update {}/{} return {ret}",
-                p.log.update, p.num_updates
-            ));
-            if bar.is_hidden() && (p.log.update.is_multiple_of(10) || p.log.update == p.num_updates)
-            {
-                tracing::info!(
-                    update = p.log.update,
-                    updates = p.num_updates,
-                    steps = p.log.steps,
-                    episodes = p.log.episodes,
-                    return_mean = ret,
-                    seconds = format!("{:.2}", p.log.seconds),
-                    "training"
-                );
-            }
+            progress.update(p, &format!("episodes {}", p.log.episodes));
             std::ops::ControlFlow::Continue(())
         };
         let outcome = run::train(world, &opts, &mut on_update)
             .with_context(|| format!("training into {}", out.display()))?;
-        bar.finish_and_clear();
+        progress.finish();
         let log = &outcome.log;
-        if outcome.already_done {
-            println!(
-                "{} already holds this run (config {}, seed {}); nothing trained",
-                out.display(),
-                log.config_hash,
-                log.seed
-            );
-        } else if outcome.resumed_from > 0 {
-            println!("resumed after update {}", outcome.resumed_from);
-        }
+        print_outcome(
+            &out,
+            outcome.already_done,
+            outcome.resumed_from,
+            &log.config_hash,
+            log.seed,
+        );
         let points: Vec<(f64, f64)> = log
             .curve
             .iter()
@@ -209,6 +184,73 @@ impl TrainArgs {
             out.display()
         );
         Ok(())
+    }
+}
+
+/// A run of updates on the terminal: a bar of env steps with the update and the return of
+/// the last episodes that ended, or, when the bar is hidden (a log file), a line every 10
+/// updates; `detail` adds the run's own numbers.
+pub(super) struct UpdateProgress {
+    bar: indicatif::ProgressBar,
+    last_return: Option<f64>,
+}
+
+impl UpdateProgress {
+    pub(super) fn new(total_steps: u64) -> Self {
+        Self {
+            bar: funnel_worker::progress::bar(total_steps, "env steps"),
+            last_return: None,
+        }
+    }
+
+    pub(super) fn update(&mut self, p: &run::Progress, detail: &str) {
+        self.bar.set_length(p.total_steps);
+        self.bar.set_position(p.log.steps);
+        if p.log.return_mean.is_some() {
+            self.last_return = p.log.return_mean;
+        }
+        let ret = self
+            .last_return
+            .map_or_else(|| "-".to_string(), |r| format!("{r:.1}"));
+        self.bar.set_message(format!(
+            "update {}/{} return {ret} {detail}",
+            p.log.update, p.num_updates
+        ));
+        if self.bar.is_hidden()
+            && (p.log.update.is_multiple_of(10) || p.log.update == p.num_updates)
+        {
+            tracing::info!(
+                update = p.log.update,
+                updates = p.num_updates,
+                steps = p.log.steps,
+                return_mean = ret,
+                detail,
+                seconds = format!("{:.2}", p.log.seconds),
+                "training"
+            );
+        }
+    }
+
+    pub(super) fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+/// Says whether a run was found finished (nothing trained) or resumed.
+pub(super) fn print_outcome(
+    out: &Path,
+    already_done: bool,
+    resumed_from: usize,
+    config_hash: &str,
+    seed: u64,
+) {
+    if already_done {
+        println!(
+            "{} already holds this run (config {config_hash}, seed {seed}); nothing trained",
+            out.display()
+        );
+    } else if resumed_from > 0 {
+        println!("resumed after update {resumed_from}");
     }
 }
 

@@ -641,3 +641,61 @@ fn rl_train_writes_its_run_reports_it_again_and_evaluates_the_policy() {
     assert!(!bad.status.success());
     assert!(text(&bad).contains("holds another run"), "{}", text(&bad));
 }
+
+#[test]
+fn adversarial_train_and_grid_write_their_files_and_a_bad_config_is_named() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::write(
+        dir.path().join("tiny.toml"),
+        "method = \"rime\"\nenvs = [\"hopper\", \"hopper-gravity1.5\"]\nsteps_per_env = 128\n\
+         [demos]\nepisodes = 1\n[ppo]\nnum_steps = 64\nnum_minibatches = 4\nupdate_epochs = 1\n\
+         [discriminator]\nbatch_size = 32\nwarmup_updates = 1\nwarmup_epochs = 1\nepochs = 1\n\
+         [eval]\nenv = \"hopper\"\nscales = [0.5, 1.0]\nepisodes = 1\n",
+    )
+    .expect("config");
+    let train = [
+        "--threads",
+        "1",
+        "adversarial",
+        "train",
+        "--config",
+        "tiny.toml",
+        "--out",
+        "r",
+    ];
+    let out = funnel(&train, dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    assert!(
+        t.contains("rime on hopper + hopper-gravity1.5 (seed 0): 256 env steps in 2 updates"),
+        "{t}"
+    );
+    for f in ["policy.safetensors", "curve.csv", "train_log.json"] {
+        assert!(dir.path().join("r").join(f).is_file(), "{f} missing: {t}");
+    }
+    let grid = funnel(
+        &["--threads", "1", "adversarial", "grid", "--run", "r"],
+        dir.path(),
+    );
+    assert!(grid.status.success(), "{}", text(&grid));
+    assert!(
+        text(&grid).contains("rime over 2 cells of hopper"),
+        "{}",
+        text(&grid)
+    );
+    let csv = std::fs::read_to_string(dir.path().join("r/grid.csv")).expect("grid.csv");
+    assert_eq!(csv.lines().count(), 3, "{csv}");
+    assert!(dir.path().join("r/grid.png").is_file());
+    // a config naming an unknown method is refused with the file named
+    std::fs::write(
+        dir.path().join("bad.toml"),
+        "method = \"rimee\"\nenvs = [\"hopper\"]\nsteps_per_env = 1\n[eval]\nenv = \"hopper\"\n",
+    )
+    .expect("config");
+    let bad = funnel(
+        &["adversarial", "train", "--config", "bad.toml"],
+        dir.path(),
+    );
+    assert!(!bad.status.success());
+    assert!(text(&bad).contains("bad.toml"), "{}", text(&bad));
+}
