@@ -8,11 +8,13 @@
 //!   [`gail_single`], [`gail_mixture`], [`omme`], [`rime`], [`rime_wsd`].
 //! * [`train`]: the learner (PPO + discriminators, one update at a time).
 //! * [`run`]: a run into a directory (demos, resume, the trained policy, its evaluation).
+//! * [`bc_pooled`]: the non-adversarial baseline, BC on the pooled demos.
 //! * [`grid`]: the trained policy over a grid of scaled gravity and / or mass.
 //!
 //! Adding a method = one file with a [`scheme::Scheme`], one variant of
 //! `funnel_config::adversarial::AdversarialMethod` and one arm in [`scheme::scheme`].
 
+pub mod bc_pooled;
 pub mod discriminator;
 pub mod gail_mixture;
 pub mod gail_single;

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use funnel_config::adversarial::AdversarialConfig;
+use funnel_config::adversarial::{AdversarialConfig, AdversarialMethod};
 use funnel_core::seed;
 use funnel_envs::World;
 use funnel_experts::demos::{self, CollectOptions, DemoSet};
@@ -203,6 +203,9 @@ pub fn train(
             })
         })
         .collect::<Result<_, _>>()?;
+    if cfg.method == AdversarialMethod::BcPooled {
+        return train_bc(&worlds, &demo_sets, opts, &meta, on_update);
+    }
     let state_path = opts.out.join(STATE_FILE);
     let ckpt_err = |source| AdversarialError::Checkpoint {
         path: state_path.clone(),
@@ -299,9 +302,41 @@ pub fn train(
     let policy_path = opts.out.join(POLICY_FILE);
     funnel_rl::policy::save_gaussian(&run.ppo.ac, &run.ppo.obs_norm, &meta, &policy_path)?;
     funnel_rl::run::write_curve(&curve, &opts.out.join(CURVE_FILE))?;
+    finish(
+        &worlds,
+        opts,
+        &policy_path,
+        run.ppo.steps,
+        seconds,
+        run.ppo.steps - steps_before,
+        resumed_at,
+        curve,
+    )
+    .map(|mut outcome| {
+        outcome.log.updates = run.ppo.update;
+        outcome.resumed_from = resumed_from;
+        outcome
+    })
+}
+
+/// Evaluates the saved policy on every sampled env and writes `train_log.json` (the resume
+/// state, if any, removed): the end of every run.
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    worlds: &[Arc<dyn World>],
+    opts: &RunOptions,
+    policy_path: &Path,
+    steps: u64,
+    seconds: f64,
+    steps_now: u64,
+    resumed_at: Vec<usize>,
+    curve: Vec<UpdateLog>,
+) -> Result<RunOutcome, AdversarialError> {
+    let cfg = &opts.config;
+    let t_eval = seconds;
     let mut eval = Vec::with_capacity(worlds.len());
-    for w in &worlds {
-        let mut policy = funnel_rl::policy::load(&policy_path)?;
+    for w in worlds {
+        let mut policy = funnel_rl::policy::load(policy_path)?;
         eval.push(funnel_rl::run::evaluate(
             w.as_ref(),
             &mut policy,
@@ -316,15 +351,15 @@ pub fn train(
         config: cfg.to_toml(),
         config_hash: cfg.hash(),
         code_version: funnel_core::code_version().to_string(),
-        steps: run.ppo.steps,
-        updates: run.ppo.update,
-        seconds,
-        steps_per_second: (run.ppo.steps - steps_before) as f64
-            / t0.elapsed().as_secs_f64().max(1e-9),
+        steps,
+        updates: curve.len(),
+        seconds: t_eval,
+        steps_per_second: steps_now as f64 / t_eval.max(1e-9),
         resumed_at_updates: resumed_at,
         eval,
         curve,
     };
+    let log_path = opts.out.join(LOG_FILE);
     let text = serde_json::to_string_pretty(&log).unwrap_or_default();
     funnel_core::fs::write_atomic(&log_path, text.as_bytes()).map_err(|source| {
         AdversarialError::Io {
@@ -332,6 +367,7 @@ pub fn train(
             source,
         }
     })?;
+    let state_path = opts.out.join(STATE_FILE);
     if state_path.is_file() {
         std::fs::remove_file(&state_path).map_err(|source| AdversarialError::Io {
             path: state_path.clone(),
@@ -341,7 +377,7 @@ pub fn train(
     Ok(RunOutcome {
         log,
         already_done: false,
-        resumed_from,
+        resumed_from: 0,
     })
 }
 
@@ -356,4 +392,63 @@ fn other_run(
         found: format!("config {hash} seed {seed}"),
         wanted: format!("config {} seed {}", meta["config_hash"], meta["seed"]),
     })
+}
+
+/// `bc-pooled`: fits the policy to the pooled demos (one curve line per epoch, its mean loss
+/// as `bc_loss`), then saves and evaluates it as [`train`] does.
+fn train_bc(
+    worlds: &[Arc<dyn World>],
+    demos: &[Demos],
+    opts: &RunOptions,
+    meta: &BTreeMap<String, String>,
+    on_update: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<RunOutcome, AdversarialError> {
+    let cfg = &opts.config;
+    let spec = worlds[0].spec();
+    let t0 = Instant::now();
+    let epochs = cfg.bc.clone().unwrap_or_default().epochs;
+    let mut curve = Vec::with_capacity(epochs);
+    let mut last = Instant::now();
+    let fitted = crate::bc_pooled::fit(
+        demos,
+        spec.obs_dim,
+        spec.act_dim,
+        cfg,
+        opts.seed,
+        &mut |epoch, loss| {
+            let line = UpdateLog {
+                update: epoch,
+                steps: 0,
+                episodes: 0,
+                return_mean: None,
+                return_min: None,
+                return_max: None,
+                length_mean: None,
+                seconds: last.elapsed().as_secs_f64(),
+                rollout_seconds: 0.0,
+                stats: BTreeMap::from([("bc_loss".to_string(), loss)]),
+            };
+            last = Instant::now();
+            // a fit is short and not resumable: a stop request is not honoured mid-fit
+            let _ = on_update(&Progress {
+                log: &line,
+                num_updates: epochs,
+                total_steps: 0,
+            });
+            curve.push(line);
+        },
+    );
+    let policy_path = opts.out.join(POLICY_FILE);
+    funnel_rl::policy::save_gaussian(&fitted.ac, &fitted.obs_norm, meta, &policy_path)?;
+    funnel_rl::run::write_curve(&curve, &opts.out.join(CURVE_FILE))?;
+    finish(
+        worlds,
+        opts,
+        &policy_path,
+        0,
+        t0.elapsed().as_secs_f64(),
+        0,
+        Vec::new(),
+        curve,
+    )
 }

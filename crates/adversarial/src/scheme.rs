@@ -79,15 +79,16 @@ pub trait Scheme: Send + Sync {
     fn reward(&self, n: usize, env: usize) -> (Vec<HeadId>, Combine);
 }
 
-/// The scheme of `method`.
-pub fn scheme(method: AdversarialMethod) -> Box<dyn Scheme> {
-    match method {
+/// The scheme of `method` (`None` for `bc-pooled`, which trains no discriminator).
+pub fn scheme(method: AdversarialMethod) -> Option<Box<dyn Scheme>> {
+    Some(match method {
         AdversarialMethod::GailSingle => Box::new(crate::gail_single::GailSingle),
         AdversarialMethod::GailMixture => Box::new(crate::gail_mixture::GailMixture),
         AdversarialMethod::Omme => Box::new(crate::omme::Omme),
         AdversarialMethod::Rime => Box::new(crate::rime::Rime),
         AdversarialMethod::RimeWsd => Box::new(crate::rime_wsd::RimeWsd),
-    }
+        AdversarialMethod::BcPooled => return None,
+    })
 }
 
 /// The N x N single-head networks `D_ij` (env `i` against expert `j`), network `i * n + j`:
@@ -119,7 +120,10 @@ mod tests {
     #[test]
     fn every_scheme_is_consistent() {
         for method in AdversarialMethod::ALL {
-            let s = scheme(method);
+            let Some(s) = scheme(method) else {
+                assert_eq!(method, AdversarialMethod::BcPooled);
+                continue;
+            };
             assert_eq!(s.method(), method);
             for n in 1..=4 {
                 let nets = s.nets(n);

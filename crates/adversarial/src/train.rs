@@ -139,7 +139,9 @@ impl Adversarial {
             .map_err(|e| AdversarialError::Config(e.to_string()))?;
         let total = cfg.steps_per_env * n as u64;
         let ppo = Ppo::on_envs(envs, &cfg.ppo, total, seed, ac, update);
-        let scheme = scheme(cfg.method);
+        let scheme = scheme(cfg.method).ok_or_else(|| {
+            AdversarialError::Config(format!("'{}' trains no discriminators", cfg.method))
+        })?;
         let layout = scheme.nets(n);
         let d = &cfg.discriminator;
         let nets = layout

@@ -172,6 +172,27 @@ fn every_method_trains_its_discriminators_and_rewards_every_env() {
 }
 
 #[test]
+fn pooled_bc_fits_the_demos_of_every_env_and_is_evaluated_on_each() {
+    let mut cfg = config("bc-pooled");
+    cfg.bc = Some(funnel_config::adversarial::PooledBcConfig {
+        epochs: 4,
+        batch_size: 128,
+        learning_rate: 1e-3,
+    });
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = run::train(worlds(&cfg), &options(cfg, dir.path()), &mut |_| {
+        ControlFlow::Continue(())
+    })
+    .expect("a BC run");
+    let losses: Vec<f64> = out.log.curve.iter().map(|l| l.stat("bc_loss")).collect();
+    assert_eq!(losses.len(), 4);
+    assert!(losses[3] < losses[0], "{losses:?}");
+    assert_eq!(out.log.eval.len(), 2);
+    assert!(dir.path().join(run::POLICY_FILE).is_file());
+    assert!(dir.path().join("demos/hopper.safetensors").is_file());
+}
+
+#[test]
 fn a_config_of_envs_of_other_shapes_is_refused() {
     let mut cfg = config("rime");
     cfg.envs = vec!["hopper".into(), "walker2d".into()];

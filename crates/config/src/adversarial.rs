@@ -40,15 +40,19 @@ pub enum AdversarialMethod {
     Rime,
     /// RIME with one network per env: a shared trunk and one head per expert.
     RimeWsd,
+    /// Not adversarial: behaviour cloning on the pooled demos of every sampled env (the
+    /// baseline of RIME's tables), a Gaussian policy of PPO's shape trained by MSE on its mean.
+    BcPooled,
 }
 
 impl AdversarialMethod {
-    pub const ALL: [AdversarialMethod; 5] = [
+    pub const ALL: [AdversarialMethod; 6] = [
         AdversarialMethod::GailSingle,
         AdversarialMethod::GailMixture,
         AdversarialMethod::Omme,
         AdversarialMethod::Rime,
         AdversarialMethod::RimeWsd,
+        AdversarialMethod::BcPooled,
     ];
 
     pub fn as_str(self) -> &'static str {
@@ -58,6 +62,7 @@ impl AdversarialMethod {
             AdversarialMethod::Omme => "omme",
             AdversarialMethod::Rime => "rime",
             AdversarialMethod::RimeWsd => "rime-wsd",
+            AdversarialMethod::BcPooled => "bc-pooled",
         }
     }
 }
@@ -110,8 +115,31 @@ pub struct AdversarialConfig {
     pub ppo: PpoConfig,
     #[serde(default)]
     pub discriminator: DiscriminatorConfig,
+    /// Only for `bc-pooled` (its defaults apply when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bc: Option<PooledBcConfig>,
     #[serde(default)]
     pub eval: DynamicsEval,
+}
+
+/// `bc-pooled`: the policy's mean (PPO's actor, `ppo.hidden` wide) fitted by MSE to the
+/// pooled demo actions, inputs normalised by the demo states' mean and std.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PooledBcConfig {
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub learning_rate: f64,
+}
+
+impl Default for PooledBcConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 100,
+            batch_size: 256,
+            learning_rate: 1e-3,
+        }
+    }
 }
 
 /// The demos: `episodes` successful episodes of each sampled env's expert (its mean action),
@@ -342,6 +370,29 @@ impl AdversarialConfig {
                 "discriminator.gradient_penalty",
                 format!("must be >= 0, got {}", disc.gradient_penalty),
             ));
+        }
+        match (&self.bc, self.method) {
+            (Some(_), m) if m != AdversarialMethod::BcPooled => {
+                return Err(FieldError::new(
+                    "bc",
+                    format!("method '{m}' does not use a [bc] section; remove it"),
+                ));
+            }
+            (Some(bc), _) => {
+                if bc.epochs == 0 || bc.batch_size == 0 {
+                    return Err(FieldError::new(
+                        "bc",
+                        "epochs and batch_size must be at least 1",
+                    ));
+                }
+                if !(bc.learning_rate.is_finite() && bc.learning_rate > 0.0) {
+                    return Err(FieldError::new(
+                        "bc.learning_rate",
+                        format!("must be positive, got {}", bc.learning_rate),
+                    ));
+                }
+            }
+            (None, _) => {}
         }
         let e = &self.eval;
         if e.env.is_empty() {
