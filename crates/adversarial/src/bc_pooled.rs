@@ -5,7 +5,7 @@
 //! normalised by the pooled demo states' mean and std (the normaliser saved, frozen, with the
 //! policy).
 
-use funnel_config::adversarial::{AdversarialConfig, PooledBcConfig};
+use funnel_config::adversarial::AdversarialConfig;
 use funnel_core::seed;
 use funnel_models::adam::Adam;
 use funnel_models::tensor;
@@ -33,7 +33,7 @@ pub fn fit(
     seed: u64,
     progress: &mut dyn FnMut(usize, f64),
 ) -> Fitted {
-    let bc = cfg.bc.clone().unwrap_or_else(PooledBcConfig::default);
+    let bc = cfg.bc.clone().unwrap_or_default();
     let mut obs: Vec<f32> = demos.iter().flat_map(|d| d.obs.iter().copied()).collect();
     let act: Vec<f32> = demos.iter().flat_map(|d| d.act.iter().copied()).collect();
     let rows: usize = demos.iter().map(|d| d.rows).sum();
