@@ -528,8 +528,144 @@ pub fn learning_curve(
         });
     }
     write_png(path, |tmp| {
-        draw_curves(title, x_label, y_label, curves, &all, tmp)
+        draw_curves(title, x_label, y_label, curves, &all, Lines::Learning, tmp)
     })
+}
+
+/// Writes lines of a value against a scale (return against a dynamics scale, one line per
+/// run) to `path` (PNG): every line drawn alike, with markers, the scale labelled to two
+/// decimals.
+pub fn scale_curves(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    curves: &[Curve],
+    path: &Path,
+) -> Result<(), PlotError> {
+    let all: Vec<(f64, f64)> = curves
+        .iter()
+        .flat_map(|c| c.points.iter().copied())
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
+    if all.is_empty() {
+        return Err(PlotError::Draw {
+            path: path.to_path_buf(),
+            message: "no finite points to draw".into(),
+        });
+    }
+    write_png(path, |tmp| {
+        draw_curves(title, x_label, y_label, curves, &all, Lines::Scale, tmp)
+    })
+}
+
+/// Writes a heat map of `values` over a 2-D grid to `path` (PNG): cell (i, j) at `xs[i]`,
+/// `ys[j]` holds `values[j * xs.len() + i]`, coloured from red (the lowest value) to green
+/// (the highest) and labelled with its value.
+pub fn value_heatmap(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    xs: &[f64],
+    ys: &[f64],
+    values: &[f64],
+    path: &Path,
+) -> Result<(), PlotError> {
+    if xs.is_empty() || ys.is_empty() || values.len() != xs.len() * ys.len() {
+        return Err(PlotError::Draw {
+            path: path.to_path_buf(),
+            message: format!(
+                "{} values for a grid of {} x {}",
+                values.len(),
+                xs.len(),
+                ys.len()
+            ),
+        });
+    }
+    write_png(path, |file| {
+        let e = |x: DrawingAreaErrorKind<_>| x.to_string();
+        let cell = 70i32;
+        let (left, top) = (90i32, 50i32);
+        // wide enough for the title
+        let (w, h) = (
+            ((left + cell * xs.len() as i32 + 20) as u32).max(9 * title.len() as u32 + 20),
+            (top + cell * ys.len() as i32 + 60) as u32,
+        );
+        let root = BitMapBackend::new(file, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(e)?;
+        let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+        let lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let text = font_available();
+        for (j, _) in ys.iter().enumerate() {
+            for (i, _) in xs.iter().enumerate() {
+                let v = values[j * xs.len() + i];
+                let t = if hi > lo { (v - lo) / (hi - lo) } else { 1.0 };
+                // the first y at the bottom
+                let (x0, y0) = (
+                    left + cell * i as i32,
+                    top + cell * (ys.len() - 1 - j) as i32,
+                );
+                root.draw(&Rectangle::new(
+                    [(x0, y0), (x0 + cell, y0 + cell)],
+                    rate_color(t).filled(),
+                ))
+                .map_err(e)?;
+                if text {
+                    root.draw(&Text::new(
+                        format!("{v:.0}"),
+                        (x0 + 8, y0 + cell / 2 - 7),
+                        (FONT, 14.0).into_font(),
+                    ))
+                    .map_err(e)?;
+                }
+            }
+        }
+        if text {
+            root.draw(&Text::new(title, (10, 10), (FONT, 18.0).into_font()))
+                .map_err(e)?;
+            for (i, x) in xs.iter().enumerate() {
+                let px = left + cell * i as i32 + cell / 3;
+                let py = top + cell * ys.len() as i32 + 8;
+                root.draw(&Text::new(
+                    format!("{x:.2}"),
+                    (px, py),
+                    (FONT, 13.0).into_font(),
+                ))
+                .map_err(e)?;
+            }
+            for (j, y) in ys.iter().enumerate() {
+                let py = top + cell * (ys.len() - 1 - j) as i32 + cell / 2 - 7;
+                root.draw(&Text::new(
+                    format!("{y:.2}"),
+                    (left - 45, py),
+                    (FONT, 13.0).into_font(),
+                ))
+                .map_err(e)?;
+            }
+            let bottom = top + cell * ys.len() as i32 + 32;
+            root.draw(&Text::new(
+                x_label,
+                (left, bottom),
+                (FONT, 14.0).into_font(),
+            ))
+            .map_err(e)?;
+            root.draw(&Text::new(
+                y_label,
+                (10, top - 20),
+                (FONT, 14.0).into_font(),
+            ))
+            .map_err(e)?;
+        }
+        root.present().map_err(e)
+    })
+}
+
+/// How [`draw_curves`] draws: a learning curve (env steps in thousands, the first of several
+/// lines light) or lines over a scale (two decimals, all alike, markers).
+#[derive(Clone, Copy, PartialEq)]
+enum Lines {
+    Learning,
+    Scale,
 }
 
 fn draw_curves(
@@ -538,6 +674,7 @@ fn draw_curves(
     y_label: &str,
     curves: &[Curve],
     all: &[(f64, f64)],
+    lines: Lines,
     file: &Path,
 ) -> Result<(), String> {
     let e = |x: DrawingAreaErrorKind<_>| x.to_string();
@@ -572,9 +709,14 @@ fn draw_curves(
                 format!("{x:.0}")
             }
         };
+        let scale = |x: &f64| format!("{x:.2}");
+        let x_fmt: &dyn Fn(&f64) -> String = match lines {
+            Lines::Learning => &thousands,
+            Lines::Scale => &scale,
+        };
         chart
             .configure_mesh()
-            .x_label_formatter(&thousands)
+            .x_label_formatter(&x_fmt)
             .y_label_formatter(&|y| format!("{y:.0}"))
             .x_desc(x_label)
             .y_desc(y_label)
@@ -587,10 +729,32 @@ fn draw_curves(
         RGBColor(214, 39, 40),
         RGBColor(44, 160, 44),
         RGBColor(148, 103, 189),
+        RGBColor(255, 127, 14),
+        RGBColor(23, 190, 207),
+        RGBColor(140, 86, 75),
+        RGBColor(0, 0, 0),
     ];
+    let palette: &[RGBColor] = match lines {
+        Lines::Learning => &palette,
+        Lines::Scale => &palette[1..],
+    };
     for (i, c) in curves.iter().enumerate() {
         let color = palette[i % palette.len()];
-        let width = if i == 0 && curves.len() > 1 { 1 } else { 2 };
+        let width = if lines == Lines::Learning && i == 0 && curves.len() > 1 {
+            1
+        } else {
+            2
+        };
+        if lines == Lines::Scale {
+            chart
+                .draw_series(
+                    c.points
+                        .iter()
+                        .filter(|(x, y)| x.is_finite() && y.is_finite())
+                        .map(|&p| Circle::new(p, 3, color.filled())),
+                )
+                .map_err(|x| x.to_string())?;
+        }
         let series = chart
             .draw_series(LineSeries::new(
                 c.points

@@ -23,6 +23,18 @@ enum AdversarialCommand {
     Train(TrainArgs),
     /// Evaluate a trained run over its config's grid of dynamics: grid.{json,csv,png}.
     Grid(GridArgs),
+    /// One plot of the 1-D grids of several evaluated runs (return against the scale).
+    Plot(PlotArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct PlotArgs {
+    /// Run directories holding grid.json (from `funnel adversarial grid`).
+    #[arg(long, num_args = 1.., required = true)]
+    runs: Vec<PathBuf>,
+    /// The PNG to write.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -62,6 +74,7 @@ impl Args {
         match self.command {
             AdversarialCommand::Train(a) => a.run(ctx),
             AdversarialCommand::Grid(a) => a.run(ctx),
+            AdversarialCommand::Plot(a) => a.run(),
         }
     }
 }
@@ -189,29 +202,14 @@ impl GridArgs {
                 .as_bytes(),
         )?;
         write("grid.csv", grid.to_csv().as_bytes())?;
-        if let [p] = grid.parameters.as_slice() {
-            let points: Vec<(f64, f64)> = grid
-                .cells
-                .iter()
-                .map(|c| (c.scales[0].1, c.eval.return_mean))
-                .collect();
-            funnel_eval::plot::learning_curve(
-                &format!(
-                    "{} on {} (trained on {}; seed {})",
-                    log.method,
-                    grid.env,
-                    log.envs.join(", "),
-                    log.seed
-                ),
-                &format!("{} scale", p.as_str()),
-                "mean episode return",
-                &[funnel_eval::plot::Curve {
-                    label: "mean action, per grid value",
-                    points: &points,
-                }],
-                &self.run.join("grid.png"),
-            )?;
-        }
+        let title = format!(
+            "{} on {} (trained on {}; seed {})",
+            log.method,
+            grid.env,
+            log.envs.join(", "),
+            log.seed
+        );
+        plot_grid(&title, &grid, &self.run.join("grid.png"))?;
         println!(
             "{} over {} cells of {} ({} episodes each): mean {:.1}, min {:.1}",
             log.method,
@@ -222,6 +220,111 @@ impl GridArgs {
             grid.min
         );
         println!("  wrote {}/grid.{{json,csv,png}}", self.run.display());
+        Ok(())
+    }
+}
+
+/// grid.png: return against the scale (a 1-D grid) or a heat map (a 2-D grid).
+fn plot_grid(
+    title: &str,
+    grid: &funnel_adversarial::grid::Grid,
+    path: &std::path::Path,
+) -> Result<()> {
+    match grid.parameters.as_slice() {
+        [p] => {
+            let points: Vec<(f64, f64)> = grid
+                .cells
+                .iter()
+                .map(|c| (c.scales[0].1, c.eval.return_mean))
+                .collect();
+            funnel_eval::plot::scale_curves(
+                title,
+                &format!("{} scale", p.as_str()),
+                "mean episode return",
+                &[funnel_eval::plot::Curve {
+                    label: "mean action, per grid value",
+                    points: &points,
+                }],
+                path,
+            )?;
+        }
+        [p, q] => {
+            // cells run over q fastest: the first scale of p with every scale of q, ...
+            let mut xs: Vec<f64> = grid.cells.iter().map(|c| c.scales[0].1).collect();
+            xs.dedup();
+            let ys: Vec<f64> = grid.cells[..grid.cells.len() / xs.len().max(1)]
+                .iter()
+                .map(|c| c.scales[1].1)
+                .collect();
+            // values[j * xs + i] = the cell of xs[i], ys[j]
+            let mut values = vec![f64::NAN; xs.len() * ys.len()];
+            for (k, c) in grid.cells.iter().enumerate() {
+                let (i, j) = (k / ys.len(), k % ys.len());
+                values[j * xs.len() + i] = c.eval.return_mean;
+            }
+            funnel_eval::plot::value_heatmap(
+                title,
+                &format!("{} scale", p.as_str()),
+                &format!("{} scale", q.as_str()),
+                &xs,
+                &ys,
+                &values,
+                path,
+            )?;
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+impl PlotArgs {
+    fn run(self) -> Result<()> {
+        let mut lines: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+        let mut axis = None;
+        for dir in &self.runs {
+            let read = |name: &str| {
+                let path = dir.join(name);
+                std::fs::read_to_string(&path)
+                    .with_context(|| format!("reading {}", path.display()))
+            };
+            let grid: funnel_adversarial::grid::Grid = serde_json::from_str(&read("grid.json")?)
+                .with_context(|| format!("parsing {}", dir.join("grid.json").display()))?;
+            let log: run::TrainLog = serde_json::from_str(&read(run::LOG_FILE)?)
+                .with_context(|| format!("parsing {}", dir.join(run::LOG_FILE).display()))?;
+            let [p] = grid.parameters.as_slice() else {
+                anyhow::bail!(
+                    "{}: a 2-D grid; `plot` draws 1-D grids (its grid.png is the heat map)",
+                    dir.display()
+                );
+            };
+            if axis.get_or_insert(*p) != p {
+                anyhow::bail!(
+                    "{}: a grid of {} among grids of another parameter",
+                    dir.display(),
+                    p.as_str()
+                );
+            }
+            lines.push((
+                format!("{} seed {}", log.method, log.seed),
+                grid.cells
+                    .iter()
+                    .map(|c| (c.scales[0].1, c.eval.return_mean))
+                    .collect(),
+            ));
+        }
+        let curves: Vec<funnel_eval::plot::Curve> = lines
+            .iter()
+            .map(|(label, points)| funnel_eval::plot::Curve { label, points })
+            .collect();
+        let p = axis.map_or("scale", |p| p.as_str());
+        funnel_eval::plot::scale_curves(
+            "mean action over the grid of dynamics",
+            &format!("{p} scale"),
+            "mean episode return",
+            &curves,
+            &self.out,
+        )?;
+        println!("wrote {}", self.out.display());
         Ok(())
     }
 }

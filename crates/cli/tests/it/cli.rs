@@ -686,6 +686,12 @@ fn adversarial_train_and_grid_write_their_files_and_a_bad_config_is_named() {
     let csv = std::fs::read_to_string(dir.path().join("r/grid.csv")).expect("grid.csv");
     assert_eq!(csv.lines().count(), 3, "{csv}");
     assert!(dir.path().join("r/grid.png").is_file());
+    let plot = funnel(
+        &["adversarial", "plot", "--runs", "r", "--out", "all.png"],
+        dir.path(),
+    );
+    assert!(plot.status.success(), "{}", text(&plot));
+    assert!(dir.path().join("all.png").is_file());
     // a config naming an unknown method is refused with the file named
     std::fs::write(
         dir.path().join("bad.toml"),

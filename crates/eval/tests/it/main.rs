@@ -2,4 +2,5 @@
 
 mod cache;
 mod goals;
+mod plots;
 mod robustness;
