@@ -132,6 +132,18 @@ bench-rl *args: setup
     cargo build --release -p funnel
     .venv-bench/bin/python crates/rl/benches/compare_ppo.py target/release/funnel {{args}}
 
+# One RIME update cycle (N = 2 Hopper: rollouts, 4 discriminators, PPO) against the reference's
+# PyTorch code path, side by side, one thread each (makes .venv-bench). `just bench-rime [--updates 6]`
+bench-rime *args: setup
+    #!/usr/bin/env bash
+    set -euo pipefail
+    if [ ! -x .venv-bench/bin/python ] || ! .venv-bench/bin/python -c "import torch, numpy, mujoco, gymnasium, imageio, packaging, stable_baselines3" 2>/dev/null; then
+        python3 -m venv .venv-bench
+        .venv-bench/bin/pip install --quiet --disable-pip-version-check torch==2.13.0 numpy mujoco==3.17.0 gymnasium==1.4.0 imageio packaging stable-baselines3==2.9.2
+    fi
+    cargo build --release -p funnel
+    .venv-bench/bin/python crates/adversarial/benches/compare_rime.py target/release/funnel {{args}}
+
 # SAC's gradient steps/s and GFLOP/s against a 1024^3 sgemm measured in the same run.
 # `just bench-sac [--env hopper] [--updates 5] [--threads 1]`
 bench-sac *args: setup
