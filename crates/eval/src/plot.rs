@@ -516,20 +516,7 @@ pub fn learning_curve(
     curves: &[Curve],
     path: &Path,
 ) -> Result<(), PlotError> {
-    let all: Vec<(f64, f64)> = curves
-        .iter()
-        .flat_map(|c| c.points.iter().copied())
-        .filter(|(x, y)| x.is_finite() && y.is_finite())
-        .collect();
-    if all.is_empty() {
-        return Err(PlotError::Draw {
-            path: path.to_path_buf(),
-            message: "no finite points to draw".into(),
-        });
-    }
-    write_png(path, |tmp| {
-        draw_curves(title, x_label, y_label, curves, &all, Lines::Learning, tmp)
-    })
+    curves_png(title, x_label, y_label, curves, Lines::Learning, path)
 }
 
 /// Writes lines of a value against a scale (return against a dynamics scale, one line per
@@ -540,6 +527,17 @@ pub fn scale_curves(
     x_label: &str,
     y_label: &str,
     curves: &[Curve],
+    path: &Path,
+) -> Result<(), PlotError> {
+    curves_png(title, x_label, y_label, curves, Lines::Scale, path)
+}
+
+fn curves_png(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    curves: &[Curve],
+    lines: Lines,
     path: &Path,
 ) -> Result<(), PlotError> {
     let all: Vec<(f64, f64)> = curves
@@ -554,7 +552,7 @@ pub fn scale_curves(
         });
     }
     write_png(path, |tmp| {
-        draw_curves(title, x_label, y_label, curves, &all, Lines::Scale, tmp)
+        draw_curves(title, x_label, y_label, curves, &all, lines, tmp)
     })
 }
 
