@@ -333,7 +333,6 @@ fn finish(
     curve: Vec<UpdateLog>,
 ) -> Result<RunOutcome, AdversarialError> {
     let cfg = &opts.config;
-    let t_eval = seconds;
     let mut eval = Vec::with_capacity(worlds.len());
     for w in worlds {
         let mut policy = funnel_rl::policy::load(policy_path)?;
@@ -353,8 +352,8 @@ fn finish(
         code_version: funnel_core::code_version().to_string(),
         steps,
         updates: curve.len(),
-        seconds: t_eval,
-        steps_per_second: steps_now as f64 / t_eval.max(1e-9),
+        seconds,
+        steps_per_second: steps_now as f64 / seconds.max(1e-9),
         resumed_at_updates: resumed_at,
         eval,
         curve,

@@ -33,6 +33,23 @@ pub(crate) fn read(path: &std::path::Path) -> Result<String, ConfigError> {
     })
 }
 
+/// Config text parsed as `T` and checked by `validate`; errors name `path` (and the field).
+pub(crate) fn parse_validated<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: &std::path::Path,
+    validate: impl FnOnce(&T) -> Result<(), FieldError>,
+) -> Result<T, ConfigError> {
+    let cfg: T = toml::from_str(text).map_err(|source| ConfigError::Parse {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    validate(&cfg).map_err(|source| ConfigError::Invalid {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(cfg)
+}
+
 /// A field with a value it may not have: `field` is its dotted path (`bmil.action_strategy.c`).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("field `{field}`: {message}")]

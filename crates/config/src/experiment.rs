@@ -327,15 +327,7 @@ impl ExperimentConfig {
 
     /// Parses and validates config text (`path` is used in messages).
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text).map_err(|source| ConfigError::Parse {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        cfg.validate().map_err(|source| ConfigError::Invalid {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Ok(cfg)
+        crate::error::parse_validated(text, path, Self::validate)
     }
 
     /// The config as TOML text, every field written out (the resolved config recorded with
