@@ -83,6 +83,7 @@ async fn worker(url: String, id: String, until: Instant) -> (Tally, Latencies) {
                 worker_id: id.clone(),
                 code_version: "load".into(),
                 methods: Vec::new(),
+                kinds: Vec::new(),
             })
             .await;
         let job = match job {
@@ -126,6 +127,7 @@ async fn worker(url: String, id: String, until: Instant) -> (Tally, Latencies) {
                 env_config_hash: "load".into(),
                 artifacts: "none".into(),
                 result_json: "{}".into(),
+                grid: None,
             })
             .await;
         let _ = lat.report.record(micros(t));

@@ -30,6 +30,7 @@ fn report(lease: &str, worker: &str) -> v1::ReportResultRequest {
         env_config_hash: "test".into(),
         artifacts: "none".into(),
         result_json: "{}".into(),
+        grid: None,
     }
 }
 
@@ -39,6 +40,7 @@ async fn lease(c: &funnel_proto::Client, worker: &str) -> v1::Job {
             worker_id: worker.into(),
             code_version: "test".into(),
             methods: Vec::new(),
+            kinds: Vec::new(),
         })
         .await
         .expect("lease")
@@ -73,6 +75,7 @@ async fn a_wrong_or_missing_token_is_refused_and_changes_nothing() {
             worker_id: "w".into(),
             code_version: "v".into(),
             methods: Vec::new(),
+            kinds: Vec::new(),
         })
         .await
         .expect_err("wrong token");
@@ -114,6 +117,7 @@ async fn a_worker_asking_for_some_methods_gets_only_those_and_unknown_ones_are_r
         worker_id: "w".into(),
         code_version: "test".into(),
         methods: methods.iter().map(|m| m.to_string()).collect(),
+        kinds: Vec::new(),
     };
     let e = c
         .clone()

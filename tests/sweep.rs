@@ -527,3 +527,135 @@ fn job_dir_of(work: &Path) -> std::path::PathBuf {
         std::thread::sleep(Duration::from_millis(100));
     }
 }
+
+/// A tiny RIME job on the Hopper gravity study (1.0x and 1.5x, whose experts are committed):
+/// 40 PPO updates, a two-value grid of one episode each.
+fn rime_sweep(name: &str, lease_seconds: u32) -> String {
+    format!(
+        r#"name = "{name}"
+studies = ["hopper-gravity-2"]
+methods = ["rime"]
+seeds = [0]
+max_attempts = 3
+lease_seconds = {lease_seconds}
+[method_overrides.rime]
+envs = ["hopper", "hopper-gravity1.5"]
+steps_per_env = 2560
+demos.episodes = 1
+ppo = {{ num_steps = 64, num_minibatches = 4, update_epochs = 2 }}
+discriminator = {{ batch_size = 32, epochs = 1, warmup_updates = 1, warmup_epochs = 2 }}
+eval = {{ scales = [0.5, 1.0], episodes = 1 }}
+"#
+    )
+}
+
+/// An adversarial job through the service: a worker that names no kinds (one that predates
+/// them) is never handed it; a worker killed mid-training loses its lease, and a second
+/// worker sharing its work dir continues the run from the saved state (not from the start);
+/// the grid lands in grid_runs and grid_cells, once.
+#[tokio::test]
+async fn an_adversarial_job_killed_mid_training_continues_and_stores_its_grid() {
+    let _heavy = HEAVY.lock().await;
+    let dir = tempfile::tempdir().expect("tmp");
+    let coord = Coordinator::start(&dir.path().join("f.db"), 0, &[]);
+    let c = client(&coord.url());
+    let s = submit(&c, &rime_sweep("adv", 3)).await;
+    assert_eq!(s.jobs, 1);
+    let old = c
+        .clone()
+        .lease_job(funnel_proto::v1::LeaseJobRequest {
+            worker_id: "old".into(),
+            code_version: "old".into(),
+            methods: Vec::new(),
+            kinds: Vec::new(),
+        })
+        .await
+        .expect("lease")
+        .into_inner();
+    assert!(old.job.is_none() && old.drained, "{old:?}");
+    let work = dir.path().join("work");
+    let shared = work.join("shared");
+    let every_update = ["--save-state-seconds", "0"];
+    let mut lost = Worker::start_in(&coord.url(), "lost", &work, &shared, false, &every_update);
+    // until its training state is past a few updates
+    let t = std::time::Instant::now();
+    let state = loop {
+        let found = std::fs::read_dir(&shared)
+            .into_iter()
+            .flatten()
+            .filter_map(Result::ok)
+            .map(|e| e.path().join("state.safetensors"))
+            .find(|p| p.is_file());
+        if let Some(p) = found {
+            break p;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(300),
+            "no training state: {}",
+            std::fs::read_to_string(&lost.log).unwrap_or_default()
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    lost.kill9();
+    assert!(state.is_file());
+    let mut rescuer = Worker::start_in(&coord.url(), "rescuer", &work, &shared, true, &[]);
+    wait_for(
+        &c,
+        s.sweep_id,
+        Duration::from_secs(300),
+        "the adversarial job done by the rescuer",
+        &[&rescuer.log, &coord.log],
+        |s| s.done == 1,
+    )
+    .await;
+    assert!(wait_exit(&mut rescuer.child, Duration::from_secs(30)));
+    let db = &coord.db;
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM runs").await, 0);
+    assert_eq!(
+        scalar(
+            db,
+            "SELECT COUNT(*) FROM grid_runs WHERE worker_id = 'rescuer'"
+        )
+        .await,
+        1
+    );
+    assert_eq!(
+        scalar(
+            db,
+            "SELECT COUNT(*) FROM grid_cells WHERE gravity_scale IN (0.5, 1.0) AND mass_scale IS NULL"
+        )
+        .await,
+        2
+    );
+    assert_eq!(
+        scalar(
+            db,
+            "SELECT COUNT(*) FROM leases WHERE worker_id = 'lost' AND outcome = 'expired'"
+        )
+        .await,
+        1
+    );
+    assert_eq!(scalar(db, "SELECT updates FROM grid_runs").await, 40);
+    assert_eq!(scalar(db, "SELECT COUNT(*) FROM grid_summary").await, 1);
+    // the rescuer continued the run where the lost worker's state left it
+    let result_dir = std::fs::read_dir(&shared)
+        .expect("work dir")
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .find(|p| p.join("result.json").is_file())
+        .expect("a result");
+    let result: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(result_dir.join("result.json")).expect("result.json"),
+    )
+    .expect("json");
+    let resumed = result["train"]["resumed_at_updates"]
+        .as_array()
+        .expect("resumed_at_updates");
+    assert_eq!(resumed.len(), 1, "{result}");
+    assert!(
+        resumed[0].as_u64().is_some_and(|u| u > 0 && u < 40),
+        "{result}"
+    );
+    assert!(result_dir.join("grid.png").is_file());
+}

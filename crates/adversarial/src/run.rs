@@ -32,8 +32,10 @@ pub struct RunOptions {
     pub config: AdversarialConfig,
     pub seed: u64,
     pub out: PathBuf,
-    /// Write the resume state every this many updates.
+    /// Write the resume state every this many updates,
     pub checkpoint_every: usize,
+    /// and also at the first update this long after the last write (`None`: by count only).
+    pub checkpoint_seconds: Option<std::time::Duration>,
     /// Where `<env>` experts are found when the config names none.
     pub experts_dir: PathBuf,
 }
@@ -262,6 +264,7 @@ pub fn train(
     let num_updates = run.num_updates();
     let total_steps = cfg.steps_per_env * cfg.envs.len() as u64;
     let t0 = Instant::now();
+    let mut last_save = Instant::now();
     while !run.finished() {
         let log = run.train_update();
         curve.push(log.clone());
@@ -272,7 +275,12 @@ pub fn train(
         });
         let done = run.finished();
         let stop = flow.is_break() && !done;
-        if stop || (run.ppo.update.is_multiple_of(opts.checkpoint_every.max(1)) && !done) {
+        let due = run.ppo.update.is_multiple_of(opts.checkpoint_every.max(1))
+            || opts
+                .checkpoint_seconds
+                .is_some_and(|every| last_save.elapsed() >= every);
+        if stop || (due && !done) {
+            last_save = Instant::now();
             let (tensors, mut m) = run.state();
             m.extend(meta.clone());
             m.insert("update".into(), run.ppo.update.to_string());

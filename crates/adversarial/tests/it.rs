@@ -49,6 +49,7 @@ fn options(cfg: AdversarialConfig, out: &Path) -> RunOptions {
         seed: 7,
         out: out.to_path_buf(),
         checkpoint_every: 100,
+        checkpoint_seconds: None,
         experts_dir: funnel_core::paths::experts_dir(),
     }
 }

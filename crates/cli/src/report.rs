@@ -8,8 +8,9 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+use funnel_config::adversarial::AdversarialMethod;
 use funnel_config::{Method, Row};
-use funnel_eval::table::{self, PaperNumbers, RunRow};
+use funnel_eval::table::{self, GridRunRow, PaperNumbers, RunRow};
 use funnel_worker::job::JobResult;
 use sqlx::SqlitePool;
 use sqlx::sqlite::{SqliteConnectOptions, SqlitePoolOptions};
@@ -55,6 +56,25 @@ pub enum ReportError {
         versions.join(", ")
     )]
     MixedVersions { what: String, versions: Vec<String> },
+}
+
+/// The published numbers printed beside ours: BMIL's Tables 1-2 (robustness per env) and
+/// the RIME slides' table (grid mean and min per study).
+#[derive(Debug, Clone, Default)]
+pub struct Papers {
+    pub bmil: PaperNumbers,
+    pub rime: PaperNumbers,
+}
+
+impl Papers {
+    /// `configs/paper/bmil-table1.toml` and `configs/paper/rime-table.toml` of `configs`.
+    pub fn load(configs: &Path) -> Result<Self, table::PaperNumbersError> {
+        let dir = configs.join("paper");
+        Ok(Self {
+            bmil: table::load_paper_numbers(&dir.join("bmil-table1.toml"))?,
+            rime: table::load_paper_numbers(&dir.join("rime-table.toml"))?,
+        })
+    }
 }
 
 /// Refuses a table of runs of several code versions unless `allow` says otherwise.
@@ -176,42 +196,58 @@ pub fn results_report(
 pub async fn store_report(
     db: &Path,
     sweep: Option<&str>,
-    paper: &PaperNumbers,
+    papers: &Papers,
     markdown: bool,
     allow_mixed: bool,
 ) -> Result<String, ReportError> {
     let pool = open_read_only(db).await?;
-    let rows = store_runs(&pool, sweep)
-        .await
-        .map_err(|source| ReportError::Store {
-            path: db.to_path_buf(),
-            source,
-        })?;
+    let store_err = |source| ReportError::Store {
+        path: db.to_path_buf(),
+        source,
+    };
+    let rows = store_runs(&pool, sweep).await.map_err(store_err)?;
+    let grid_rows = store_grid_runs(&pool, sweep).await.map_err(store_err)?;
     pool.close().await;
     let mut by_sweep: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
-    for r in &rows {
-        let v = by_sweep.entry(r.sweep.as_str()).or_default();
-        if !v.contains(&r.code_version.as_str()) {
-            v.push(&r.code_version);
+    let versions = rows
+        .iter()
+        .map(|r| (r.sweep.as_str(), r.code_version.as_str()))
+        .chain(
+            grid_rows
+                .iter()
+                .map(|r| (r.sweep.as_str(), r.code_version.as_str())),
+        );
+    for (sweep, version) in versions {
+        let v = by_sweep.entry(sweep).or_default();
+        if !v.contains(&version) {
+            v.push(version);
         }
     }
     for (name, mut versions) in by_sweep {
         versions.sort_unstable();
         one_version(&format!("sweep '{name}'"), &versions, allow_mixed)?;
     }
-    Ok(render(&rows, paper, markdown))
+    Ok(match (rows.is_empty(), grid_rows.is_empty()) {
+        (_, true) => render(&rows, &papers.bmil, markdown),
+        (true, false) => render_grid(&grid_rows, &papers.rime, markdown),
+        (false, false) => format!(
+            "{}\n{}",
+            render(&rows, &papers.bmil, markdown),
+            render_grid(&grid_rows, &papers.rime, markdown)
+        ),
+    })
 }
 
 /// The report of a study folder: its `store.db`, else its `runs/*/result.json`.
 pub async fn study_report(
     dir: &Path,
-    paper: &PaperNumbers,
+    papers: &Papers,
     markdown: bool,
     allow_mixed: bool,
 ) -> Result<String, ReportError> {
     let db = dir.join("store.db");
     if db.is_file() {
-        return store_report(&db, None, paper, markdown, allow_mixed).await;
+        return store_report(&db, None, papers, markdown, allow_mixed).await;
     }
     let mut results: Vec<PathBuf> = std::fs::read_dir(dir.join("runs"))
         .into_iter()
@@ -226,7 +262,7 @@ pub async fn study_report(
         });
     }
     results.sort();
-    results_report(&results, paper, markdown, allow_mixed)
+    results_report(&results, &papers.bmil, markdown, allow_mixed)
 }
 
 /// The markdown files under `root` that hold generated blocks: `docs/*.md` and
@@ -411,6 +447,125 @@ pub async fn store_runs(
     .bind(sweep)
     .fetch_all(pool)
     .await
+}
+
+/// One finished adversarial run of the store (the `grid_results` view).
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct StoreGridRun {
+    pub sweep: String,
+    pub sweep_id: i64,
+    pub study: String,
+    pub method: String,
+    pub seed: i64,
+    pub grid_mean: f64,
+    pub grid_min: f64,
+    pub code_version: String,
+}
+
+/// Whether the store has the adversarial runs' tables (a store written before them has
+/// none; reports read committed stores as they are, never migrating them).
+pub async fn has_grid_runs(pool: &SqlitePool) -> Result<bool, sqlx::Error> {
+    let n: i64 = sqlx::query_scalar(
+        "SELECT COUNT(*) FROM sqlite_master WHERE type = 'view' AND name = 'grid_results'",
+    )
+    .fetch_one(pool)
+    .await?;
+    Ok(n > 0)
+}
+
+/// The finished adversarial runs of one sweep (by name or id) or of all, in sweep order
+/// (none from a store that predates them).
+pub async fn store_grid_runs(
+    pool: &SqlitePool,
+    sweep: Option<&str>,
+) -> Result<Vec<StoreGridRun>, sqlx::Error> {
+    if !has_grid_runs(pool).await? {
+        return Ok(Vec::new());
+    }
+    sqlx::query_as(
+        "SELECT sweep, sweep_id, study, method, seed, grid_mean, grid_min, code_version
+         FROM grid_results WHERE ? IS NULL OR sweep = ? OR CAST(sweep_id AS TEXT) = ?
+         ORDER BY sweep_id, study, method, seed",
+    )
+    .bind(sweep)
+    .bind(sweep)
+    .bind(sweep)
+    .fetch_all(pool)
+    .await
+}
+
+/// Where an adversarial method stands in a table: the slides' order (RIME, RIME+WSD, OMME,
+/// GAIL-mixture, GAIL-single, BC).
+fn grid_method_rank(method: &str) -> usize {
+    match method.parse::<AdversarialMethod>() {
+        Ok(AdversarialMethod::Rime) => 0,
+        Ok(AdversarialMethod::RimeWsd) => 1,
+        Ok(AdversarialMethod::Omme) => 2,
+        Ok(AdversarialMethod::GailMixture) => 3,
+        Ok(AdversarialMethod::GailSingle) => 4,
+        Ok(AdversarialMethod::BcPooled) => 5,
+        Err(_) => 6,
+    }
+}
+
+/// The adversarial runs' report, one table per sweep: per study and method the grid mean and
+/// min over seeds, beside the slides' numbers (`paper`: study -> method -> (mean, min)).
+pub fn render_grid(runs: &[StoreGridRun], paper: &PaperNumbers, markdown: bool) -> String {
+    if runs.is_empty() {
+        return "no finished adversarial runs yet\n".into();
+    }
+    let mut sweeps: Vec<i64> = Vec::new();
+    for r in runs {
+        if !sweeps.contains(&r.sweep_id) {
+            sweeps.push(r.sweep_id);
+        }
+    }
+    let mut s = String::new();
+    for (i, id) in sweeps.into_iter().enumerate() {
+        let mut of_sweep: Vec<&StoreGridRun> = runs.iter().filter(|r| r.sweep_id == id).collect();
+        of_sweep.sort_by(|a, b| {
+            (&a.study, grid_method_rank(&a.method), &a.method, a.seed).cmp(&(
+                &b.study,
+                grid_method_rank(&b.method),
+                &b.method,
+                b.seed,
+            ))
+        });
+        let mut versions: Vec<&str> = of_sweep.iter().map(|r| r.code_version.as_str()).collect();
+        versions.sort_unstable();
+        versions.dedup();
+        let rows: Vec<GridRunRow> = of_sweep
+            .iter()
+            .map(|r| GridRunRow {
+                study: r.study.clone(),
+                method: r.method.clone(),
+                seed: u64::try_from(r.seed).unwrap_or(0),
+                grid_mean: r.grid_mean,
+                grid_min: r.grid_min,
+            })
+            .collect();
+        if i > 0 {
+            s.push('\n');
+        }
+        let _ = writeln!(
+            s,
+            "sweep '{}' (code {}): return over the grid of dynamics",
+            of_sweep[0].sweep,
+            versions.join(", ")
+        );
+        if markdown {
+            s.push('\n');
+        }
+        s.push_str(&table::render_grid_rows(
+            &table::summarize_grid(&rows, paper),
+            markdown,
+        ));
+        if markdown {
+            s.push('\n');
+        }
+    }
+    let _ = writeln!(s, "({})", table::GRID_FOOTNOTE);
+    s
 }
 
 /// The order methods are listed in: BC first, then the baselines, then BMIL's rows.

@@ -1,18 +1,20 @@
-//! `configs/experiments/<method>/<study>.toml` for the adversarial methods of imitation across
-//! dynamics (RIME, Chae et al. 2022, and its baselines): one policy trained by PPO in every
-//! sampled env at once, rewarded by discriminators of the experts' demos.
+//! The adversarial methods of imitation across dynamics (RIME, Chae et al. 2022, and its
+//! baselines): one policy trained by PPO in every sampled env at once, rewarded by
+//! discriminators of the experts' demos. A study, `configs/studies/<study>.toml`, is what the
+//! methods of one table share (the sampled dynamics, the budget, the demos, the grid); a run
+//! is a study with a method ([`AdversarialConfig::parse_study`]):
 //!
 //! ```toml
-//! method = "rime"
 //! envs = ["hopper-gravity0.5", "hopper-gravity1.5"]   # the sampled dynamics
 //! steps_per_env = 10_000_000
 //! [demos]
 //! episodes = 50                                       # per sampled env, from experts/<env>
-//! [ppo]                                               # funnel_config::rl::PpoConfig
+//! [ppo]                                               # funnel_config::rl::PpoConfig over RIME's
 //! update_epochs = 4
 //! [discriminator]                                     # every field optional (RIME's values)
 //! [eval]
-//! parameter = "gravity"                               # the dynamics the grid scales
+//! env = "hopper"                                      # the nominal env the grid scales
+//! parameters = ["gravity"]                            # or ["mass"], or both (a 2-D grid)
 //! ```
 
 use std::fmt;
@@ -283,6 +285,49 @@ impl AdversarialConfig {
         crate::error::parse_validated(text, path, Self::validate)
     }
 
+    /// Reads a study (`configs/studies/<study>.toml`) run by `method`; see
+    /// [`AdversarialConfig::parse_study`].
+    pub fn load_study(path: &Path, method: Option<AdversarialMethod>) -> Result<Self, ConfigError> {
+        Self::parse_study(&crate::error::read(path)?, path, method)
+    }
+
+    /// Parses a study, every field but `method` (the dynamics, budget, demos and evaluation
+    /// every method of a table shares), as run by `method`; or, with `method` `None`, a whole
+    /// config that names its method. A file that names another method than `method` is
+    /// refused.
+    pub fn parse_study(
+        text: &str,
+        path: &Path,
+        method: Option<AdversarialMethod>,
+    ) -> Result<Self, ConfigError> {
+        let Some(method) = method else {
+            return Self::parse(text, path);
+        };
+        let parse_err = |source| ConfigError::Parse {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut table: toml::Table = toml::from_str(text).map_err(parse_err)?;
+        if let Some(named) = table.get("method").and_then(toml::Value::as_str)
+            && named != method.as_str()
+        {
+            return Err(ConfigError::Invalid {
+                path: path.to_path_buf(),
+                source: FieldError::new(
+                    "method",
+                    format!("the file names '{named}', the run is of '{method}'"),
+                ),
+            });
+        }
+        table.insert("method".into(), method.as_str().into());
+        let cfg = Self::deserialize(toml::Value::Table(table)).map_err(parse_err)?;
+        cfg.validate().map_err(|source| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Ok(cfg)
+    }
+
     pub fn validate(&self) -> Result<(), FieldError> {
         if self.envs.is_empty() || self.envs.iter().any(String::is_empty) {
             return Err(FieldError::new("envs", "must name at least one env"));
@@ -419,9 +464,44 @@ impl AdversarialConfig {
         toml::to_string(self).unwrap_or_default()
     }
 
-    /// The identity of the resolved config (hash of its full TOML).
+    /// The canonical form: the fields that differ from their defaults, keys sorted (as
+    /// [`crate::ExperimentConfig::canonical`]): a field added later with a default leaves
+    /// every existing config's identity as it was.
+    pub fn canonical(&self) -> serde_json::Value {
+        use crate::identity::{prune, to_value};
+        let defaults = serde_json::json!({
+            "description": "",
+            "demos": to_value(&AdversarialDemos::default()),
+            "ppo": to_value(&rime_ppo()),
+            "discriminator": to_value(&DiscriminatorConfig::default()),
+            "bc": to_value(&PooledBcConfig::default()),
+            "eval": to_value(&DynamicsEval::default()),
+        });
+        prune(to_value(self), Some(&defaults))
+            .unwrap_or_else(|| serde_json::Value::Object(Default::default()))
+    }
+
+    /// The config's identity: the hash of [`AdversarialConfig::canonical`] (16 hex digits).
     pub fn hash(&self) -> String {
-        funnel_core::hash::short_hash(self.to_toml().as_bytes())
+        funnel_core::hash::short_hash(self.canonical().to_string().as_bytes())
+    }
+
+    /// The config with its training budget scaled by `budget` (a sweep's `budget`): the env
+    /// steps per sampled env and, for `bc-pooled`, the BC epochs (each at least 1 PPO
+    /// rollout / 1 epoch).
+    pub fn with_budget(&self, budget: f64) -> Self {
+        let mut c = self.clone();
+        if (budget - 1.0).abs() < 1e-12 {
+            return c;
+        }
+        let f = budget.max(0.0);
+        let rollout = self.ppo.batch_size() as u64;
+        c.steps_per_env = ((self.steps_per_env as f64 * f).round() as u64).max(rollout);
+        if self.method == AdversarialMethod::BcPooled {
+            let bc = c.bc.get_or_insert_with(PooledBcConfig::default);
+            bc.epochs = ((bc.epochs as f64 * f).round() as usize).max(1);
+        }
+        c
     }
 }
 
@@ -462,6 +542,28 @@ mod tests {
         assert!(!c.ppo.normalize_reward);
         assert!(parse(&with("[ppo]\nnum_stepz = 64\n")).is_err());
         assert!((c.eval.scales[44] - 2.30).abs() < 1e-9);
+    }
+
+    #[test]
+    fn identity_ignores_defaults_written_out_and_budget_scales_training() {
+        let minimal = parse(&with("")).expect("valid");
+        let written = parse(&minimal.to_toml()).expect("its own TOML");
+        assert_eq!(minimal.hash(), written.hash());
+        let other = parse(&with("[discriminator]\nepochs = 6\n")).expect("valid");
+        assert_ne!(minimal.hash(), other.hash());
+        let keys: Vec<String> = minimal
+            .canonical()
+            .as_object()
+            .map(|m| m.keys().cloned().collect())
+            .unwrap_or_default();
+        assert_eq!(keys, ["envs", "eval", "method", "steps_per_env"]);
+        let scaled = minimal.with_budget(0.5);
+        assert_eq!(scaled.steps_per_env, 2048);
+        assert_ne!(scaled.hash(), minimal.hash());
+        // never below one rollout of each env
+        assert_eq!(minimal.with_budget(1e-6).steps_per_env, 2048);
+        let bc = parse(&with("").replace("\"rime\"", "\"bc-pooled\"")).expect("valid");
+        assert_eq!(bc.with_budget(0.1).bc.expect("bc").epochs, 10);
     }
 
     #[test]

@@ -47,14 +47,14 @@ fn defaults() -> Value {
     })
 }
 
-fn to_value<T: serde::Serialize>(v: &T) -> Value {
+pub(crate) fn to_value<T: serde::Serialize>(v: &T) -> Value {
     // plain data of our own: serialising it cannot fail
     serde_json::to_value(v).unwrap_or(Value::Null)
 }
 
 /// `value` without the fields equal to `defaults` (recursively) and without nulls; a table
 /// left empty is left out too.
-fn prune(value: Value, defaults: Option<&Value>) -> Option<Value> {
+pub(crate) fn prune(value: Value, defaults: Option<&Value>) -> Option<Value> {
     match value {
         Value::Null => None,
         Value::Object(fields) => {

@@ -5,6 +5,8 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
+use crate::adversarial::AdversarialMethod;
+
 /// A learning method, spelled in configs, sweep files and the store as [`Method::as_str`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -159,10 +161,16 @@ impl FromStr for Row {
     type Err = UnknownRow;
 
     /// A method's name, or the longest method name followed by `-` and a variant
-    /// (`bmil-fwd-x` is a variant of `bmil-fwd`).
+    /// (`bmil-fwd-x` is a variant of `bmil-fwd`). The names of the adversarial methods
+    /// (`bc-pooled`) are theirs, never a variant's.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         if let Ok(method) = s.parse::<Method>() {
             return Ok(Row::of(method));
+        }
+        if s.parse::<AdversarialMethod>().is_ok() {
+            return Err(UnknownRow {
+                name: s.to_string(),
+            });
         }
         let variant_ok = |v: &str| {
             !v.is_empty()
@@ -195,6 +203,124 @@ pub fn parse_rows<S: AsRef<str>>(names: &[S]) -> Result<Vec<Row>, UnknownRow> {
     names.iter().map(|n| n.as_ref().parse()).collect()
 }
 
+/// The two kinds of sweep job: an experiment (a [`Row`] on one env, `configs/experiments/
+/// <row>/<env>.toml`, counted on S_0 and S_R) and an adversarial study (an
+/// [`AdversarialMethod`] on several dynamics, `configs/experiments/<method>/<study>.toml`,
+/// evaluated over a grid of dynamics). The store keeps the name in `jobs.method` and the kind
+/// in `jobs.kind`.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum JobMethod {
+    Experiment(Row),
+    Adversarial(AdversarialMethod),
+}
+
+/// The kind of a [`JobMethod`], spelled `experiment` / `adversarial` in the store and the
+/// protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum JobKind {
+    Experiment,
+    Adversarial,
+}
+
+impl JobKind {
+    pub const ALL: [JobKind; 2] = [JobKind::Experiment, JobKind::Adversarial];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobKind::Experiment => "experiment",
+            JobKind::Adversarial => "adversarial",
+        }
+    }
+}
+
+impl fmt::Display for JobKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A name that is not a job kind.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown job kind '{name}'; known: experiment, adversarial")]
+pub struct UnknownKind {
+    pub name: String,
+}
+
+impl FromStr for JobKind {
+    type Err = UnknownKind;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        JobKind::ALL
+            .into_iter()
+            .find(|k| k.as_str() == s)
+            .ok_or_else(|| UnknownKind {
+                name: s.to_string(),
+            })
+    }
+}
+
+/// A name that is neither a row nor an adversarial method.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "'{name}' is neither a method ({}), a variant of one (<method>-<variant>) nor an adversarial \
+     method ({})",
+    Method::known(),
+    AdversarialMethod::ALL.map(AdversarialMethod::as_str).join(", ")
+)]
+pub struct UnknownJobMethod {
+    pub name: String,
+}
+
+impl JobMethod {
+    pub fn as_str(&self) -> &str {
+        match self {
+            JobMethod::Experiment(row) => row.as_str(),
+            JobMethod::Adversarial(m) => m.as_str(),
+        }
+    }
+
+    pub fn kind(&self) -> JobKind {
+        match self {
+            JobMethod::Experiment(_) => JobKind::Experiment,
+            JobMethod::Adversarial(_) => JobKind::Adversarial,
+        }
+    }
+
+    /// The row of an experiment job.
+    pub fn row(&self) -> Option<&Row> {
+        match self {
+            JobMethod::Experiment(row) => Some(row),
+            JobMethod::Adversarial(_) => None,
+        }
+    }
+}
+
+impl fmt::Display for JobMethod {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for JobMethod {
+    type Err = UnknownJobMethod;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if let Ok(m) = s.parse::<AdversarialMethod>() {
+            return Ok(JobMethod::Adversarial(m));
+        }
+        s.parse::<Row>()
+            .map(JobMethod::Experiment)
+            .map_err(|_| UnknownJobMethod {
+                name: s.to_string(),
+            })
+    }
+}
+
+/// Parses every job method name; the error names the first that is not one.
+pub fn parse_job_methods<S: AsRef<str>>(names: &[S]) -> Result<Vec<JobMethod>, UnknownJobMethod> {
+    names.iter().map(|n| n.as_ref().parse()).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -210,6 +336,20 @@ mod tests {
         let e = "bmil_fwd".parse::<Method>().expect_err("not a method");
         assert!(e.to_string().contains("bmil-fwd"), "{e}");
         assert_eq!(parse_all(&["bc", "nope"]).expect_err("nope").name, "nope");
+    }
+
+    #[test]
+    fn job_methods_are_rows_or_adversarial_methods() {
+        let m: JobMethod = "bc-pooled".parse().expect("adversarial");
+        assert_eq!(m, JobMethod::Adversarial(AdversarialMethod::BcPooled));
+        assert_eq!((m.kind(), m.as_str()), (JobKind::Adversarial, "bc-pooled"));
+        assert!("bc-pooled".parse::<Row>().is_err(), "not a variant of bc");
+        let m: JobMethod = "bmil-ref".parse().expect("a row");
+        assert_eq!(m.kind(), JobKind::Experiment);
+        assert_eq!(m.row().map(Row::method), Some(Method::Bmil));
+        assert!(parse_job_methods(&["rime", "gail"]).is_err());
+        assert_eq!("adversarial".parse::<JobKind>(), Ok(JobKind::Adversarial));
+        assert!("rl".parse::<JobKind>().is_err());
     }
 
     #[test]

@@ -22,6 +22,19 @@
 //! Each job's config is `configs/experiments/<row>/<env>.toml` (a variant's configs name its
 //! method) with the overrides merged in, validated as an experiment config, then scaled by
 //! `budget`; `method_overrides` is keyed by row. Nothing is queued unless every job resolves.
+//!
+//! Adversarial methods (`rime`, `gail-mixture`, ..., `bc-pooled`: one policy across several
+//! dynamics, evaluated over a grid of dynamics) run on `studies` instead of `envs`: each job's
+//! config is the study `configs/studies/<study>.toml` run by the method, with the overrides
+//! merged in, validated as an adversarial config and scaled by `budget` (its env steps). A
+//! sweep may hold both kinds:
+//!
+//! ```toml
+//! name = "rime-hopper"
+//! studies = ["hopper-gravity-2"]
+//! methods = ["rime", "gail-mixture", "bc-pooled"]
+//! seeds = [0, 1, 2]
+//! ```
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -29,9 +42,10 @@ use std::path::Path;
 use funnel_core::hash::short_hash;
 use serde::Deserialize;
 
+use crate::adversarial::{AdversarialConfig, AdversarialMethod};
 use crate::error::FieldError;
 use crate::experiment::ExperimentConfig;
-use crate::method::Row;
+use crate::method::{JobKind, JobMethod, Row};
 
 /// Most jobs one sweep may hold.
 pub const MAX_JOBS: usize = 10_000;
@@ -53,7 +67,12 @@ struct SweepFile {
     name: String,
     #[serde(default)]
     description: String,
+    /// The envs of the experiment methods.
+    #[serde(default)]
     envs: Vec<String>,
+    /// The studies of the adversarial methods.
+    #[serde(default)]
+    studies: Vec<String>,
     methods: Vec<String>,
     seeds: Vec<i64>,
     #[serde(default = "one")]
@@ -81,8 +100,10 @@ fn five_minutes() -> i64 {
 /// One job of a sweep, ready to queue.
 #[derive(Debug, Clone, PartialEq)]
 pub struct JobPlan {
-    /// The row (a method or a variant of one) the job belongs to; the store's `jobs.method`.
-    pub row: Row,
+    /// The row (a method or a variant of one) or the adversarial method the job belongs to;
+    /// the store's `jobs.method` (and `jobs.kind`).
+    pub method: JobMethod,
+    /// The env of an experiment, the study of an adversarial method; the store's `jobs.env`.
     pub env: String,
     pub seed: u64,
     pub config_toml: String,
@@ -157,8 +178,21 @@ pub fn plan(text: &str, source: &str, configs_dir: &Path) -> Result<SweepPlan, S
     let file = parse_file(text).map_err(|e| err(&e.field, e.message))?;
     let (methods, seeds) = check_fields(&file).map_err(|e| err(&e.field, e.message))?;
     let known_envs = crate::envs::available_envs(configs_dir);
-    let mut jobs = Vec::with_capacity(file.envs.len() * methods.len() * seeds.len());
+    let mut jobs = Vec::new();
     let mut hash_input = text.to_string();
+    let rows: Vec<(usize, &Row)> = methods
+        .iter()
+        .enumerate()
+        .filter_map(|(i, m)| m.row().map(|r| (i, r)))
+        .collect();
+    let adversarial: Vec<(usize, AdversarialMethod)> = methods
+        .iter()
+        .enumerate()
+        .filter_map(|(i, m)| match m {
+            JobMethod::Adversarial(a) => Some((i, *a)),
+            JobMethod::Experiment(_) => None,
+        })
+        .collect();
     for (ei, env) in file.envs.iter().enumerate() {
         if !known_envs.contains(env) {
             return Err(err(
@@ -170,7 +204,7 @@ pub fn plan(text: &str, source: &str, configs_dir: &Path) -> Result<SweepPlan, S
                 ),
             ));
         }
-        for (mi, row) in methods.iter().enumerate() {
+        for &(mi, row) in &rows {
             let (config_toml, config_hash) =
                 resolve_job(&file, row, env, configs_dir).map_err(|(field, message)| {
                     err(
@@ -181,8 +215,31 @@ pub fn plan(text: &str, source: &str, configs_dir: &Path) -> Result<SweepPlan, S
             hash_input.push_str(&config_hash);
             for &seed in &seeds {
                 jobs.push(JobPlan {
-                    row: row.clone(),
+                    method: JobMethod::Experiment(row.clone()),
                     env: env.clone(),
+                    seed,
+                    config_toml: config_toml.clone(),
+                    config_hash: config_hash.clone(),
+                });
+            }
+        }
+    }
+    for study in &file.studies {
+        for &(mi, method) in &adversarial {
+            let (config_toml, config_hash) =
+                resolve_study(&file, method, study, configs_dir, &known_envs).map_err(
+                    |(field, message)| {
+                        err(
+                            field.as_deref().unwrap_or(&format!("methods[{mi}]")),
+                            message,
+                        )
+                    },
+                )?;
+            hash_input.push_str(&config_hash);
+            for &seed in &seeds {
+                jobs.push(JobPlan {
+                    method: JobMethod::Adversarial(method),
+                    env: study.clone(),
                     seed,
                     config_toml: config_toml.clone(),
                     config_hash: config_hash.clone(),
@@ -236,7 +293,7 @@ fn parse_file(text: &str) -> Result<SweepFile, FieldError> {
 
 /// Every field of the file that needs no config to check: the name, the lists, the counts.
 /// Returns the methods and the seeds.
-fn check_fields(file: &SweepFile) -> Result<(Vec<Row>, Vec<u64>), FieldError> {
+fn check_fields(file: &SweepFile) -> Result<(Vec<JobMethod>, Vec<u64>), FieldError> {
     let name_ok = !file.name.is_empty()
         && file.name.len() <= 64
         && file
@@ -252,18 +309,61 @@ fn check_fields(file: &SweepFile) -> Result<(Vec<Row>, Vec<u64>), FieldError> {
             ),
         ));
     }
-    for (field, list) in [("envs", &file.envs), ("methods", &file.methods)] {
-        if list.is_empty() {
-            return Err(FieldError::new(field, "must list at least one"));
-        }
-        no_duplicates(list.iter(), field)?;
+    if file.methods.is_empty() {
+        return Err(FieldError::new("methods", "must list at least one"));
     }
+    no_duplicates(file.methods.iter(), "methods")?;
     let mut methods = Vec::with_capacity(file.methods.len());
     for (i, name) in file.methods.iter().enumerate() {
-        let m: Row = name.parse().map_err(|e: crate::method::UnknownRow| {
+        let m: JobMethod = name.parse().map_err(|e: crate::method::UnknownJobMethod| {
             FieldError::new(format!("methods[{i}]"), e.to_string())
         })?;
         methods.push(m);
+    }
+    // experiment methods run on envs, adversarial ones on studies: each list is there when
+    // (and only when) a method of its kind is
+    let count = |kind| methods.iter().filter(|m| m.kind() == kind).count();
+    let (n_rows, n_adversarial) = (count(JobKind::Experiment), count(JobKind::Adversarial));
+    for (field, list, n, kind, other) in [
+        ("envs", &file.envs, n_rows, "experiment", "studies"),
+        (
+            "studies",
+            &file.studies,
+            n_adversarial,
+            "adversarial",
+            "envs",
+        ),
+    ] {
+        match (list.is_empty(), n > 0) {
+            (true, true) => {
+                return Err(FieldError::new(
+                    field,
+                    format!("must list at least one: methods has {n} {kind} method(s)"),
+                ));
+            }
+            (false, false) => {
+                return Err(FieldError::new(
+                    field,
+                    format!(
+                        "no {kind} method in methods = {:?} runs on {field} (the other kind runs on {other})",
+                        file.methods
+                    ),
+                ));
+            }
+            _ => no_duplicates(list.iter(), field)?,
+        }
+    }
+    for (i, study) in file.studies.iter().enumerate() {
+        let ok = study.len() <= 64
+            && study
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+        if !ok {
+            return Err(FieldError::new(
+                format!("studies[{i}]"),
+                format!("'{study}' must be 1-64 characters of letters, digits, '-', '_' or '.'"),
+            ));
+        }
     }
     if file.seeds.is_empty() {
         return Err(FieldError::new("seeds", "must list at least one seed"));
@@ -302,11 +402,13 @@ fn check_fields(file: &SweepFile) -> Result<(Vec<Row>, Vec<u64>), FieldError> {
             format!("must be 1..=604800 (a week), got {}", file.lease_seconds),
         ));
     }
-    let n_jobs = file.envs.len() * methods.len() * seeds.len();
+    let n_jobs = (file.envs.len() * n_rows + file.studies.len() * n_adversarial) * seeds.len();
     if n_jobs > MAX_JOBS {
         return Err(FieldError::new(
             "seeds",
-            format!("{n_jobs} jobs (envs x methods x seeds), more than {MAX_JOBS}"),
+            format!(
+                "{n_jobs} jobs ((envs x methods + studies x adversarial methods) x seeds), more than {MAX_JOBS}"
+            ),
         ));
     }
     for m in file.method_overrides.keys() {
@@ -378,6 +480,72 @@ fn resolve_job(
     Ok((resolved.to_toml(), resolved.identity()))
 }
 
+/// The resolved config of adversarial `method` on `study`: `configs/studies/<study>.toml`
+/// with the method and the overrides merged in, validated, its envs known, scaled by the
+/// budget; `(TOML text, hash)`. Errors as [`resolve_job`]'s.
+fn resolve_study(
+    file: &SweepFile,
+    method: AdversarialMethod,
+    study: &str,
+    configs_dir: &Path,
+    known_envs: &[String],
+) -> Result<(String, String), (Option<String>, String)> {
+    let path = study_path(study, configs_dir);
+    let base = std::fs::read_to_string(&path)
+        .map_err(|e| (None, format!("no study '{study}': {}: {e}", path.display())))?;
+    let mut table: toml::Table =
+        toml::from_str(&base).map_err(|e| (None, format!("{}: {e}", path.display())))?;
+    if table.contains_key("method") {
+        return Err((
+            None,
+            format!(
+                "{} names a method: a study is every field but `method` (the sweep's methods run it)",
+                path.display()
+            ),
+        ));
+    }
+    table.insert("method".into(), method.as_str().into());
+    merge(&mut table, &file.overrides);
+    if let Some(o) = file.method_overrides.get(method.as_str()) {
+        merge(&mut table, o);
+    }
+    let overrides = Some("overrides".to_string());
+    let merged = toml::to_string(&table).map_err(|e| {
+        (
+            overrides.clone(),
+            format!("cannot apply to {}: {e}", path.display()),
+        )
+    })?;
+    let label = format!("{} with the sweep's overrides", path.display());
+    let cfg = AdversarialConfig::parse(&merged, Path::new(&label))
+        .map_err(|e| (overrides.clone(), funnel_core::error_chain(&e)))?;
+    if cfg.method != method {
+        return Err((
+            Some(format!("method_overrides.{method}")),
+            format!("sets method '{}' on a job of '{method}'", cfg.method),
+        ));
+    }
+    for env in cfg.envs.iter().chain([&cfg.eval.env]) {
+        if !known_envs.contains(env) {
+            return Err((
+                None,
+                format!(
+                    "{} names env '{env}', which has no {}",
+                    path.display(),
+                    crate::envs::config_path(env, configs_dir).display()
+                ),
+            ));
+        }
+    }
+    let resolved = cfg.with_budget(file.budget);
+    Ok((resolved.to_toml(), resolved.hash()))
+}
+
+/// Where study `study` lives: `configs/studies/<study>.toml`.
+pub fn study_path(study: &str, configs_dir: &Path) -> std::path::PathBuf {
+    configs_dir.join("studies").join(format!("{study}.toml"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -433,8 +601,12 @@ eval.trials_per_group = 3
         let cfg = ExperimentConfig::parse(&p.jobs[0].config_toml, Path::new("job")).expect("cfg");
         assert_eq!(cfg.eval.trials_per_group, 3);
         assert_eq!(cfg.policy.epochs, 8); // 800 x 0.01
-        assert_eq!((p.jobs[0].row.method(), p.jobs[0].seed), (Method::Bc, 0));
-        assert_eq!((p.jobs[3].row.method(), p.jobs[3].seed), (Method::Bmil, 1));
+        let method = |j: &JobPlan| j.method.row().map(Row::method);
+        assert_eq!((method(&p.jobs[0]), p.jobs[0].seed), (Some(Method::Bc), 0));
+        assert_eq!(
+            (method(&p.jobs[3]), p.jobs[3].seed),
+            (Some(Method::Bmil), 1)
+        );
         // the same text gives the same hash; other overrides another one
         assert_eq!(plan(GOOD, "t.toml", &configs()).expect("plan").hash, p.hash);
         let other = GOOD.replace("= 3", "= 4");
@@ -478,10 +650,11 @@ eval.trials_per_group = 3
         let p = plan(text, "t.toml", &configs()).expect("plan");
         assert_eq!(p.jobs.len(), 8);
         let job = |row: &str| {
-            let j = p.jobs.iter().find(|j| j.row.as_str() == row).expect(row);
+            let j = p.jobs.iter().find(|j| j.method.as_str() == row).expect(row);
             let cfg = ExperimentConfig::parse(&j.config_toml, Path::new("job")).expect("config");
-            assert_eq!(cfg.row(), j.row);
-            (j.row.method(), cfg)
+            let jrow = j.method.row().expect("an experiment").clone();
+            assert_eq!(cfg.row(), jrow);
+            (jrow.method(), cfg)
         };
         let (method, paper) = job("bmil");
         assert_eq!(method, Method::Bmil);
@@ -514,6 +687,50 @@ eval.trials_per_group = 3
         assert!(e.message.contains("bmil-nope/point-umaze.toml"), "{e}");
         let e = refused(&text.replace("\"bmil-resample\"]", "\"gail\"]"));
         assert!(e.message.contains("<method>-<variant>"), "{e}");
+    }
+
+    #[test]
+    fn adversarial_methods_run_on_studies_beside_experiments() {
+        let text = "name = \"t\"\nenvs = [\"point-umaze\"]\nstudies = [\"hopper-gravity-2\"]\n\
+                    methods = [\"bc\", \"rime\", \"bc-pooled\"]\nseeds = [0, 1]\nbudget = 0.01\n\
+                    [method_overrides.rime]\ndiscriminator.epochs = 3\n";
+        let p = plan(text, "t.toml", &configs()).expect("plan");
+        assert_eq!(p.jobs.len(), 6);
+        let kinds: Vec<(&str, &str, JobKind)> = p
+            .jobs
+            .iter()
+            .map(|j| (j.method.as_str(), j.env.as_str(), j.method.kind()))
+            .collect();
+        assert_eq!(kinds[0], ("bc", "point-umaze", JobKind::Experiment));
+        assert_eq!(kinds[2], ("rime", "hopper-gravity-2", JobKind::Adversarial));
+        assert_eq!(
+            kinds[4],
+            ("bc-pooled", "hopper-gravity-2", JobKind::Adversarial)
+        );
+        let rime =
+            AdversarialConfig::parse(&p.jobs[2].config_toml, Path::new("job")).expect("rime");
+        assert_eq!(rime.discriminator.epochs, 3);
+        let shipped = AdversarialConfig::load_study(
+            &study_path("hopper-gravity-2", &configs()),
+            Some(AdversarialMethod::Rime),
+        )
+        .expect("shipped");
+        assert_eq!(
+            rime.steps_per_env,
+            ((shipped.steps_per_env as f64 * 0.01).round() as u64).max(2048)
+        );
+        assert_eq!(rime.hash(), p.jobs[2].config_hash);
+        // each list belongs to its kind
+        let e = refused(&text.replace("studies = [\"hopper-gravity-2\"]\n", ""));
+        assert_eq!(e.field, "studies");
+        let e = refused(&text.replace("\"bc\", ", ""));
+        assert_eq!(e.field, "envs", "{e}");
+        let e = refused(&text.replace("hopper-gravity-2\"]", "hopper-nowhere\"]"));
+        assert_eq!(e.field, "methods[1]");
+        assert!(e.message.contains("studies/hopper-nowhere.toml"), "{e}");
+        let e = refused(&text.replace("epochs = 3", "epochz = 3"));
+        assert_eq!(e.field, "overrides");
+        assert!(e.message.contains("epochz"), "{e}");
     }
 
     fn refused(text: &str) -> SweepError {

@@ -70,5 +70,65 @@ pub fn report(lease: &str, worker: &str, robust: u64) -> v1::ReportResultRequest
         env_config_hash: "h".into(),
         artifacts: "nowhere".into(),
         result_json: "{}".into(),
+        grid: None,
+    }
+}
+
+/// Six tiny jobs of both kinds: BC on point-umaze, RIME and GAIL-mixture on the Hopper
+/// gravity study, seeds 0-1, budget 0.01.
+pub const MIXED_SWEEP: &str = r#"
+name = "m"
+envs = ["point-umaze"]
+studies = ["hopper-gravity-2"]
+methods = ["bc", "rime", "gail-mixture"]
+seeds = [0, 1]
+budget = 0.01
+max_attempts = 2
+lease_seconds = 10
+"#;
+
+/// The report of an adversarial job for `lease`: a 1-D gravity grid whose cells' mean
+/// returns are `returns` (scales 0.5, 0.6, ...).
+pub fn grid_report(lease: &str, worker: &str, returns: &[f64]) -> v1::ReportResultRequest {
+    let cells: Vec<v1::GridCell> = returns
+        .iter()
+        .enumerate()
+        .map(|(i, &r)| v1::GridCell {
+            gravity_scale: 0.5 + 0.1 * i as f64,
+            mass_scale: 0.0,
+            episodes: 2,
+            return_mean: r,
+            return_std: 1.0,
+            return_min: r - 1.0,
+            return_max: r + 1.0,
+            length_mean: 1000.0,
+        })
+        .collect();
+    let mean = returns.iter().sum::<f64>() / returns.len().max(1) as f64;
+    let min = returns.iter().copied().fold(f64::INFINITY, f64::min);
+    v1::ReportResultRequest {
+        lease_id: lease.into(),
+        worker_id: worker.into(),
+        policy: None,
+        expert: None,
+        losses: None,
+        timings: Some(v1::Timings {
+            train_seconds: 1.0,
+            eval_seconds: 1.0,
+            total_seconds: 2.0,
+        }),
+        code_version: "test".into(),
+        env_config_hash: "h".into(),
+        artifacts: "nowhere".into(),
+        result_json: "{}".into(),
+        grid: Some(v1::DynamicsGrid {
+            env: "hopper".into(),
+            parameters: vec!["gravity".into()],
+            cells,
+            mean,
+            min,
+            env_steps: 4096,
+            updates: 2,
+        }),
     }
 }

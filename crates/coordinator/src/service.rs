@@ -15,6 +15,7 @@ use tonic::{Request, Response, Status};
 
 use crate::store::{Store, StoreError};
 use crate::sweep;
+use funnel_config::method::JobKind;
 
 /// Unix milliseconds now.
 pub fn now_ms() -> i64 {
@@ -91,15 +92,23 @@ impl Coordinator for CoordinatorService {
     ) -> Result<Response<v1::LeaseJobResponse>, Status> {
         let r = req.into_inner();
         required("worker_id", &r.worker_id)?;
-        funnel_config::method::parse_rows(&r.methods)
+        funnel_config::method::parse_job_methods(&r.methods)
             .map_err(|e| Status::invalid_argument(format!("methods: {e}")))?;
+        let mut kinds = r
+            .kinds
+            .iter()
+            .map(|k| k.parse::<JobKind>())
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| Status::invalid_argument(format!("kinds: {e}")))?;
+        kinds.sort();
+        kinds.dedup();
         // known names only, each once: at most as many binds as there are methods
         let mut methods = r.methods;
         methods.sort();
         methods.dedup();
         let out = self
             .store
-            .lease(&r.worker_id, &r.code_version, &methods, now_ms())
+            .lease(&r.worker_id, &r.code_version, &methods, &kinds, now_ms())
             .await
             .map_err(status)?;
         Ok(Response::new(v1::LeaseJobResponse {

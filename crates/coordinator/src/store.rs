@@ -15,6 +15,7 @@ use sqlx::{Row, SqlitePool};
 use tokio::sync::Mutex;
 
 use crate::sweep::SweepPlan;
+use funnel_config::method::JobKind;
 
 /// A job as `Store::submit` compares it with a resubmitted plan.
 #[derive(sqlx::FromRow)]
@@ -33,6 +34,7 @@ struct StoredJob {
 struct QueuedJob {
     id: i64,
     sweep_id: i64,
+    kind: String,
     method: String,
     env: String,
     seed: i64,
@@ -203,12 +205,13 @@ impl Store {
         .await?;
         for j in &plan.jobs {
             sqlx::query(
-                "INSERT INTO jobs (sweep_id, method, env, seed, budget, config_toml, config_hash,
-                                   max_attempts, lease_seconds, created_ms, updated_ms)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT INTO jobs (sweep_id, kind, method, env, seed, budget, config_toml,
+                                   config_hash, max_attempts, lease_seconds, created_ms, updated_ms)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             )
             .bind(id)
-            .bind(j.row.as_str())
+            .bind(j.method.kind().as_str())
+            .bind(j.method.as_str())
             .bind(&j.env)
             .bind(j.seed as i64)
             .bind(plan.budget)
@@ -245,7 +248,7 @@ impl Store {
         .await?;
         Ok(rows.len() == plan.jobs.len()
             && rows.iter().zip(&plan.jobs).all(|(row, j)| {
-                row.method == j.row.as_str()
+                row.method == j.method.as_str()
                     && row.env == j.env
                     && row.seed == j.seed as i64
                     && row.budget == plan.budget
@@ -291,32 +294,42 @@ impl Store {
         Ok(())
     }
 
-    /// Hands the oldest queued job of a live sweep to `worker`; with `methods` not empty, the
-    /// oldest of those methods (and `drained` then speaks of those methods only).
+    /// Hands the oldest queued job of a live sweep to `worker`, of the `kinds` of job it runs
+    /// (empty: experiments only); with `methods` not empty, the oldest of those methods (and
+    /// `drained` then speaks of those methods and kinds only).
     pub async fn lease(
         &self,
         worker: &str,
         code_version: &str,
         methods: &[String],
+        kinds: &[JobKind],
         now: i64,
     ) -> Result<LeaseOutcome, StoreError> {
         let _w = self.write.lock().await;
         let mut tx = self.pool.begin().await?;
         Self::expire(&mut tx, now).await?;
-        let only = if methods.is_empty() {
-            String::new()
+        let kinds: Vec<String> = if kinds.is_empty() {
+            vec![JobKind::Experiment.to_string()]
         } else {
-            format!(" AND j.method IN ({})", vec!["?"; methods.len()].join(", "))
+            kinds.iter().map(ToString::to_string).collect()
         };
+        let mut only = format!(" AND j.kind IN ({})", vec!["?"; kinds.len()].join(", "));
+        if !methods.is_empty() {
+            only.push_str(&format!(
+                " AND j.method IN ({})",
+                vec!["?"; methods.len()].join(", ")
+            ));
+        }
+        let binds: Vec<&String> = kinds.iter().chain(methods).collect();
         let sql = format!(
-            "SELECT j.id, j.sweep_id, j.method, j.env, j.seed, j.config_toml, j.config_hash,
-                    j.attempts, j.max_attempts, j.lease_seconds
+            "SELECT j.id, j.sweep_id, j.kind, j.method, j.env, j.seed, j.config_toml,
+                    j.config_hash, j.attempts, j.max_attempts, j.lease_seconds
              FROM jobs j JOIN sweeps s ON s.id = j.sweep_id
              WHERE j.state = 'queued' AND s.cancelled = 0{only} ORDER BY j.id LIMIT 1"
         );
-        let row: Option<QueuedJob> = methods
+        let row: Option<QueuedJob> = binds
             .iter()
-            .fold(sqlx::query_as(&sql), |q, m| q.bind(m))
+            .fold(sqlx::query_as(&sql), |q, m| q.bind(*m))
             .fetch_optional(&mut *tx)
             .await?;
         let Some(row) = row else {
@@ -324,9 +337,9 @@ impl Store {
                 "SELECT COUNT(*) FROM jobs j JOIN sweeps s ON s.id = j.sweep_id
                  WHERE j.state IN ('queued', 'leased') AND s.cancelled = 0{only}"
             );
-            let busy: i64 = methods
+            let busy: i64 = binds
                 .iter()
-                .fold(sqlx::query_scalar(&sql), |q, m| q.bind(m))
+                .fold(sqlx::query_scalar(&sql), |q, m| q.bind(*m))
                 .fetch_one(&mut *tx)
                 .await?;
             tx.commit().await?;
@@ -379,6 +392,7 @@ impl Store {
             lease_id,
             lease_deadline_ms: deadline,
             lease_seconds: lease_seconds as u32,
+            kind: row.kind,
         };
         tracing::info!(job = job.job_id, worker, attempt, method = %job.method, env = %job.env, seed = job.seed, "leased");
         Ok(LeaseOutcome {
@@ -475,27 +489,76 @@ impl Store {
         Ok(deadline)
     }
 
-    /// Stores a finished job once. Returns `(run_id, duplicate)`.
+    /// Stores a finished job once: an experiment's counts in `runs` and `cells`, an
+    /// adversarial job's grid in `grid_runs` and `grid_cells`. Returns `(run_id, duplicate)`.
     pub async fn report_result(
         &self,
         r: &v1::ReportResultRequest,
         now: i64,
     ) -> Result<(i64, bool), StoreError> {
-        let (policy, expert) = validate_report(r)?;
+        let report = validate_report(r)?;
         let _w = self.write.lock().await;
         // the same lease again: already stored (the writer lock keeps this check current)
-        let dup: Option<i64> = sqlx::query_scalar("SELECT id FROM runs WHERE lease_id = ?")
-            .bind(&r.lease_id)
-            .fetch_optional(&self.pool)
-            .await?;
+        let dup: Option<i64> = sqlx::query_scalar(
+            "SELECT id FROM runs WHERE lease_id = ? UNION ALL SELECT id FROM grid_runs WHERE lease_id = ?",
+        )
+        .bind(&r.lease_id)
+        .bind(&r.lease_id)
+        .fetch_optional(&self.pool)
+        .await?;
         if let Some(id) = dup {
             return Ok((id, true));
         }
         let mut tx = self.begin_on_lease(&r.lease_id, &r.worker_id, now).await?;
-        let job: i64 = sqlx::query_scalar("SELECT id FROM jobs WHERE lease_id = ?")
+        let (job, kind): (i64, String) =
+            sqlx::query_as("SELECT id, kind FROM jobs WHERE lease_id = ?")
+                .bind(&r.lease_id)
+                .fetch_one(&mut *tx)
+                .await?;
+        let run_id = match (kind.as_str(), report) {
+            ("experiment", Report::Counts { policy, expert }) => {
+                Self::insert_counts(&mut tx, job, r, policy, expert, now).await?
+            }
+            ("adversarial", Report::Grid(grid)) => {
+                Self::insert_grid(&mut tx, job, r, grid, now).await?
+            }
+            (kind, report) => {
+                return Err(StoreError::InvalidReport(format!(
+                    "job {job} is an {kind} job; the report holds {}",
+                    match report {
+                        Report::Counts { .. } => "an experiment's counts",
+                        Report::Grid(_) => "an adversarial job's grid",
+                    }
+                )));
+            }
+        };
+        sqlx::query("UPDATE leases SET ended_ms = ?, outcome = 'done' WHERE lease_id = ?")
+            .bind(now)
             .bind(&r.lease_id)
-            .fetch_one(&mut *tx)
+            .execute(&mut *tx)
             .await?;
+        sqlx::query(
+            "UPDATE jobs SET state = 'done', lease_id = NULL, lease_deadline_ms = NULL,
+                    progress = 'done', updated_ms = ? WHERE id = ?",
+        )
+        .bind(now)
+        .bind(job)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        tracing::info!(job, run_id, kind, worker = %r.worker_id, "result stored");
+        Ok((run_id, false))
+    }
+
+    /// An experiment's run and its per-group counts.
+    async fn insert_counts(
+        tx: &mut sqlx::SqliteConnection,
+        job: i64,
+        r: &v1::ReportResultRequest,
+        policy: &v1::Counts,
+        expert: &v1::Counts,
+        now: i64,
+    ) -> Result<i64, StoreError> {
         let losses = r.losses.unwrap_or_default();
         let t = r.timings.unwrap_or_default();
         let run_id: i64 = sqlx::query_scalar(
@@ -547,22 +610,64 @@ impl Store {
                 .await?;
             }
         }
-        sqlx::query("UPDATE leases SET ended_ms = ?, outcome = 'done' WHERE lease_id = ?")
-            .bind(now)
-            .bind(&r.lease_id)
+        Ok(run_id)
+    }
+
+    /// An adversarial job's grid run and its cells.
+    async fn insert_grid(
+        tx: &mut sqlx::SqliteConnection,
+        job: i64,
+        r: &v1::ReportResultRequest,
+        grid: &v1::DynamicsGrid,
+        now: i64,
+    ) -> Result<i64, StoreError> {
+        let t = r.timings.unwrap_or_default();
+        let run_id: i64 = sqlx::query_scalar(
+            "INSERT INTO grid_runs (job_id, lease_id, worker_id, code_version, env_config_hash,
+                eval_env, parameters, grid_mean, grid_min, env_steps, updates,
+                train_seconds, eval_seconds, total_seconds, artifacts, result_json, reported_ms)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+        )
+        .bind(job)
+        .bind(&r.lease_id)
+        .bind(&r.worker_id)
+        .bind(&r.code_version)
+        .bind(&r.env_config_hash)
+        .bind(&grid.env)
+        .bind(grid.parameters.join(","))
+        .bind(grid.mean)
+        .bind(grid.min)
+        .bind(grid.env_steps as i64)
+        .bind(i64::from(grid.updates))
+        .bind(t.train_seconds)
+        .bind(t.eval_seconds)
+        .bind(t.total_seconds)
+        .bind(&r.artifacts)
+        .bind(&r.result_json)
+        .bind(now)
+        .fetch_one(&mut *tx)
+        .await?;
+        let scale = |s: f64| (s > 0.0).then_some(s);
+        for (i, c) in grid.cells.iter().enumerate() {
+            sqlx::query(
+                "INSERT INTO grid_cells (run_id, cell, gravity_scale, mass_scale, episodes,
+                    return_mean, return_std, return_min, return_max, length_mean)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(run_id)
+            .bind(i as i64)
+            .bind(scale(c.gravity_scale))
+            .bind(scale(c.mass_scale))
+            .bind(i64::from(c.episodes))
+            .bind(c.return_mean)
+            .bind(c.return_std)
+            .bind(c.return_min)
+            .bind(c.return_max)
+            .bind(c.length_mean)
             .execute(&mut *tx)
             .await?;
-        sqlx::query(
-            "UPDATE jobs SET state = 'done', lease_id = NULL, lease_deadline_ms = NULL,
-                    progress = 'done', updated_ms = ? WHERE id = ?",
-        )
-        .bind(now)
-        .bind(job)
-        .execute(&mut *tx)
-        .await?;
-        tx.commit().await?;
-        tracing::info!(job, run_id, worker = %r.worker_id, "result stored");
-        Ok((run_id, false))
+        }
+        Ok(run_id)
     }
 
     /// A failed or given-back job. Returns the job's new state.
@@ -725,15 +830,104 @@ impl Store {
     }
 }
 
-/// Checks a report's counts before anything is written.
-fn validate_report(r: &v1::ReportResultRequest) -> Result<(&v1::Counts, &v1::Counts), StoreError> {
+/// What a valid report holds: an experiment's counts or an adversarial job's grid.
+#[derive(Clone, Copy)]
+enum Report<'a> {
+    Counts {
+        policy: &'a v1::Counts,
+        expert: &'a v1::Counts,
+    },
+    Grid(&'a v1::DynamicsGrid),
+}
+
+/// Checks a report before anything is written.
+fn validate_report(r: &v1::ReportResultRequest) -> Result<Report<'_>, StoreError> {
     let bad = |m: String| Err(StoreError::InvalidReport(m));
     if r.lease_id.is_empty() || r.worker_id.is_empty() {
         return bad("lease_id and worker_id are required".into());
     }
-    let (Some(policy), Some(expert)) = (r.policy.as_ref(), r.expert.as_ref()) else {
-        return bad("policy and expert counts are required".into());
-    };
+    match (r.policy.as_ref(), r.expert.as_ref(), r.grid.as_ref()) {
+        (Some(policy), Some(expert), None) => {
+            validate_counts(policy, expert)?;
+            Ok(Report::Counts { policy, expert })
+        }
+        (None, None, Some(grid)) => {
+            validate_grid(grid)?;
+            Ok(Report::Grid(grid))
+        }
+        _ => bad(
+            "a report holds policy and expert counts (an experiment job) or a grid (an adversarial job)"
+                .into(),
+        ),
+    }
+}
+
+/// An adversarial job's grid: a known parameter or two, every cell scaled along exactly
+/// those, finite returns, and a mean and min that are the cells'.
+fn validate_grid(g: &v1::DynamicsGrid) -> Result<(), StoreError> {
+    let bad = |m: String| Err(StoreError::InvalidReport(format!("grid: {m}")));
+    if g.env.is_empty() {
+        return bad("env is required".into());
+    }
+    let known = ["gravity", "mass"];
+    let ok = matches!(g.parameters.len(), 1 | 2)
+        && g.parameters.iter().all(|p| known.contains(&p.as_str()))
+        && (g.parameters.len() == 1 || g.parameters[0] != g.parameters[1]);
+    if !ok {
+        return bad(format!(
+            "parameters {:?}: one or two of 'gravity', 'mass'",
+            g.parameters
+        ));
+    }
+    if g.cells.is_empty() || g.cells.len() > 100_000 {
+        return bad(format!("{} cells", g.cells.len()));
+    }
+    let has = |p: &str| g.parameters.iter().any(|q| q == p);
+    for (i, c) in g.cells.iter().enumerate() {
+        let scaled = |s: f64, p: &str| {
+            if has(p) {
+                s.is_finite() && s > 0.0
+            } else {
+                s == 0.0
+            }
+        };
+        let finite = [
+            c.return_mean,
+            c.return_std,
+            c.return_min,
+            c.return_max,
+            c.length_mean,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        if !scaled(c.gravity_scale, "gravity") || !scaled(c.mass_scale, "mass") {
+            return bad(format!(
+                "cell {i}: scales (gravity {}, mass {}) do not match parameters {:?}",
+                c.gravity_scale, c.mass_scale, g.parameters
+            ));
+        }
+        if c.episodes == 0 || !finite || c.return_min > c.return_max {
+            return bad(format!(
+                "cell {i}: needs episodes and finite returns with min <= max"
+            ));
+        }
+    }
+    let means: Vec<f64> = g.cells.iter().map(|c| c.return_mean).collect();
+    let mean = means.iter().sum::<f64>() / means.len() as f64;
+    let min = means.iter().copied().fold(f64::INFINITY, f64::min);
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * (1.0 + b.abs());
+    if !(close(g.mean, mean) && close(g.min, min)) {
+        return bad(format!(
+            "mean {} and min {} are not the cells' ({mean}, {min})",
+            g.mean, g.min
+        ));
+    }
+    Ok(())
+}
+
+/// An experiment's policy and expert counts.
+fn validate_counts(policy: &v1::Counts, expert: &v1::Counts) -> Result<(), StoreError> {
+    let bad = |m: String| Err(StoreError::InvalidReport(m));
     for (name, c) in [("policy", policy), ("expert", expert)] {
         if c.in_dist_trials == 0 || c.robust_trials == 0 {
             return bad(format!("{name}: trial counts must be positive"));
@@ -763,5 +957,5 @@ fn validate_report(r: &v1::ReportResultRequest) -> Result<(&v1::Counts, &v1::Cou
             ));
         }
     }
-    Ok((policy, expert))
+    Ok(())
 }

@@ -1,7 +1,8 @@
 //! The results store on real SQLite files, with a hand-driven clock: leases, expiry,
 //! idempotent reports, failures, cancel, restart, and the SQL views.
 
-use funnel_coordinator::fixtures::{SWEEP, plan, report};
+use funnel_config::method::JobKind;
+use funnel_coordinator::fixtures::{MIXED_SWEEP, SWEEP, grid_report, plan, report};
 use funnel_coordinator::store::{Store, StoreError};
 use funnel_proto::v1;
 
@@ -15,7 +16,7 @@ async fn count(store: &Store, sql: &str) -> i64 {
 /// The next job for `worker` (any method) at `now`; panics when there is none.
 async fn lease_one(store: &Store, worker: &str, now: i64) -> v1::Job {
     store
-        .lease(worker, "v", &[], now)
+        .lease(worker, "v", &[], &[], now)
         .await
         .expect("lease")
         .job
@@ -141,7 +142,10 @@ async fn a_method_filter_leases_only_those_methods_and_drains_on_them_alone() {
     store.submit(&plan(SWEEP), 0).await.expect("submit");
     let bmil = ["bmil".to_string()];
     for i in 0..3 {
-        let out = store.lease("w", "v", &bmil, 100 + i).await.expect("lease");
+        let out = store
+            .lease("w", "v", &bmil, &[], 100 + i)
+            .await
+            .expect("lease");
         let j = out.job.expect("a bmil job");
         assert_eq!(j.method, "bmil");
         store
@@ -150,12 +154,15 @@ async fn a_method_filter_leases_only_those_methods_and_drains_on_them_alone() {
             .expect("report");
     }
     // every bmil job is done: drained for this worker, while the bc jobs wait for others
-    let out = store.lease("w", "v", &bmil, 300).await.expect("lease");
+    let out = store.lease("w", "v", &bmil, &[], 300).await.expect("lease");
     assert!(out.job.is_none() && out.drained);
-    let any = store.lease("w", "v", &[], 300).await.expect("lease");
+    let any = store.lease("w", "v", &[], &[], 300).await.expect("lease");
     assert_eq!(any.job.expect("a bc job").method, "bc");
     let both = ["bc".to_string(), "bmil".to_string()];
-    let out = store.lease("w2", "v", &both, 300).await.expect("lease");
+    let out = store
+        .lease("w2", "v", &both, &[], 300)
+        .await
+        .expect("lease");
     assert_eq!(out.job.expect("a bc job").method, "bc");
     assert_eq!(
         count(
@@ -241,10 +248,131 @@ async fn failures_give_backs_cancel_and_restart() {
         matches!(e, Err(StoreError::Lease { ref why, .. }) if why.contains("cancelled")),
         "{e:?}"
     );
-    let out = store.lease("w", "v", &[], 1200).await.expect("lease");
+    let out = store.lease("w", "v", &[], &[], 1200).await.expect("lease");
     assert!(out.job.is_none() && out.drained);
     assert!(matches!(
         store.cancel(999, 0).await,
         Err(StoreError::NoSweep(999))
     ));
+}
+
+#[tokio::test]
+async fn adversarial_jobs_go_to_workers_that_run_them_and_their_grids_to_grid_runs() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let store = Store::open(&dir.path().join("r.db")).await.expect("open");
+    let s = store.submit(&plan(MIXED_SWEEP), 0).await.expect("submit");
+    assert_eq!(s.jobs, 6);
+    assert_eq!(
+        count(
+            &store,
+            "SELECT COUNT(*) FROM jobs WHERE kind = 'adversarial'"
+        )
+        .await,
+        4
+    );
+    // a worker that names no kinds runs experiments only (as before adversarial jobs were)
+    for i in 0..2 {
+        let j = lease_one(&store, "old", 10 + i).await;
+        assert_eq!((j.kind.as_str(), j.method.as_str()), ("experiment", "bc"));
+        // an experiment's report needs counts, not a grid
+        let e = store
+            .report_result(&grid_report(&j.lease_id, "old", &[1.0]), 20)
+            .await
+            .expect_err("a grid for an experiment");
+        assert!(e.to_string().contains("experiment job"), "{e}");
+        store
+            .report_result(&report(&j.lease_id, "old", 40), 20 + i)
+            .await
+            .expect("report");
+    }
+    let out = store.lease("old", "v", &[], &[], 30).await.expect("lease");
+    assert!(
+        out.job.is_none() && out.drained,
+        "the adversarial jobs wait"
+    );
+    let both = [JobKind::Experiment, JobKind::Adversarial];
+    let rime = ["rime".to_string()];
+    let mut leased = Vec::new();
+    for i in 0..2 {
+        let j = store
+            .lease("new", "v", &rime, &both, 40 + i)
+            .await
+            .expect("lease")
+            .job
+            .expect("a rime job");
+        assert_eq!(
+            (j.kind.as_str(), j.method.as_str(), j.env.as_str()),
+            ("adversarial", "rime", "hopper-gravity-2")
+        );
+        leased.push(j);
+    }
+    // counts for a grid job, and grids that do not add up, are refused
+    let j = &leased[0];
+    let e = store
+        .report_result(&report(&j.lease_id, "new", 40), 50)
+        .await
+        .expect_err("counts for an adversarial job");
+    assert!(e.to_string().contains("adversarial job"), "{e}");
+    let mut wrong = grid_report(&j.lease_id, "new", &[100.0, 300.0]);
+    if let Some(g) = wrong.grid.as_mut() {
+        g.min = 150.0;
+    }
+    assert!(matches!(
+        store.report_result(&wrong, 50).await,
+        Err(StoreError::InvalidReport(_))
+    ));
+    let mut mass = grid_report(&j.lease_id, "new", &[100.0]);
+    if let Some(g) = mass.grid.as_mut() {
+        g.cells[0].mass_scale = 1.5;
+    }
+    assert!(matches!(
+        store.report_result(&mass, 50).await,
+        Err(StoreError::InvalidReport(_))
+    ));
+    let (run, dup) = store
+        .report_result(&grid_report(&j.lease_id, "new", &[100.0, 300.0]), 60)
+        .await
+        .expect("grid");
+    assert!(!dup);
+    // the same report again is the same run
+    let again = store
+        .report_result(&grid_report(&j.lease_id, "new", &[100.0, 300.0]), 61)
+        .await
+        .expect("again");
+    assert_eq!(again, (run, true));
+    store
+        .report_result(
+            &grid_report(&leased[1].lease_id, "new", &[200.0, 500.0, 800.0]),
+            62,
+        )
+        .await
+        .expect("grid");
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM grid_cells").await, 5);
+    assert_eq!(
+        count(
+            &store,
+            "SELECT COUNT(*) FROM grid_cells WHERE mass_scale IS NULL AND gravity_scale > 0"
+        )
+        .await,
+        5
+    );
+    let (seeds, mean, mean_ci, min, min_ci): (i64, f64, f64, f64, f64) = sqlx::query_as(
+        "SELECT seeds, grid_mean, grid_mean_ci95, grid_min, grid_min_ci95 FROM grid_summary
+         WHERE method = 'rime' AND study = 'hopper-gravity-2'",
+    )
+    .fetch_one(store.pool())
+    .await
+    .expect("summary");
+    // seed means 200 and 500, mins 100 and 200: t_{0.975, 1} * s / sqrt(2) = t * 150, t * 50
+    let t = t975_1();
+    assert_eq!((seeds, mean, min), (2, 350.0, 150.0));
+    assert!((mean_ci - t * 150.0).abs() < 1e-6, "{mean_ci}");
+    assert!((min_ci - t * 50.0).abs() < 1e-6, "{min_ci}");
+    // the experiments' views hold the experiments only
+    assert_eq!(count(&store, "SELECT COUNT(*) FROM run_results").await, 2);
+}
+
+/// t_{0.975, 1}, as the store's `t_quantiles` holds it.
+fn t975_1() -> f64 {
+    12.706_204_736_174_69
 }

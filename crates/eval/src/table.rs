@@ -251,6 +251,95 @@ fn relative(v: Option<PairedRatio>, method: &str) -> String {
     s
 }
 
+/// One adversarial run (RIME and its baselines): a method on a study with a seed, and its
+/// policy's mean and minimum over the grid of dynamics of each cell's mean return.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridRunRow {
+    pub study: String,
+    pub method: String,
+    pub seed: u64,
+    pub grid_mean: f64,
+    pub grid_min: f64,
+}
+
+/// One line of the grid summary: a method on a study over its seeds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridSummaryRow {
+    pub study: String,
+    pub method: String,
+    pub seeds: usize,
+    /// Mean and 95% CI half-width over seeds of the grid mean, and of the grid minimum.
+    pub mean: Option<(f64, f64)>,
+    pub min: Option<(f64, f64)>,
+    /// The published (mean, min) for this study and method (`configs/paper/rime-table.toml`).
+    pub paper: Option<(f64, f64)>,
+}
+
+/// What the grid summary's numbers are.
+pub const GRID_FOOTNOTE: &str = "grid mean / min: over the grid's cells of each cell's mean return (deterministic policy, the env's own return); mean +- t(0.975, n-1) s / sqrt(n) over seeds; paper: RIME slides (Chae et al. 2022), their envs and experts";
+
+/// The grid summary of `rows`, by study then method (in the order of `rows`' first
+/// appearance of each); `paper` maps study -> method -> (mean, min).
+pub fn summarize_grid(rows: &[GridRunRow], paper: &PaperNumbers) -> Vec<GridSummaryRow> {
+    let mut keys: Vec<(&str, &str)> = Vec::new();
+    for r in rows {
+        let k = (r.study.as_str(), r.method.as_str());
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    keys.into_iter()
+        .map(|(study, method)| {
+            let runs: Vec<&GridRunRow> = rows
+                .iter()
+                .filter(|r| r.study == study && r.method == method)
+                .collect();
+            let vals = |f: fn(&GridRunRow) -> f64| runs.iter().map(|r| f(r)).collect::<Vec<f64>>();
+            GridSummaryRow {
+                study: study.to_string(),
+                method: method.to_string(),
+                seeds: runs.len(),
+                mean: mean_t95(&vals(|r| r.grid_mean)),
+                min: mean_t95(&vals(|r| r.grid_min)),
+                paper: paper.get(study).and_then(|m| m.get(method)).copied(),
+            }
+        })
+        .collect()
+}
+
+/// The grid summary as a table (text or GitHub markdown).
+pub fn render_grid_rows(rows: &[GridSummaryRow], markdown: bool) -> String {
+    let header = [
+        "study",
+        "method",
+        "seeds",
+        "grid mean",
+        "grid min",
+        "paper mean",
+        "paper min",
+    ];
+    let one = |v: Option<(f64, f64)>, seeds: usize| match v {
+        Some((m, _)) if seeds < 2 => format!("{m:.0}"),
+        Some((m, h)) => format!("{m:.0} +- {h:.0}"),
+        None => "-".into(),
+    };
+    let cells: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.study.clone(),
+                r.method.clone(),
+                r.seeds.to_string(),
+                one(r.mean, r.seeds),
+                one(r.min, r.seeds),
+                r.paper.map_or("-".into(), |(m, _)| format!("{m:.1}")),
+                r.paper.map_or("-".into(), |(_, n)| format!("{n:.1}")),
+            ]
+        })
+        .collect();
+    grid(&header, &cells, 2, markdown)
+}
+
 /// A table of `header` and `rows`: GitHub markdown, or text with the first `left` columns
 /// aligned left and the others right.
 pub fn grid<S: AsRef<str>>(
@@ -341,6 +430,47 @@ pub fn render_per_seed(rows: &[RunRow], markdown: bool) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grid_rows_average_over_seeds_beside_the_papers() {
+        let row = |method: &str, seed, mean, min| GridRunRow {
+            study: "hopper-gravity-2".into(),
+            method: method.into(),
+            seed,
+            grid_mean: mean,
+            grid_min: min,
+        };
+        let rows = [
+            row("rime", 0, 2000.0, 400.0),
+            row("rime", 1, 3000.0, 600.0),
+            row("bc-pooled", 0, 1000.0, 200.0),
+        ];
+        let mut paper = PaperNumbers::new();
+        paper
+            .entry("hopper-gravity-2".into())
+            .or_default()
+            .insert("rime".into(), (3043.3, 2430.8));
+        let s = summarize_grid(&rows, &paper);
+        assert_eq!(s.len(), 2);
+        assert_eq!((s[0].method.as_str(), s[0].seeds), ("rime", 2));
+        let (m, h) = s[0].mean.expect("mean");
+        // t_{0.975, 1} * sd / sqrt(2), sd = 707.1
+        assert!(
+            (m - 2500.0).abs() < 1e-9 && (h - 12.7062 * 500.0).abs() < 1.0,
+            "{h}"
+        );
+        assert_eq!(s[0].paper, Some((3043.3, 2430.8)));
+        assert_eq!((s[1].seeds, s[1].paper), (1, None));
+        let text = render_grid_rows(&s, false);
+        assert!(text.contains("2500 +- 6353"), "{text}");
+        assert!(text.contains("3043.3") && text.contains("2430.8"), "{text}");
+        // one seed: no interval
+        assert!(
+            text.lines()
+                .any(|l| l.contains("bc-pooled") && l.contains("1000  ")),
+            "{text}"
+        );
+    }
 
     fn row(method: &str, seed: u64, robustness: f64) -> RunRow {
         RunRow {

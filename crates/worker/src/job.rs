@@ -32,6 +32,8 @@ pub enum JobError {
     Expert(#[from] ExpertError),
     #[error("training failed")]
     Train(#[from] TrainError),
+    #[error("the adversarial run failed")]
+    Adversarial(#[from] funnel_adversarial::AdversarialError),
     #[error("evaluation failed")]
     Eval(#[from] EvalError),
     #[error("demo file {path} holds {found} episodes, the config asks for {wanted}")]

@@ -2,11 +2,14 @@
 //! demos, train the method, save the policy, evaluate it and the expert on the same start
 //! states, and write the result ([`job::run`]). `funnel train` runs one job; the `worker`
 //! binary leases jobs from the coordinator ([`runner`]), runs each in a child process
-//! ([`exec`]) and reports its counts.
+//! ([`exec`]) and reports its counts. An adversarial job (RIME and its baselines: one policy
+//! across several dynamics) runs through [`adversarial::run`] and reports its grid of
+//! dynamics instead.
 //!
 //! Invariant: a worker decides nothing about what to run; everything comes from the job's
 //! config and seed, and the same config + seed give the same numbers.
 
+pub mod adversarial;
 pub mod cli;
 pub mod exec;
 pub mod job;

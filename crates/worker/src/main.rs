@@ -6,7 +6,10 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use funnel_config::adversarial::AdversarialConfig;
+use funnel_config::method::JobKind;
 use funnel_policy::ExperimentConfig;
+use funnel_worker::adversarial::AdversarialSpec;
 use funnel_worker::cli::{ConnectArgs, start};
 use funnel_worker::exec::{LineProgress, exit_with_parent};
 use funnel_worker::job::{self, JobSpec, Resume};
@@ -34,8 +37,8 @@ enum Command {
         /// Worker id (default: <host>-<pid>).
         #[arg(long)]
         id: Option<String>,
-        /// Only take jobs of these rows (methods or variants), e.g. `--methods bc,bmil,bmil-ref`
-        /// (default: any).
+        /// Only take jobs of these rows (methods or variants) or adversarial methods, e.g.
+        /// `--methods bc,bmil,bmil-ref` or `--methods rime,gail-mixture` (default: any).
         #[arg(long, value_delimiter = ',')]
         methods: Vec<String>,
         /// Exit when the coordinator has nothing queued or running (of --methods).
@@ -50,12 +53,20 @@ enum Command {
         /// Jobs save their training state at epoch boundaries at least this many seconds
         /// apart (0: every epoch). A job that comes back (lease lost, SIGTERM, crash)
         /// continues from it when the work dir is shared with the worker that ran it before.
+        /// (Adversarial jobs save theirs at PPO update boundaries, and at least every 10.)
         #[arg(long, default_value_t = 600.0)]
         save_state_seconds: f64,
     },
     /// Run one job (used by `worker run`; it writes result.json into --out).
     #[command(hide = true)]
     Exec {
+        /// `experiment` (--config an experiment config) or `adversarial` (an adversarial
+        /// config of the study --study).
+        #[arg(long, default_value = "experiment")]
+        kind: String,
+        /// The adversarial job's study (default: the config's file stem).
+        #[arg(long)]
+        study: Option<String>,
         #[arg(long)]
         config: PathBuf,
         #[arg(long)]
@@ -77,6 +88,11 @@ enum Command {
     },
 }
 
+/// An adversarial job saves its training state at least every this many PPO updates (a
+/// Hopper update of RIME's takes about a second on one core), and at the first update
+/// `--save-state-seconds` after its last save.
+const ADVERSARIAL_CHECKPOINT_UPDATES: usize = 10;
+
 fn main() -> std::process::ExitCode {
     funnel_core::exit(run().map_err(|e| e.chain().map(|c| c.to_string()).collect::<Vec<_>>()))
 }
@@ -87,6 +103,8 @@ fn run() -> Result<()> {
     start(None)?;
     match cli.command {
         Command::Exec {
+            kind,
+            study,
             config,
             seed,
             out,
@@ -97,18 +115,43 @@ fn run() -> Result<()> {
         } => {
             exit_with_parent();
             funnel_worker::limit_threads(threads)?;
-            let cfg = ExperimentConfig::load(&config)?;
             let configs = configs.unwrap_or_else(funnel_core::paths::configs_dir);
+            let resume = if reuse_own_checkpoint {
+                Resume::IfIdentical
+            } else {
+                Resume::Never
+            };
+            if kind.parse::<JobKind>().context("--kind")? == JobKind::Adversarial {
+                let cfg = AdversarialConfig::load(&config)?;
+                let study = study.unwrap_or_else(|| {
+                    config
+                        .file_stem()
+                        .map_or_else(|| "study".into(), |s| s.to_string_lossy().into_owned())
+                });
+                let spec = AdversarialSpec {
+                    config: &cfg,
+                    study: &study,
+                    seed,
+                    configs_dir: &configs,
+                    experts_dir: funnel_core::paths::experts_dir(),
+                    out_dir: &out,
+                    resume,
+                    checkpoint_every: ADVERSARIAL_CHECKPOINT_UPDATES,
+                    save_state_every: save_state_seconds
+                        .map(|s| seconds(s, "--save-state-seconds"))
+                        .transpose()?,
+                };
+                let r = funnel_worker::adversarial::run(&spec, &LineProgress::default())?;
+                tracing::info!(grid_mean = r.grid.mean, grid_min = r.grid.min, "job done");
+                return Ok(());
+            }
+            let cfg = ExperimentConfig::load(&config)?;
             let spec = JobSpec {
                 config: &cfg,
                 seed,
                 configs_dir: &configs,
                 out_dir: &out,
-                resume: if reuse_own_checkpoint {
-                    Resume::IfIdentical
-                } else {
-                    Resume::Never
-                },
+                resume,
                 save_state_every: save_state_seconds
                     .map(|s| seconds(s, "--save-state-seconds"))
                     .transpose()?,
@@ -132,7 +175,7 @@ fn run() -> Result<()> {
             configs,
             save_state_seconds,
         } => {
-            funnel_config::method::parse_rows(&methods).context("--methods")?;
+            funnel_config::method::parse_job_methods(&methods).context("--methods")?;
             anyhow::ensure!(
                 poll_seconds.is_finite() && poll_seconds > 0.0,
                 "--poll-seconds must be positive"

@@ -34,6 +34,10 @@ use tokio::sync::Mutex;
 use tokio_util::sync::CancellationToken;
 use tonic::{Code, Status};
 
+use funnel_config::adversarial::DynamicsParameter;
+use funnel_config::method::JobKind;
+
+use crate::adversarial::AdversarialResult;
 use crate::job::{CHECKPOINT_FILES, JobResult, STATE_FILE};
 
 /// How a worker runs.
@@ -174,6 +178,8 @@ pub async fn run(client: Client, opts: RunnerOptions, stop: Stop) -> Result<(), 
             worker_id: opts.worker_id.clone(),
             code_version: code_version.clone(),
             methods: opts.methods.clone(),
+            // this worker runs both kinds; `--methods` narrows them
+            kinds: JobKind::ALL.map(|k| k.to_string()).to_vec(),
         };
         let out = match with_retry("LeaseJob", Some(&stop), || {
             let mut c = client.clone();
@@ -318,6 +324,10 @@ fn spawn_exec(
 ) -> Result<Child, RunnerError> {
     Command::new(&opts.exe)
         .arg("exec")
+        .arg("--kind")
+        .arg(job_kind(job).as_str())
+        .arg("--study")
+        .arg(&job.env)
         .arg("--config")
         .arg(config)
         .arg("--seed")
@@ -415,6 +425,27 @@ async fn supervise(
     }
 }
 
+/// The job's kind; a coordinator that predates adversarial jobs sends none (an experiment).
+pub fn job_kind(job: &v1::Job) -> JobKind {
+    match job.kind.as_str() {
+        "adversarial" => JobKind::Adversarial,
+        _ => JobKind::Experiment,
+    }
+}
+
+/// The files of a job of `kind` that let an attempt skip training (a finished run; the log
+/// first: it is copied last), and its training state.
+fn resume_files(kind: JobKind) -> (&'static [&'static str], &'static str) {
+    const ADVERSARIAL: [&str; 2] = [
+        funnel_adversarial::run::POLICY_FILE,
+        funnel_adversarial::run::LOG_FILE,
+    ];
+    match kind {
+        JobKind::Experiment => (&CHECKPOINT_FILES, STATE_FILE),
+        JobKind::Adversarial => (&ADVERSARIAL, funnel_adversarial::run::STATE_FILE),
+    }
+}
+
 /// A heartbeat in flight.
 type Beat = dyn std::future::Future<Output = Result<v1::HeartbeatResponse, Status>> + Send;
 
@@ -460,7 +491,8 @@ pub fn adopt_checkpoint(
     job: &v1::Job,
     dir: &Path,
 ) -> Result<Option<PathBuf>, AdoptError> {
-    if dir.join(CHECKPOINT_FILES[0]).is_file() {
+    let (checkpoint, state_file) = resume_files(job_kind(job));
+    if dir.join(checkpoint[0]).is_file() {
         return Ok(None);
     }
     let copy = |from: &Path, f: &str| {
@@ -476,20 +508,20 @@ pub fn adopt_checkpoint(
     let mut state = None;
     for attempt in (1..job.attempt).rev() {
         let from = job_dir(work_dir, job, attempt);
-        if CHECKPOINT_FILES.iter().all(|f| from.join(f).is_file()) {
+        if checkpoint.iter().all(|f| from.join(f).is_file()) {
             // the log first: a checkpoint without its log is not reused
-            for f in CHECKPOINT_FILES.iter().rev() {
+            for f in checkpoint.iter().rev() {
                 copy(&from, f)?;
             }
             return Ok(Some(from));
         }
-        if state.is_none() && from.join(STATE_FILE).is_file() {
+        if state.is_none() && from.join(state_file).is_file() {
             state = Some(from);
         }
     }
     match state {
-        Some(from) if !dir.join(STATE_FILE).is_file() => {
-            copy(&from, STATE_FILE)?;
+        Some(from) if !dir.join(state_file).is_file() => {
+            copy(&from, state_file)?;
             Ok(Some(from))
         }
         _ => Ok(None),
@@ -545,6 +577,69 @@ pub fn result_request(
         env_config_hash: r.policy.config_hash.clone(),
         artifacts: artifacts.into(),
         result_json,
+        grid: None,
+    }
+}
+
+/// The report of a finished adversarial job, from its `result.json`.
+pub fn grid_request(
+    r: &AdversarialResult,
+    lease_id: &str,
+    worker_id: &str,
+    artifacts: &str,
+    result_json: String,
+) -> v1::ReportResultRequest {
+    let g = &r.grid;
+    let cells = g
+        .cells
+        .iter()
+        .map(|c| {
+            let scale = |p: DynamicsParameter| {
+                c.scales
+                    .iter()
+                    .find(|(q, _)| *q == p)
+                    .map_or(0.0, |(_, s)| *s)
+            };
+            v1::GridCell {
+                gravity_scale: scale(DynamicsParameter::Gravity),
+                mass_scale: scale(DynamicsParameter::Mass),
+                episodes: c.eval.episodes as u32,
+                return_mean: c.eval.return_mean,
+                return_std: c.eval.return_std,
+                return_min: c.eval.return_min,
+                return_max: c.eval.return_max,
+                length_mean: c.eval.length_mean,
+            }
+        })
+        .collect();
+    v1::ReportResultRequest {
+        lease_id: lease_id.into(),
+        worker_id: worker_id.into(),
+        policy: None,
+        expert: None,
+        losses: None,
+        timings: Some(v1::Timings {
+            train_seconds: r.train.seconds,
+            eval_seconds: r.grid_seconds,
+            total_seconds: r.seconds,
+        }),
+        code_version: r.code_version.clone(),
+        env_config_hash: r.env_config_hash.clone(),
+        artifacts: artifacts.into(),
+        result_json,
+        grid: Some(v1::DynamicsGrid {
+            env: g.env.clone(),
+            parameters: g
+                .parameters
+                .iter()
+                .map(|p| p.as_str().to_string())
+                .collect(),
+            cells,
+            mean: g.mean,
+            min: g.min,
+            env_steps: r.train.steps,
+            updates: r.train.updates as u32,
+        }),
     }
 }
 
@@ -555,22 +650,32 @@ async fn report_result(
     dir: &Path,
 ) -> Result<(), RunnerError> {
     let path = dir.join("result.json");
+    let artifacts = format!("{}:{}", host(), dir.display());
     let parsed = std::fs::read_to_string(&path)
         .map_err(|e| e.to_string())
-        .and_then(|text| {
-            serde_json::from_str::<JobResult>(&text)
-                .map(|r| (r, text))
-                .map_err(|e| e.to_string())
+        .and_then(|text| match job_kind(job) {
+            JobKind::Experiment => serde_json::from_str::<JobResult>(&text)
+                .map(|r| {
+                    let summary = format!("robustness {:.3}", r.policy.robustness.rate);
+                    let req = result_request(&r, &job.lease_id, &opts.worker_id, &artifacts, text);
+                    (req, summary)
+                })
+                .map_err(|e| e.to_string()),
+            JobKind::Adversarial => serde_json::from_str::<AdversarialResult>(&text)
+                .map(|r| {
+                    let summary = format!("grid mean {:.1} min {:.1}", r.grid.mean, r.grid.min);
+                    let req = grid_request(&r, &job.lease_id, &opts.worker_id, &artifacts, text);
+                    (req, summary)
+                })
+                .map_err(|e| e.to_string()),
         });
-    let (result, text) = match parsed {
+    let (req, summary) = match parsed {
         Ok(v) => v,
         Err(e) => {
             let error = format!("the job finished but {} is unreadable: {e}", path.display());
             return report_failure(client, opts, job, error, false).await;
         }
     };
-    let artifacts = format!("{}:{}", host(), dir.display());
-    let req = result_request(&result, &job.lease_id, &opts.worker_id, &artifacts, text);
     match with_retry("ReportResult", None, || {
         let mut c = client.clone();
         let r = req.clone();
@@ -587,7 +692,7 @@ async fn report_result(
                 job = job.job_id,
                 run = r.run_id,
                 duplicate = r.duplicate,
-                robustness = result.policy.robustness.rate,
+                result = %summary,
                 "reported"
             );
             Ok(())

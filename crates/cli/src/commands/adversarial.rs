@@ -1,12 +1,12 @@
 //! `funnel adversarial train`: one run of an adversarial method of imitation across dynamics
-//! (RIME, GAIL-single, GAIL-mixture, OMME, RIME+WSD) from
-//! `configs/experiments/<method>/<study>.toml`, with a progress bar, resumable.
+//! (RIME, GAIL-single, GAIL-mixture, OMME, RIME+WSD, BC on the pooled demos) on a study
+//! (`configs/studies/<study>.toml`), with a progress bar, resumable.
 
 use std::path::PathBuf;
 
 use anyhow::{Context as _, Result};
 use funnel_adversarial::run::{self, RunOptions};
-use funnel_config::adversarial::AdversarialConfig;
+use funnel_config::adversarial::{AdversarialConfig, AdversarialMethod};
 
 use super::Context;
 
@@ -52,9 +52,13 @@ struct GridArgs {
 
 #[derive(Debug, clap::Args)]
 struct TrainArgs {
-    /// The config (configs/experiments/<method>/<study>.toml).
+    /// The study (configs/studies/<study>.toml), or a whole config that names its method.
     #[arg(long)]
     config: PathBuf,
+    /// The method that runs the study: rime, rime-wsd, omme, gail-mixture, gail-single or
+    /// bc-pooled (needed unless the config names it).
+    #[arg(long)]
+    method: Option<AdversarialMethod>,
     /// Run seed: drives the demos, initialisation, actions, minibatches and starts.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -81,7 +85,7 @@ impl Args {
 
 impl TrainArgs {
     fn run(self, ctx: &Context) -> Result<()> {
-        let mut config = AdversarialConfig::load(&self.config)?;
+        let mut config = AdversarialConfig::load_study(&self.config, self.method)?;
         if let Some(steps) = self.steps_per_env {
             anyhow::ensure!(steps > 0, "--steps-per-env must be at least 1");
             config.steps_per_env = steps;
@@ -111,6 +115,7 @@ impl TrainArgs {
             seed: self.seed,
             out: out.clone(),
             checkpoint_every: self.checkpoint_every,
+            checkpoint_seconds: None,
             experts_dir: funnel_core::paths::experts_dir(),
         };
         let total = opts.config.steps_per_env * opts.config.envs.len() as u64;
@@ -190,18 +195,6 @@ impl GridArgs {
             &|done, _| bar.set_position(done as u64),
         )?;
         bar.finish_and_clear();
-        let write = |name: &str, bytes: &[u8]| {
-            let path = self.run.join(name);
-            funnel_core::fs::write_atomic(&path, bytes)
-                .with_context(|| format!("writing {}", path.display()))
-        };
-        write(
-            "grid.json",
-            serde_json::to_string_pretty(&grid)
-                .context("encoding the grid")?
-                .as_bytes(),
-        )?;
-        write("grid.csv", grid.to_csv().as_bytes())?;
         let title = format!(
             "{} on {} (trained on {}; seed {})",
             log.method,
@@ -209,7 +202,7 @@ impl GridArgs {
             log.envs.join(", "),
             log.seed
         );
-        plot_grid(&title, &grid, &self.run.join("grid.png"))?;
+        funnel_worker::adversarial::write_grid(&self.run, &title, &grid)?;
         println!(
             "{} over {} cells of {} ({} episodes each): mean {:.1}, min {:.1}",
             log.method,
@@ -222,59 +215,6 @@ impl GridArgs {
         println!("  wrote {}/grid.{{json,csv,png}}", self.run.display());
         Ok(())
     }
-}
-
-/// grid.png: return against the scale (a 1-D grid) or a heat map (a 2-D grid).
-fn plot_grid(
-    title: &str,
-    grid: &funnel_adversarial::grid::Grid,
-    path: &std::path::Path,
-) -> Result<()> {
-    match grid.parameters.as_slice() {
-        [p] => {
-            let points: Vec<(f64, f64)> = grid
-                .cells
-                .iter()
-                .map(|c| (c.scales[0].1, c.eval.return_mean))
-                .collect();
-            funnel_eval::plot::scale_curves(
-                title,
-                &format!("{} scale", p.as_str()),
-                "mean episode return",
-                &[funnel_eval::plot::Curve {
-                    label: "mean action, per grid value",
-                    points: &points,
-                }],
-                path,
-            )?;
-        }
-        [p, q] => {
-            // cells run over q fastest: the first scale of p with every scale of q, ...
-            let mut xs: Vec<f64> = grid.cells.iter().map(|c| c.scales[0].1).collect();
-            xs.dedup();
-            let ys: Vec<f64> = grid.cells[..grid.cells.len() / xs.len().max(1)]
-                .iter()
-                .map(|c| c.scales[1].1)
-                .collect();
-            // values[j * xs + i] = the cell of xs[i], ys[j]
-            let mut values = vec![f64::NAN; xs.len() * ys.len()];
-            for (k, c) in grid.cells.iter().enumerate() {
-                let (i, j) = (k / ys.len(), k % ys.len());
-                values[j * xs.len() + i] = c.eval.return_mean;
-            }
-            funnel_eval::plot::value_heatmap(
-                title,
-                &format!("{} scale", p.as_str()),
-                &format!("{} scale", q.as_str()),
-                &xs,
-                &ys,
-                &values,
-                path,
-            )?;
-        }
-        _ => {}
-    }
-    Ok(())
 }
 
 impl PlotArgs {

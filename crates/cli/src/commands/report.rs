@@ -50,9 +50,10 @@ const DEFAULT_DB: &str = "runs/funnel.db";
 
 impl Args {
     pub fn run(self, ctx: &Context) -> Result<()> {
-        let paper = table::load_paper_numbers(&ctx.configs.join("paper").join("bmil-table1.toml"))?;
+        let papers = report::Papers::load(&ctx.configs)?;
+        let paper = &papers.bmil;
         if self.update_docs {
-            return update_docs(&funnel_core::paths::checkout(), &paper);
+            return update_docs(&funnel_core::paths::checkout(), &papers);
         }
         if self.per_seed && self.files.is_empty() {
             bail!("--per-seed needs result.json files");
@@ -63,7 +64,7 @@ impl Args {
                 "{}",
                 rt.block_on(report::study_report(
                     dir,
-                    &paper,
+                    &papers,
                     self.markdown,
                     self.allow_mixed_versions
                 ))?
@@ -81,7 +82,7 @@ impl Args {
             let text = rt.block_on(report::store_report(
                 &db,
                 self.sweep.as_deref(),
-                &paper,
+                &papers,
                 self.markdown,
                 self.allow_mixed_versions,
             ))?;
@@ -90,7 +91,7 @@ impl Args {
         }
         files(
             &self.files,
-            &paper,
+            paper,
             self.markdown,
             self.per_seed,
             self.allow_mixed_versions,
@@ -151,7 +152,7 @@ fn files(
 
 /// Every markdown file of `docs/` and `results/*/` with generated blocks, each block's table
 /// made again from its study.
-fn update_docs(root: &Path, paper: &PaperNumbers) -> Result<()> {
+fn update_docs(root: &Path, papers: &report::Papers) -> Result<()> {
     let rt = runtime()?;
     for doc in report::generated_docs(root)? {
         let text =
@@ -160,7 +161,7 @@ fn update_docs(root: &Path, paper: &PaperNumbers) -> Result<()> {
         for marker in report::doc_studies(&text) {
             let (study, mixed) = report::study_marker(&marker);
             let t = rt
-                .block_on(report::study_report(&root.join(study), paper, true, mixed))
+                .block_on(report::study_report(&root.join(study), papers, true, mixed))
                 .with_context(|| format!("{}: the block of {study}", doc.display()))?;
             tables.insert(marker, t);
         }

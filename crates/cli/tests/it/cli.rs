@@ -647,7 +647,7 @@ fn adversarial_train_and_grid_write_their_files_and_a_bad_config_is_named() {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::write(
         dir.path().join("tiny.toml"),
-        "method = \"rime\"\nenvs = [\"hopper\", \"hopper-gravity1.5\"]\nsteps_per_env = 128\n\
+        "envs = [\"hopper\", \"hopper-gravity1.5\"]\nsteps_per_env = 128\n\
          [demos]\nepisodes = 1\n[ppo]\nnum_steps = 64\nnum_minibatches = 4\nupdate_epochs = 1\n\
          [discriminator]\nbatch_size = 32\nwarmup_updates = 1\nwarmup_epochs = 1\nepochs = 1\n\
          [eval]\nenv = \"hopper\"\nscales = [0.5, 1.0]\nepisodes = 1\n",
@@ -660,6 +660,8 @@ fn adversarial_train_and_grid_write_their_files_and_a_bad_config_is_named() {
         "train",
         "--config",
         "tiny.toml",
+        "--method",
+        "rime",
         "--out",
         "r",
     ];
@@ -704,4 +706,18 @@ fn adversarial_train_and_grid_write_their_files_and_a_bad_config_is_named() {
     );
     assert!(!bad.status.success());
     assert!(text(&bad).contains("bad.toml"), "{}", text(&bad));
+    // a study run without a method is refused, naming the field
+    let bad = funnel(
+        &[
+            "adversarial",
+            "train",
+            "--config",
+            "tiny.toml",
+            "--out",
+            "s",
+        ],
+        dir.path(),
+    );
+    assert!(!bad.status.success());
+    assert!(text(&bad).contains("method"), "{}", text(&bad));
 }

@@ -21,9 +21,7 @@ fn runtime() -> tokio::runtime::Runtime {
 #[test]
 fn generated_tables_match_their_stores() {
     let root = root();
-    let paper =
-        funnel_eval::table::load_paper_numbers(&root.join("configs/paper/bmil-table1.toml"))
-            .expect("paper numbers");
+    let paper = report::Papers::load(&root.join("configs")).expect("paper numbers");
     let rt = runtime();
     let docs = report::generated_docs(&root).expect("docs");
     assert!(

@@ -35,7 +35,12 @@ async fn summary_view_matches_the_rust_statistics() {
     };
     // the goal reached at any step (as Fetch results have it): bmil 50, 60, 90 %; bc none
     let reached = [0.5, 0.6, 0.9];
-    while let Some(j) = store.lease("w", "v", &[], 10).await.expect("lease").job {
+    while let Some(j) = store
+        .lease("w", "v", &[], &[], 10)
+        .await
+        .expect("lease")
+        .job
+    {
         let mut r = report(&j.lease_id, "w", want(&j.method, j.seed));
         if j.method == "bmil" {
             r.result_json = format!(
@@ -129,7 +134,12 @@ async fn a_table_of_two_code_versions_is_refused_unless_asked() {
         } else {
             "0.1.0+bbbb"
         };
-        let Some(j) = store.lease("w", version, &[], 10).await.expect("lease").job else {
+        let Some(j) = store
+            .lease("w", version, &[], &[], 10)
+            .await
+            .expect("lease")
+            .job
+        else {
             break;
         };
         let mut r = report(&j.lease_id, "w", 40);
@@ -138,7 +148,7 @@ async fn a_table_of_two_code_versions_is_refused_unless_asked() {
         n += 1;
     }
     store.close().await;
-    let paper = funnel_eval::table::PaperNumbers::new();
+    let paper = funnel::report::Papers::default();
     let e = funnel::report::store_report(&db, None, &paper, false, false)
         .await
         .expect_err("two versions");
@@ -171,13 +181,18 @@ async fn a_live_store_is_reported_with_the_rows_in_its_log() {
     let db = dir.path().join("live.db");
     let store = Store::open(&db).await.expect("open");
     store.submit(&plan(SWEEP), 0).await.expect("submit");
-    while let Some(j) = store.lease("w", "v", &[], 10).await.expect("lease").job {
+    while let Some(j) = store
+        .lease("w", "v", &[], &[], 10)
+        .await
+        .expect("lease")
+        .job
+    {
         store
             .report_result(&report(&j.lease_id, "w", 40), 20)
             .await
             .expect("report");
     }
-    let paper = funnel_eval::table::PaperNumbers::new();
+    let paper = funnel::report::Papers::default();
     let text = funnel::report::store_report(&db, None, &paper, false, false)
         .await
         .expect("report of a live store");
@@ -197,4 +212,59 @@ async fn a_live_store_is_reported_with_the_rows_in_its_log() {
             .any(|l| l.starts_with("point-umaze") && l.contains(" bc ")),
         "{text}"
     );
+}
+
+/// A store holding experiments and adversarial runs reports both: the robustness table and
+/// the grid table (mean and min over seeds beside the slides' numbers).
+#[tokio::test]
+async fn a_mixed_store_reports_robustness_and_grid_tables() {
+    use funnel_config::method::JobKind;
+    use funnel_coordinator::fixtures::{MIXED_SWEEP, grid_report};
+    let dir = tempfile::tempdir().expect("tmp");
+    let db = dir.path().join("mixed.db");
+    let store = Store::open(&db).await.expect("open");
+    store.submit(&plan(MIXED_SWEEP), 0).await.expect("submit");
+    let kinds = [JobKind::Experiment, JobKind::Adversarial];
+    let mut n = 0.0;
+    while let Some(j) = store
+        .lease("w", "v", &[], &kinds, 10)
+        .await
+        .expect("lease")
+        .job
+    {
+        n += 1.0;
+        let r = if j.kind == "adversarial" {
+            grid_report(&j.lease_id, "w", &[1000.0 * n, 500.0 * n])
+        } else {
+            report(&j.lease_id, "w", 40)
+        };
+        store.report_result(&r, 20).await.expect("report");
+    }
+    store.close().await;
+    let mut papers = funnel::report::Papers::default();
+    papers
+        .rime
+        .entry("hopper-gravity-2".into())
+        .or_default()
+        .insert("rime".into(), (3000.0, 2000.0));
+    let text = funnel::report::store_report(&db, None, &papers, false, false)
+        .await
+        .expect("report");
+    assert!(text.contains("sweep 'm' (code test)"), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("point-umaze") && l.contains(" bc ")),
+        "{text}"
+    );
+    // jobs 3-6 are RIME seed 0, 1 and GAIL-mixture seed 0, 1 (n = 3..6): RIME's grid means
+    // 2250 and 3000, mins 1500 and 2000
+    let rime = text
+        .lines()
+        .find(|l| l.starts_with("hopper-gravity-2") && l.contains(" rime "))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(rime.contains("2625 +- 4765"), "{rime}");
+    assert!(rime.contains("3000.0") && rime.contains("2000.0"), "{rime}");
+    let rime_at = text.find(" rime ").expect("rime");
+    let gail_at = text.find(" gail-mixture ").expect("gail");
+    assert!(rime_at < gail_at, "the slides' order: {text}");
 }

@@ -233,3 +233,51 @@ fn a_variant_extends_its_parent_and_only_changes_what_it_says() {
         assert!(e.contains("`extends`") && e.contains(want), "{id}: {e}");
     }
 }
+
+/// Every shipped dynamics variant of a robot (`<robot>-gravity<g>`, `-mass<m>`, both) loads,
+/// keeps its robot's shapes and scales its gravity and its total mass by what its id says.
+#[test]
+fn every_shipped_dynamics_variant_scales_what_its_name_says() {
+    let configs = funnel_core::paths::configs_dir();
+    let model = |w: &Arc<dyn World>| {
+        let m = w
+            .as_any()
+            .downcast_ref::<funnel_envs::locomotion::LocomotionWorld>()
+            .expect("locomotion")
+            .model();
+        (m.opt().gravity[2], m.body_mass().iter().sum::<f64>())
+    };
+    let mut n = 0;
+    for (robot, obs, act) in ROBOTS {
+        let base = funnel_envs::load_shipped(robot).expect("robot");
+        let (g0, m0) = model(&base);
+        for id in funnel_envs::available_envs(&configs) {
+            let Some(rest) = id.strip_prefix(&format!("{robot}-")) else {
+                continue;
+            };
+            let scale = |key: &str| {
+                rest.split('-')
+                    .find_map(|part| part.strip_prefix(key))
+                    .and_then(|v| v.parse::<f64>().ok())
+            };
+            let (g, m) = (scale("gravity"), scale("mass"));
+            if g.is_none() && m.is_none() {
+                continue;
+            }
+            let w = funnel_envs::load_shipped(&id).unwrap_or_else(|e| panic!("{id}: {e}"));
+            assert_eq!((w.spec().obs_dim, w.spec().act_dim), (obs, act), "{id}");
+            let (gv, mv) = model(&w);
+            assert!(
+                (gv - g.unwrap_or(1.0) * g0).abs() < 1e-9,
+                "{id}: gravity {gv}"
+            );
+            assert!(
+                (mv - m.unwrap_or(1.0) * m0).abs() < 1e-6 * m0,
+                "{id}: mass {mv}"
+            );
+            n += 1;
+        }
+    }
+    // hopper and walker2d: 4 single and 4 corner variants each; half-cheetah and ant alike
+    assert_eq!(n, 32);
+}

@@ -18,19 +18,6 @@ fn every_shipped_config_loads() {
         .expect("configs/experiments")
         .flatten()
     {
-        let name = method.file_name().to_string_lossy().into_owned();
-        // the adversarial methods' configs are of their own kind (funnel adversarial train)
-        if let Ok(m) = name.parse::<funnel_config::adversarial::AdversarialMethod>() {
-            for file in std::fs::read_dir(method.path())
-                .expect("method dir")
-                .flatten()
-            {
-                let cfg = funnel_config::adversarial::AdversarialConfig::load(&file.path())
-                    .unwrap_or_else(|e| panic!("{e}"));
-                assert_eq!(cfg.method, m, "{}", file.path().display());
-            }
-            continue;
-        }
         for file in std::fs::read_dir(method.path())
             .expect("method dir")
             .flatten()
