@@ -17,6 +17,7 @@
 
 pub mod agent;
 pub mod normalize;
+pub mod pick;
 pub mod policy;
 pub mod ppo;
 pub mod run;

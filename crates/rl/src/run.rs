@@ -160,6 +160,10 @@ pub struct TrainLog {
     pub resumed_at_updates: Vec<usize>,
     pub eval: EvalSummary,
     pub curve: Vec<UpdateLog>,
+    /// Set when the policy is not the run's final one but its best snapshot
+    /// (`funnel rl pick`); `eval` is then the picked policy's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub picked: Option<crate::pick::Picked>,
 }
 
 /// How the run went.
@@ -353,6 +357,7 @@ pub fn train(
         resumed_at_updates: pos.resumed_at,
         eval,
         curve: pos.curve,
+        picked: None,
     };
     let text = serde_json::to_string_pretty(&log).unwrap_or_default();
     funnel_core::fs::write_atomic(&log_path, text.as_bytes()).map_err(|source| RlError::Io {

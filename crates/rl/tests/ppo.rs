@@ -151,3 +151,50 @@ fn the_checkpoint_acts_as_the_trained_policy() {
     let e = p.check_env(fetch.spec(), &out).expect_err("another env");
     assert!(e.to_string().contains("hopper"), "{e}");
 }
+
+#[test]
+fn pick_writes_the_best_snapshot_scored_on_episodes_of_its_own() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let out = dir.path().join("run");
+    let opts = options(config(4), 3, &out);
+    let trained = run::train(hopper(), &opts, &mut go).expect("trained");
+    let log = funnel_rl::pick::finished(&out).expect("finished");
+    let all = funnel_rl::pick::candidates(&out, &log).expect("candidates");
+    // a snapshot per update before the last, then the final policy
+    let steps: Vec<u64> = all.iter().map(|c| c.0).collect();
+    assert_eq!(steps, [1024, 2048, 3072, 4096]);
+    let world = hopper();
+    let picked_dir = dir.path().join("expert");
+    let picked =
+        funnel_rl::pick::pick(world.as_ref(), &out, &picked_dir, 2, &|_, _| {}).expect("picked");
+    let p = picked.picked.clone().expect("the pick is recorded");
+    assert_eq!(p.candidates.len(), 4);
+    let best = p
+        .candidates
+        .iter()
+        .map(|c| c.1)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let chosen = p
+        .candidates
+        .iter()
+        .find(|c| c.0 == p.steps)
+        .expect("chosen");
+    assert_eq!(chosen.1, best);
+    // the selection scores come from the candidates' own episodes...
+    let path = &all.iter().find(|c| c.0 == p.steps).expect("path").1;
+    let mut policy = funnel_rl::policy::load(path).expect("snapshot");
+    let again = run::evaluate(world.as_ref(), &mut policy, 2, p.selection_seed).expect("e");
+    assert_eq!(again.return_mean, chosen.1);
+    // ...and the recorded evaluation from the run's, made on the policy written
+    let mut written = funnel_rl::policy::load(&picked_dir.join(run::POLICY_FILE)).expect("w");
+    let recorded = run::evaluate(world.as_ref(), &mut written, 2, log.seed).expect("e");
+    assert_eq!(recorded, picked.eval);
+    assert_eq!(
+        (picked.curve.len(), picked.config_hash.as_str()),
+        (trained.log.curve.len(), trained.log.config_hash.as_str())
+    );
+    let reread = funnel_rl::pick::finished(&picked_dir).expect("the expert's log");
+    assert_eq!(reread.picked, Some(p));
+    // into its own run directory: refused
+    assert!(funnel_rl::pick::pick(world.as_ref(), &out, &out, 2, &|_, _| {}).is_err());
+}

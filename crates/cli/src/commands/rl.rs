@@ -1,5 +1,6 @@
 //! `funnel rl train`: one reinforcement-learning run from `configs/rl/<name>.toml`, with a
-//! progress bar, resumable; `funnel rl eval`: a trained policy's deterministic episodes.
+//! progress bar, resumable; `funnel rl eval`: a trained policy's deterministic episodes;
+//! `funnel rl pick`: a finished run's best snapshot as an expert.
 
 use std::path::{Path, PathBuf};
 
@@ -22,6 +23,22 @@ enum RlCommand {
     Train(TrainArgs),
     /// Run a trained policy's mean action for some episodes and print their returns.
     Eval(EvalArgs),
+    /// Write a finished run's best policy (of its snapshots and its final one, by episodes
+    /// of their own) into a directory, evaluated as `train` evaluates.
+    Pick(PickArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct PickArgs {
+    /// A finished `funnel rl train` run directory (with snapshots/).
+    #[arg(long)]
+    run: PathBuf,
+    /// Where the picked policy goes (an expert directory, e.g. experts/<env>).
+    #[arg(long)]
+    out: PathBuf,
+    /// Selection episodes per candidate (their starts are not the recorded evaluation's).
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
 }
 
 #[derive(Debug, clap::Args)]
@@ -66,6 +83,7 @@ impl Args {
         match self.command {
             RlCommand::Train(a) => a.run(ctx),
             RlCommand::Eval(a) => a.run(ctx),
+            RlCommand::Pick(a) => a.run(ctx),
         }
     }
 }
@@ -281,6 +299,48 @@ impl EvalArgs {
             self.policy.display()
         );
         print_eval(&e);
+        Ok(())
+    }
+}
+
+impl PickArgs {
+    fn run(self, ctx: &Context) -> Result<()> {
+        let log = funnel_rl::pick::finished(&self.run)?;
+        let world = ctx.load(&log.env)?;
+        let n = funnel_rl::pick::candidates(&self.run, &log)?.len();
+        let bar = funnel_worker::progress::bar(n as u64, "candidates");
+        let picked = funnel_rl::pick::pick(
+            world.as_ref(),
+            &self.run,
+            &self.out,
+            self.episodes,
+            &|done, _| bar.set_position(done as u64),
+        )
+        .with_context(|| format!("picking from {}", self.run.display()))?;
+        bar.finish_and_clear();
+        // the run's command, then this one
+        let before = std::fs::read_to_string(self.run.join("command.txt")).unwrap_or_default();
+        let command: Vec<String> = std::iter::once("funnel".to_string())
+            .chain(std::env::args().skip(1))
+            .collect();
+        let path = self.out.join("command.txt");
+        funnel_core::fs::write_atomic(&path, format!("{before}{}\n", command.join(" ")).as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+        let p = picked.picked.as_ref().map_or(0, |p| p.steps);
+        let best = picked
+            .picked
+            .as_ref()
+            .and_then(|p| p.candidates.iter().find(|c| c.0 == p.steps))
+            .map_or(f64::NAN, |c| c.1);
+        println!(
+            "{} on {} (seed {}): of {n} policies, the one at {p} env steps (of {}) scored best: {best:.1} over {} selection episodes",
+            picked.algorithm, picked.env, picked.seed, picked.steps, self.episodes
+        );
+        print_eval(&picked.eval);
+        println!(
+            "  wrote {}/{{policy.safetensors, train_log.json, curve.csv, command.txt}}",
+            self.out.display()
+        );
         Ok(())
     }
 }
