@@ -180,9 +180,7 @@ pub fn results_report(
 ) -> Result<String, ReportError> {
     let results = load_results(paths)?;
     let rows = run_rows(paths, &results)?;
-    let mut versions: Vec<&str> = results.iter().map(|r| r.code_version.as_str()).collect();
-    versions.sort_unstable();
-    versions.dedup();
+    let versions = sorted_versions(results.iter().map(|r| r.code_version.as_str()));
     one_version(&format!("{} runs", rows.len()), &versions, allow_mixed)?;
     let head = format!("{} runs (code {})\n", rows.len(), versions.join(", "));
     Ok(if markdown {
@@ -449,6 +447,25 @@ pub async fn store_runs(
     .await
 }
 
+/// The values of `items` in the order they first appear, each once.
+fn distinct<T: PartialEq>(items: impl IntoIterator<Item = T>) -> Vec<T> {
+    let mut out = Vec::new();
+    for x in items {
+        if !out.contains(&x) {
+            out.push(x);
+        }
+    }
+    out
+}
+
+/// The code versions of a table's runs, sorted, each once.
+fn sorted_versions<'a>(versions: impl IntoIterator<Item = &'a str>) -> Vec<&'a str> {
+    let mut v: Vec<&str> = versions.into_iter().collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
 /// One finished adversarial run of the store (the `grid_results` view).
 #[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
 pub struct StoreGridRun {
@@ -514,14 +531,11 @@ pub fn render_grid(runs: &[StoreGridRun], paper: &PaperNumbers, markdown: bool) 
     if runs.is_empty() {
         return "no finished adversarial runs yet\n".into();
     }
-    let mut sweeps: Vec<i64> = Vec::new();
-    for r in runs {
-        if !sweeps.contains(&r.sweep_id) {
-            sweeps.push(r.sweep_id);
-        }
-    }
     let mut s = String::new();
-    for (i, id) in sweeps.into_iter().enumerate() {
+    for (i, id) in distinct(runs.iter().map(|r| r.sweep_id))
+        .into_iter()
+        .enumerate()
+    {
         let mut of_sweep: Vec<&StoreGridRun> = runs.iter().filter(|r| r.sweep_id == id).collect();
         of_sweep.sort_by(|a, b| {
             (&a.study, grid_method_rank(&a.method), &a.method, a.seed).cmp(&(
@@ -531,9 +545,7 @@ pub fn render_grid(runs: &[StoreGridRun], paper: &PaperNumbers, markdown: bool) 
                 b.seed,
             ))
         });
-        let mut versions: Vec<&str> = of_sweep.iter().map(|r| r.code_version.as_str()).collect();
-        versions.sort_unstable();
-        versions.dedup();
+        let versions = sorted_versions(of_sweep.iter().map(|r| r.code_version.as_str()));
         let rows: Vec<GridRunRow> = of_sweep
             .iter()
             .map(|r| GridRunRow {
@@ -595,17 +607,12 @@ pub fn render(runs: &[StoreRun], paper: &PaperNumbers, markdown: bool) -> String
         return "no finished runs yet\n".into();
     }
     let mut s = String::new();
-    let mut sweeps: Vec<i64> = Vec::new();
-    for r in runs {
-        if !sweeps.contains(&r.sweep_id) {
-            sweeps.push(r.sweep_id);
-        }
-    }
-    for (i, id) in sweeps.into_iter().enumerate() {
+    for (i, id) in distinct(runs.iter().map(|r| r.sweep_id))
+        .into_iter()
+        .enumerate()
+    {
         let of_sweep: Vec<&StoreRun> = runs.iter().filter(|r| r.sweep_id == id).collect();
-        let mut versions: Vec<&str> = of_sweep.iter().map(|r| r.code_version.as_str()).collect();
-        versions.sort_unstable();
-        versions.dedup();
+        let versions = sorted_versions(of_sweep.iter().map(|r| r.code_version.as_str()));
         let rows: Vec<RunRow> = of_sweep
             .iter()
             .map(|r| RunRow {

@@ -422,6 +422,30 @@ fn check_fields(file: &SweepFile) -> Result<(Vec<JobMethod>, Vec<u64>), FieldErr
     Ok((methods, seeds))
 }
 
+/// `table` (the config read from `path`) with the sweep's `[overrides]` and then
+/// `[method_overrides.<method>]` merged in: `(TOML text, the label naming it in errors)`.
+fn with_overrides(
+    file: &SweepFile,
+    method: &str,
+    mut table: toml::Table,
+    path: &Path,
+) -> Result<(String, String), (Option<String>, String)> {
+    merge(&mut table, &file.overrides);
+    if let Some(o) = file.method_overrides.get(method) {
+        merge(&mut table, o);
+    }
+    let merged = toml::to_string(&table).map_err(|e| {
+        (
+            Some("overrides".to_string()),
+            format!("cannot apply to {}: {e}", path.display()),
+        )
+    })?;
+    Ok((
+        merged,
+        format!("{} with the sweep's overrides", path.display()),
+    ))
+}
+
 /// The resolved config of `method` on `env`: its experiment config with the overrides merged
 /// in, validated, scaled by the budget; `(TOML text, hash)`. An error is `(field, message)`,
 /// the field `None` when it is the method's entry in `methods`.
@@ -442,20 +466,10 @@ fn resolve_job(
             ),
         )
     })?;
-    let mut table: toml::Table =
+    let table: toml::Table =
         toml::from_str(&base).map_err(|e| (None, format!("{}: {e}", path.display())))?;
-    merge(&mut table, &file.overrides);
-    if let Some(o) = file.method_overrides.get(row.as_str()) {
-        merge(&mut table, o);
-    }
+    let (merged, label) = with_overrides(file, row.as_str(), table, &path)?;
     let overrides = Some("overrides".to_string());
-    let merged = toml::to_string(&table).map_err(|e| {
-        (
-            overrides.clone(),
-            format!("cannot apply to {}: {e}", path.display()),
-        )
-    })?;
-    let label = format!("{} with the sweep's overrides", path.display());
     let cfg = ExperimentConfig::parse(&merged, Path::new(&label))
         .map_err(|e| (overrides.clone(), funnel_core::error_chain(&e)))?;
     if cfg.env != env || cfg.row() != *row {
@@ -505,18 +519,8 @@ fn resolve_study(
         ));
     }
     table.insert("method".into(), method.as_str().into());
-    merge(&mut table, &file.overrides);
-    if let Some(o) = file.method_overrides.get(method.as_str()) {
-        merge(&mut table, o);
-    }
+    let (merged, label) = with_overrides(file, method.as_str(), table, &path)?;
     let overrides = Some("overrides".to_string());
-    let merged = toml::to_string(&table).map_err(|e| {
-        (
-            overrides.clone(),
-            format!("cannot apply to {}: {e}", path.display()),
-        )
-    })?;
-    let label = format!("{} with the sweep's overrides", path.display());
     let cfg = AdversarialConfig::parse(&merged, Path::new(&label))
         .map_err(|e| (overrides.clone(), funnel_core::error_chain(&e)))?;
     if cfg.method != method {

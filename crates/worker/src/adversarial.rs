@@ -199,14 +199,13 @@ pub fn run(spec: &AdversarialSpec, progress: &dyn Progress) -> Result<Adversaria
     )?;
     progress.done();
     let grid_seconds = t_grid.elapsed().as_secs_f64();
-    let title = format!(
-        "{} on {} (trained on {}; seed {})",
-        cfg.method,
-        grid.env,
-        cfg.envs.join(", "),
-        spec.seed
-    );
-    write_grid(spec.out_dir, &title, &grid)?;
+    write_grid(
+        spec.out_dir,
+        cfg.method.as_str(),
+        &cfg.envs,
+        spec.seed,
+        &grid,
+    )?;
     let result = AdversarialResult {
         method: cfg.method,
         study: spec.study.to_string(),
@@ -238,8 +237,20 @@ pub fn run(spec: &AdversarialSpec, progress: &dyn Progress) -> Result<Adversaria
     Ok(result)
 }
 
-/// `grid.json`, `grid.csv` and `grid.png` (titled `title`) of `grid` into `dir`.
-pub fn write_grid(dir: &Path, title: &str, grid: &Grid) -> Result<(), JobError> {
+/// `grid.json`, `grid.csv` and `grid.png` of the grid of `method`'s policy (trained on
+/// `trained_on` with `seed`) into `dir`.
+pub fn write_grid(
+    dir: &Path,
+    method: &str,
+    trained_on: &[String],
+    seed: u64,
+    grid: &Grid,
+) -> Result<(), JobError> {
+    let title = format!(
+        "{method} on {} (trained on {}; seed {seed})",
+        grid.env,
+        trained_on.join(", ")
+    );
     let write = |name: &str, bytes: &[u8]| {
         let path = dir.join(name);
         funnel_core::fs::write_atomic(&path, bytes)
@@ -251,7 +262,7 @@ pub fn write_grid(dir: &Path, title: &str, grid: &Grid) -> Result<(), JobError> 
     })?;
     write("grid.json", json.as_bytes())?;
     write("grid.csv", grid.to_csv().as_bytes())?;
-    plot_grid(title, grid, &dir.join("grid.png")).map_err(|source| JobError::Plot {
+    plot_grid(&title, grid, &dir.join("grid.png")).map_err(|source| JobError::Plot {
         dir: dir.to_path_buf(),
         source,
     })

@@ -195,14 +195,7 @@ impl GridArgs {
             &|done, _| bar.set_position(done as u64),
         )?;
         bar.finish_and_clear();
-        let title = format!(
-            "{} on {} (trained on {}; seed {})",
-            log.method,
-            grid.env,
-            log.envs.join(", "),
-            log.seed
-        );
-        funnel_worker::adversarial::write_grid(&self.run, &title, &grid)?;
+        funnel_worker::adversarial::write_grid(&self.run, &log.method, &log.envs, log.seed, &grid)?;
         println!(
             "{} over {} cells of {} ({} episodes each): mean {:.1}, min {:.1}",
             log.method,
