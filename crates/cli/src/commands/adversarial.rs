@@ -29,9 +29,16 @@ enum AdversarialCommand {
 
 #[derive(Debug, clap::Args)]
 struct PlotArgs {
-    /// Run directories holding grid.json (from `funnel adversarial grid`).
-    #[arg(long, num_args = 1.., required = true)]
+    /// Run directories holding grid.json (from `funnel adversarial grid`): a line per run.
+    #[arg(long, num_args = 1.., required_unless_present = "db", conflicts_with = "db")]
     runs: Vec<PathBuf>,
+    /// A results store instead: a line per study and method, each cell's return averaged
+    /// over the seeds (the 1-D grids of its adversarial runs).
+    #[arg(long)]
+    db: Option<PathBuf>,
+    /// Only this sweep of the store (its name or id).
+    #[arg(long, requires = "db")]
+    sweep: Option<String>,
     /// The PNG to write.
     #[arg(long)]
     out: PathBuf,
@@ -210,8 +217,112 @@ impl GridArgs {
     }
 }
 
+/// A study and method of a store's 1-D adversarial runs: the parameter its grid scales and
+/// each scale's return averaged over the seeds (the fewest seeds of any scale).
+struct StoreLine {
+    label: String,
+    parameter: String,
+    points: Vec<(f64, f64)>,
+    seeds: i64,
+}
+
+/// The lines of a store's 1-D adversarial runs (of one sweep, by name or id, or of all).
+async fn store_lines(db: &std::path::Path, sweep: Option<&str>) -> Result<Vec<StoreLine>> {
+    let pool = crate::report::open_read_only(db).await?;
+    anyhow::ensure!(
+        crate::report::has_grid_runs(&pool).await?,
+        "{} holds no adversarial runs (a store from before them)",
+        db.display()
+    );
+    #[derive(sqlx::FromRow)]
+    struct Point {
+        study: String,
+        method: String,
+        parameters: String,
+        scale: f64,
+        return_mean: f64,
+        seeds: i64,
+    }
+    let points: Vec<Point> = sqlx::query_as(
+        "SELECT r.study, r.method, r.parameters,
+                COALESCE(c.gravity_scale, c.mass_scale) AS scale,
+                AVG(c.return_mean) AS return_mean, COUNT(*) AS seeds
+         FROM grid_cells c JOIN grid_results r ON r.run_id = c.run_id
+         WHERE r.parameters NOT LIKE '%,%'
+           AND (? IS NULL OR r.sweep = ? OR CAST(r.sweep_id AS TEXT) = ?)
+         GROUP BY r.sweep_id, r.study, r.method, scale
+         ORDER BY r.sweep_id, r.study, r.method, scale",
+    )
+    .bind(sweep)
+    .bind(sweep)
+    .bind(sweep)
+    .fetch_all(&pool)
+    .await
+    .with_context(|| format!("querying {}", db.display()))?;
+    pool.close().await;
+    let mut lines: Vec<StoreLine> = Vec::new();
+    for p in points {
+        let label = format!("{} {}", p.study, p.method);
+        match lines.last_mut() {
+            Some(l) if l.label == label => {
+                l.points.push((p.scale, p.return_mean));
+                l.seeds = l.seeds.min(p.seeds);
+            }
+            _ => lines.push(StoreLine {
+                label,
+                parameter: p.parameters,
+                points: vec![(p.scale, p.return_mean)],
+                seeds: p.seeds,
+            }),
+        }
+    }
+    Ok(lines)
+}
+
 impl PlotArgs {
     fn run(self) -> Result<()> {
+        if let Some(db) = &self.db {
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .context("starting the async runtime")?;
+            let found = rt.block_on(store_lines(db, self.sweep.as_deref()))?;
+            anyhow::ensure!(
+                !found.is_empty(),
+                "{} has no finished 1-D grid runs{}",
+                db.display(),
+                self.sweep
+                    .as_deref()
+                    .map(|s| format!(" in sweep '{s}'"))
+                    .unwrap_or_default()
+            );
+            let params: Vec<&str> = found.iter().map(|l| l.parameter.as_str()).collect();
+            anyhow::ensure!(
+                params.iter().all(|p| *p == params[0]),
+                "the store's grids scale different parameters ({params:?}): choose one --sweep"
+            );
+            let labels: Vec<String> = found
+                .iter()
+                .map(|l| format!("{} (mean of {} seeds)", l.label, l.seeds))
+                .collect();
+            let curves: Vec<funnel_eval::plot::Curve> = found
+                .iter()
+                .zip(&labels)
+                .map(|(l, label)| funnel_eval::plot::Curve {
+                    label,
+                    points: &l.points,
+                })
+                .collect();
+            funnel_eval::plot::scale_curves(
+                "mean action over the grid of dynamics",
+                &format!("{} scale", params[0]),
+                "mean episode return",
+                &curves,
+                &self.out,
+            )?;
+            println!("wrote {}", self.out.display());
+            return Ok(());
+        }
         let mut lines: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
         let mut axis = None;
         for dir in &self.runs {

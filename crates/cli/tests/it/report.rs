@@ -267,4 +267,35 @@ async fn a_mixed_store_reports_robustness_and_grid_tables() {
     let rime_at = text.find(" rime ").expect("rime");
     let gail_at = text.find(" gail-mixture ").expect("gail");
     assert!(rime_at < gail_at, "the slides' order: {text}");
+    // the store's grids as one picture: a line per study and method, averaged over seeds
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_funnel"))
+        .args(["adversarial", "plot", "--db"])
+        .arg(&db)
+        .args(["--out", "grid.png"])
+        .current_dir(dir.path())
+        .output()
+        .expect("funnel runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(dir.path().join("grid.png").is_file());
+    // a store of experiments only has nothing to draw
+    let only = dir.path().join("only.db");
+    let store = Store::open(&only).await.expect("open");
+    store.close().await;
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_funnel"))
+        .args(["adversarial", "plot", "--db"])
+        .arg(&only)
+        .args(["--out", "none.png"])
+        .current_dir(dir.path())
+        .output()
+        .expect("funnel runs");
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("no finished 1-D grid runs"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
