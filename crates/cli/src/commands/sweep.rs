@@ -42,7 +42,8 @@ fn plan(
         None => Default::default(),
     };
     let mut groups = std::collections::BTreeMap::new();
-    for j in &plan.jobs {
+    // an experiment's S_R groups (an adversarial job's `env` is its study: no groups)
+    for j in plan.jobs.iter().filter(|j| j.method.row().is_some()) {
         if !groups.contains_key(&j.env) {
             groups.insert(j.env.clone(), ctx.load(&j.env)?.robust_groups().len());
         }

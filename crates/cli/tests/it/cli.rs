@@ -546,6 +546,30 @@ fn sweep_plan_lists_the_jobs_and_estimates_them_from_a_store() {
     let out = run(args(false));
     assert!(out.status.success(), "{}", text(&out));
     assert!(text(&out).contains("no measurement"), "{}", text(&out));
+    // adversarial studies: PPO updates and grid episodes per job, costed from a store's grid runs
+    let rime = root.join("configs/sweeps/rime-hopper-gravity.toml");
+    let grid_store = root.join("results/rime-hopper-gravity/store.db");
+    let out = run(vec![
+        "sweep".into(),
+        "plan".into(),
+        rime.display().to_string(),
+        "--costs".into(),
+        grid_store.display().to_string(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    let line: Vec<&str> = t
+        .lines()
+        .map(|l| l.split_whitespace().collect::<Vec<_>>())
+        .find(|l| l.len() > 5 && l[1] == "rime")
+        .unwrap_or_else(|| panic!("{t}"));
+    // 1M steps per env / 2,048 per update; 45 grid values x 10 episodes
+    assert_eq!(
+        line[..5],
+        ["hopper-gravity-2", "rime", "3", "489", "450"],
+        "{t}"
+    );
+    assert!(line[5].parse::<f64>().is_ok_and(|h| h > 0.0), "{t}");
     // a sweep file that does not plan: refused naming the field, nothing else done
     std::fs::write(
         dir.path().join("bad.toml"),
