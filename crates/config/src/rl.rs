@@ -71,6 +71,10 @@ pub struct TaskConfig {
     pub distance_scale: f64,
     #[serde(default = "default_goal_reward")]
     pub goal_reward: f64,
+    /// Added to the reward of the step that passes a waypoint (the reference: 100); 0 leaves
+    /// the path still to go as the only signal for passing within `radius`.
+    #[serde(default)]
+    pub waypoint_reward: f64,
     /// The learner also sees the point aimed at and its own position (the reference's
     /// goal-conditioned input: `desired_goal`, `achieved_goal`); without it the reward
     /// depends on waypoints passed, which the observation does not show.
@@ -104,8 +108,13 @@ impl TaskConfig {
                 return Err(FieldError::new(field, format!("must be positive, got {v}")));
             }
         }
-        if !self.goal_reward.is_finite() {
-            return Err(FieldError::new("goal_reward", "must be a number"));
+        for (field, v) in [
+            ("goal_reward", self.goal_reward),
+            ("waypoint_reward", self.waypoint_reward),
+        ] {
+            if !v.is_finite() {
+                return Err(FieldError::new(field, format!("must be a number, got {v}")));
+            }
         }
         for (i, p) in self.waypoints.iter().chain([&self.goal]).enumerate() {
             if !p.iter().all(|v| v.is_finite()) {

@@ -73,6 +73,9 @@ pub fn expert_names(world: &dyn World) -> Vec<&'static str> {
     if ant::AntMazeExpert::supports(world) {
         names.push(ant::AntMazeExpert::NAME);
     }
+    if rl::RlExpert::available(&world.spec().id) {
+        names.push(rl::RlExpert::NAME);
+    }
     names
 }
 
@@ -88,8 +91,8 @@ pub enum Acting {
 }
 
 /// Builds the expert `name` for `world`: `"expert"` picks the env's default expert, a
-/// built-in expert's name that one, and a path (see [`rl::RlExpert::is_path`]) a policy
-/// trained by `funnel rl train` on this env.
+/// built-in expert's name that one (`"rl"`: the policy committed under `experts/<env>/`), and
+/// a path (see [`rl::RlExpert::is_path`]) a policy trained by `funnel rl train` on this env.
 pub fn make_expert(world: &Arc<dyn World>, name: &str) -> Result<Box<dyn Actor>, ExpertError> {
     make_expert_acting(world, name, Acting::Mean)
 }
@@ -128,6 +131,7 @@ pub fn make_expert_acting(
     if let (Some(name), Some(_)) = (chosen, sample_seed)
         && name != mjrl::DapgExpert::NAME
         && name != maze::PointMazeExpert::NAME
+        && name != rl::RlExpert::NAME
     {
         return Err(ExpertError::NoDistribution {
             env: world.spec().id.clone(),
@@ -151,6 +155,11 @@ pub fn make_expert_acting(
                 None => planner,
             }))
         }
+        Some(rl::RlExpert::NAME) => Ok(Box::new(rl::RlExpert::load(
+            world.as_ref(),
+            &rl::RlExpert::default_dir(&world.spec().id),
+            sample_seed,
+        )?)),
         Some(fetch::FetchPushExpert::NAME) => {
             Ok(Box::new(fetch::FetchPushExpert::new(world.as_ref())?))
         }

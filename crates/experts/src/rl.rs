@@ -15,6 +15,23 @@ pub struct RlExpert {
 }
 
 impl RlExpert {
+    /// The built-in name of the RL expert committed for an env: `experts/<env>/` (under
+    /// `$FUNNEL_EXPERTS`), so that one config field (`demos.expert = "rl"`) names each env's
+    /// own trained policy.
+    pub const NAME: &'static str = "rl";
+
+    /// Where the committed RL expert of `env` lives.
+    pub fn default_dir(env: &str) -> PathBuf {
+        funnel_core::paths::experts_dir().join(env)
+    }
+
+    /// Whether an RL expert is committed for `env` (its policy file exists).
+    pub fn available(env: &str) -> bool {
+        Self::default_dir(env)
+            .join(funnel_rl::run::POLICY_FILE)
+            .is_file()
+    }
+
     /// Whether `name` names a policy file rather than a built-in expert (it holds a path
     /// separator or ends in `.safetensors`).
     pub fn is_path(name: &str) -> bool {

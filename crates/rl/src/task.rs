@@ -3,8 +3,9 @@
 //! (`WayPointMixIn` and `DistRewardMixIn` of its maze package): the agent aims at the next
 //! waypoint, which advances when it comes within `radius`; the reward of a step is minus the
 //! length of the path still to go (to the aimed-at point, then along the remaining waypoints
-//! to the goal) divided by `distance_scale`, and `goal_reward` on reaching the goal, which
-//! ends the episode.
+//! to the goal) divided by `distance_scale`, `waypoint_reward` more on the step that passes a
+//! waypoint (the reference gives 100), and `goal_reward` on reaching the goal, which ends the
+//! episode.
 //!
 //! With `goal_input` (the reference's goal-conditioned SAC) the learner sees the point aimed
 //! at and its own position after the env's observation (`desired_goal`, `achieved_goal`), so
@@ -101,12 +102,14 @@ impl Shaping {
         next == self.cfg.waypoints.len() && dist(self.xy(obs), self.cfg.goal) <= self.cfg.radius
     }
 
-    /// The reward of arriving at `obs` aiming at `next` (already advanced).
-    pub fn reward(&self, next: usize, obs: &[f32]) -> f64 {
+    /// The reward of arriving at `obs` aiming at `next` (already advanced from `before`).
+    pub fn reward(&self, before: usize, next: usize, obs: &[f32]) -> f64 {
         if self.at_goal(next, obs) {
             return self.cfg.goal_reward;
         }
-        -(dist(self.xy(obs), self.target(next)) + self.rest[next]) / self.cfg.distance_scale
+        let passed = next.saturating_sub(before) as f64;
+        passed * self.cfg.waypoint_reward
+            - (dist(self.xy(obs), self.target(next)) + self.rest[next]) / self.cfg.distance_scale
     }
 
     /// `obs` followed by the point aimed at and the agent's position.
@@ -232,8 +235,9 @@ impl Env for ShapedEnv {
         let s = self.inner.step(action);
         // as the reference: the aimed-at point advances on the new observation, then the
         // reward is judged against the advanced one
-        self.next = self.task.advance(self.next, &s.obs);
-        let reward = self.task.reward(self.next, &s.obs);
+        let before = self.next;
+        self.next = self.task.advance(before, &s.obs);
+        let reward = self.task.reward(before, self.next, &s.obs);
         self.reached = self.task.at_goal(self.next, &s.obs);
         let horizon = self.inner.spec().horizon;
         Step {
@@ -335,6 +339,7 @@ mod tests {
             radius: 0.15,
             distance_scale: 2.0,
             goal_reward: 1000.0,
+            waypoint_reward: 0.0,
             goal_input,
         }
     }
@@ -361,6 +366,24 @@ mod tests {
         // a fresh episode aims at the waypoint again
         env.reset(&at(0.0, 0.0, 0.0));
         assert!((env.step(&[1.0, 0.0]).reward + 0.4).abs() < 1e-4);
+    }
+
+    #[test]
+    fn passing_a_waypoint_earns_its_reward_once() {
+        let maze = funnel_envs::load_shipped("point-umaze").expect("maze");
+        let cfg = TaskConfig {
+            waypoint_reward: 100.0,
+            ..line_task(false)
+        };
+        let world = ShapedWorld::new(maze, &cfg).expect("maze has x, y");
+        let mut env = world.make_env();
+        env.reset(&at(0.0, 0.0, 0.0));
+        let r: Vec<f64> = (0..4).map(|_| env.step(&[1.0, 0.0]).reward).collect();
+        assert!((r[0] + (0.3 + 0.5) / 2.0).abs() < 1e-4, "{r:?}");
+        // the step that comes within 0.15 of the waypoint, then the steps after it
+        assert!((r[1] - (100.0 - 0.6 / 2.0)).abs() < 1e-4, "{r:?}");
+        assert!((r[2] + 0.4 / 2.0).abs() < 1e-4, "{r:?}");
+        assert!((r[3] + 0.2 / 2.0).abs() < 1e-4, "{r:?}");
     }
 
     #[test]
@@ -413,6 +436,7 @@ mod tests {
             radius: 0.6,
             distance_scale: 1.0,
             goal_reward: 1000.0,
+            waypoint_reward: 0.0,
             goal_input: true,
         };
         let Err(e) = ShapedWorld::new(hopper, &cfg) else {

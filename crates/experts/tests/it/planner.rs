@@ -32,7 +32,11 @@ fn bfs_distances_on_umaze() {
 #[test]
 fn expert_lookup() {
     let w = load_world("point-room5x11", &funnel_core::paths::configs_dir()).expect("room");
-    assert_eq!(expert_names(w.as_ref()), vec![PointMazeExpert::NAME]);
+    // the planner is the default ("expert"); a committed SAC policy may follow it as "rl"
+    assert_eq!(
+        expert_names(w.as_ref()).first(),
+        Some(&PointMazeExpert::NAME)
+    );
     assert!(make_expert(&w, "expert").is_ok());
     assert!(make_expert(&w, "planner").is_ok());
     let err = make_expert(&w, "oracle").err().expect("unknown expert");

@@ -51,3 +51,23 @@ fn a_committed_rl_policy_is_an_expert_of_its_own_env_only() {
     };
     assert!(e.to_string().contains("no/such/policy"), "{e}");
 }
+
+#[test]
+fn rl_names_the_policy_committed_for_each_env() {
+    let hopper = funnel_envs::load_shipped("hopper").expect("hopper");
+    assert!(funnel_experts::expert_names(hopper.as_ref()).contains(&"rl"));
+    let path = funnel_core::paths::experts_dir()
+        .join("hopper")
+        .to_string_lossy()
+        .into_owned();
+    let by_name = make_expert(&hopper, "rl").expect("hopper's committed expert");
+    let by_path = make_expert(&hopper, &path).expect("by its path");
+    assert_eq!(by_name.name(), by_path.name());
+    // an env with no policy committed has no "rl" expert, and says what it has
+    let push = funnel_envs::load_shipped("fetch-push").expect("fetch-push");
+    assert!(!funnel_experts::expert_names(push.as_ref()).contains(&"rl"));
+    let Err(e) = make_expert(&push, "rl") else {
+        panic!("fetch-push has no RL expert")
+    };
+    assert!(e.to_string().contains("available: pusher"), "{e}");
+}
