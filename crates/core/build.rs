@@ -20,6 +20,15 @@ fn main() {
     for p in [".git/HEAD", ".git/index"] {
         println!("cargo:rerun-if-changed={}", root.join(p).display());
     }
+    // and an edit not yet staged touches neither: watch the tracked tree itself (cargo scans
+    // a directory's files), except `results/`, and `target/` is not tracked
+    let tracked = git(&root, &["ls-tree", "--name-only", "HEAD"])
+        .filter(|o| o.status.success())
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .unwrap_or_default();
+    for entry in tracked.lines().filter(|e| *e != "results") {
+        println!("cargo:rerun-if-changed={}", root.join(entry).display());
+    }
     let describe = git(&root, &["describe", "--always", "--abbrev=12"])
         .filter(|o| o.status.success())
         .and_then(|o| String::from_utf8(o.stdout).ok())
