@@ -294,9 +294,11 @@ impl Store {
         Ok(())
     }
 
-    /// Hands the oldest queued job of a live sweep to `worker`, of the `kinds` of job it runs
-    /// (empty: experiments only); with `methods` not empty, the oldest of those methods (and
-    /// `drained` then speaks of those methods and kinds only).
+    /// Hands a queued job of the oldest live sweep to `worker`, of the `kinds` of job it runs
+    /// (empty: experiments only), its lowest seed first: a sweep cut short holds whole seeds,
+    /// every method and env of each (a table over fewer seeds, still paired), not whole rows.
+    /// With `methods` not empty, only those methods (and `drained` then speaks of those
+    /// methods and kinds only).
     pub async fn lease(
         &self,
         worker: &str,
@@ -325,7 +327,8 @@ impl Store {
             "SELECT j.id, j.sweep_id, j.kind, j.method, j.env, j.seed, j.config_toml,
                     j.config_hash, j.attempts, j.max_attempts, j.lease_seconds
              FROM jobs j JOIN sweeps s ON s.id = j.sweep_id
-             WHERE j.state = 'queued' AND s.cancelled = 0{only} ORDER BY j.id LIMIT 1"
+             WHERE j.state = 'queued' AND s.cancelled = 0{only}
+             ORDER BY j.sweep_id, j.seed, j.id LIMIT 1"
         );
         let row: Option<QueuedJob> = binds
             .iter()

@@ -136,6 +136,23 @@ async fn lease_report_duplicate_stale_and_foreign() {
 }
 
 #[tokio::test]
+async fn leases_go_seed_by_seed_so_a_sweep_cut_short_holds_whole_seeds() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let store = Store::open(&dir.path().join("r.db")).await.expect("open");
+    store.submit(&plan(SWEEP), 0).await.expect("submit");
+    let mut order = Vec::new();
+    for i in 0..6 {
+        let j = lease_one(&store, &format!("w{i}"), 1000).await;
+        order.push((j.seed, j.method));
+    }
+    let expected: Vec<(u64, String)> = [0, 1, 2]
+        .into_iter()
+        .flat_map(|s| [(s, "bc".to_string()), (s, "bmil".to_string())])
+        .collect();
+    assert_eq!(order, expected);
+}
+
+#[tokio::test]
 async fn a_method_filter_leases_only_those_methods_and_drains_on_them_alone() {
     let dir = tempfile::tempdir().expect("tmp");
     let store = Store::open(&dir.path().join("r.db")).await.expect("open");
