@@ -1,7 +1,10 @@
 //! Every committed RL expert (`experts/<env>/policy.safetensors`, trained by `funnel rl
 //! train` with the command in its `command.txt`) belongs to its env's config as it is now,
 //! recorded a mean return of at least its gate over its 10 final episodes, and still scores
-//! that over the first 3 of them. The ant mazes' walker (`experts/ant-locomotion`, trained in
+//! that over the first 3 of them. The point mazes' SAC demonstrators are gated by success
+//! from S_0 instead: at least 99% of their recorded final episodes (100), and 95% of 50
+//! more here (seeded, so the same every run).
+//! The ant mazes' walker (`experts/ant-locomotion`, trained in
 //! the ant arena) is gated by the mazes themselves: funnel-experts' `ant` tests.
 
 use std::path::Path;
@@ -18,6 +21,14 @@ fn gate(env: &str) -> Option<f64> {
         None
     }
 }
+
+/// The point mazes' demonstrators: success from S_0 (the gate).
+const SUCCESS_GATE: f64 = 0.99;
+
+/// Episodes of a point-maze demonstrator run again here (a point maze steps fast), and the
+/// share of them that must succeed.
+const SUCCESS_EPISODES: usize = 50;
+const SUCCESS_AGAIN: f64 = 0.95;
 
 /// Experts whose directory is not named for their env: (directory, env).
 const NAMED_FOR_USE: [(&str, &str); 1] = [("ant-locomotion", "ant-arena")];
@@ -54,6 +65,34 @@ fn committed_experts_pass_their_gates() {
             policy
                 .check_env(world.spec(), &policy_path)
                 .expect("trained on the env's current config");
+            checked += 1;
+            continue;
+        }
+        if env.starts_with("point-") {
+            assert_eq!(
+                log.env,
+                env,
+                "{}: the directory is named for its env",
+                dir.display()
+            );
+            assert!(
+                log.eval.success_rate >= SUCCESS_GATE,
+                "{env}: recorded success {:.3} < {SUCCESS_GATE}",
+                log.eval.success_rate
+            );
+            let mut policy = funnel_rl::policy::load(&policy_path).expect("the expert");
+            let world = funnel_envs::load_shipped(&env).expect("its env");
+            policy
+                .check_env(world.spec(), &policy_path)
+                .expect("trained on the env's current config");
+            let seed = funnel_core::seed::derive(log.seed, "experts-test");
+            let e = run::evaluate(world.as_ref(), &mut policy, SUCCESS_EPISODES, seed)
+                .expect("episodes");
+            assert!(
+                e.success_rate >= SUCCESS_AGAIN,
+                "{env}: success {:.3} over {SUCCESS_EPISODES} new episodes < {SUCCESS_AGAIN}",
+                e.success_rate
+            );
             checked += 1;
             continue;
         }
