@@ -225,14 +225,14 @@ async fn a_mixed_store_reports_robustness_and_grid_tables() {
     let store = Store::open(&db).await.expect("open");
     store.submit(&plan(MIXED_SWEEP), 0).await.expect("submit");
     let kinds = [JobKind::Experiment, JobKind::Adversarial];
-    let mut n = 0.0;
     while let Some(j) = store
         .lease("w", "v", &[], &kinds, 10)
         .await
         .expect("lease")
         .job
     {
-        n += 1.0;
+        // RIME seeds 0 and 1: cells (3000, 1500) and (4000, 2000); GAIL-mixture's higher
+        let n = j.seed as f64 + if j.method == "rime" { 3.0 } else { 5.0 };
         let r = if j.kind == "adversarial" {
             grid_report(&j.lease_id, "w", &[1000.0 * n, 500.0 * n])
         } else {
@@ -256,8 +256,7 @@ async fn a_mixed_store_reports_robustness_and_grid_tables() {
             .any(|l| l.starts_with("point-umaze") && l.contains(" bc ")),
         "{text}"
     );
-    // jobs 3-6 are RIME seed 0, 1 and GAIL-mixture seed 0, 1 (n = 3..6): RIME's grid means
-    // 2250 and 3000, mins 1500 and 2000
+    // RIME's grid means 2250 and 3000, mins 1500 and 2000
     let rime = text
         .lines()
         .find(|l| l.starts_with("hopper-gravity-2") && l.contains(" rime "))
