@@ -23,7 +23,7 @@ test: setup
     cargo clippy --workspace --all-targets -- -D warnings
     cargo test --workspace
 
-# The slow checks: full-budget training (BMIL on point-umaze reaches >= 90% from S_0), on
+# The slow checks: full-budget training (BMIL on point-umaze, the planner's demos, reaches >= 90% from S_0), on
 # `threads` cores (torch and rayon): `just test-slow 1` leaves the other cores free.
 test-slow threads=num_cpus(): setup
     RAYON_NUM_THREADS={{threads}} OMP_NUM_THREADS={{threads}} cargo test --release -p funnel-worker -- --ignored --nocapture

@@ -99,8 +99,8 @@ fn tiny_bmil_fwd() -> ExperimentConfig {
 #[test]
 fn bc_reaches_95_percent_from_s0_on_umaze() {
     let w = world("point-umaze");
-    // a quarter of the paper's budget at a higher learning rate keeps CI short; the full
-    // budget (`funnel train --config configs/experiments/bc/point-umaze.toml`) reaches 100% too
+    // the planner's demos (the env's expert; the shipped config takes the SAC demonstrator's);
+    // a quarter of the paper's budget at a higher learning rate keeps CI short
     let mut c = config("bc", "point-umaze");
     c.policy.epochs = BC_TEST_EPOCHS;
     c.policy.lr = 1e-3;
@@ -320,7 +320,10 @@ fn bmil_full_budget_solves_umaze_from_s0() {
     // The floating-point mode `funnel train` and `worker run` use (subnormals flushed).
     funnel_core::numerics::init();
     let dir = tempfile::tempdir().expect("tempdir");
-    let c = config("bmil", "point-umaze");
+    let mut c = config("bmil", "point-umaze");
+    // the planner's demos: a check of the training, not of how well the SAC demonstrator's
+    // backwards-driving demos can be copied (results/table1-report measures that)
+    c.demos.expert = "planner".into();
     let r = job::run(&job_spec(&c, 0, dir.path(), Resume::Never), &Quiet).expect("job");
     let ci = |c: &funnel_eval::Counts| {
         format!(
@@ -331,7 +334,7 @@ fn bmil_full_budget_solves_umaze_from_s0() {
         )
     };
     eprintln!(
-        "BMIL point-umaze seed 0, full budget: in-distribution {}, robustness {} (expert {}), \
+        "BMIL point-umaze seed 0, planner demos, full budget: in-distribution {}, robustness {} (expert {}), \
          {:.0} s of training",
         ci(&r.policy.in_distribution),
         ci(&r.policy.robustness),
