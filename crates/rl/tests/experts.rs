@@ -8,7 +8,10 @@
 //! the ant arena) is gated by the mazes themselves: funnel-experts' `ant` tests.
 
 use std::path::Path;
+use std::sync::Arc;
 
+use funnel_envs::World;
+use funnel_rl::policy::RlPolicy;
 use funnel_rl::run::{self, TrainLog};
 
 /// The gates: mean return of the mean action over 10 episodes from S_0.
@@ -59,32 +62,17 @@ fn committed_experts_pass_their_gates() {
             "{env}: no command.txt"
         );
         if let Some((_, used_on)) = NAMED_FOR_USE.iter().find(|(d, _)| *d == env) {
-            assert_eq!(log.env, *used_on, "{}", dir.display());
-            let policy = funnel_rl::policy::load(&policy_path).expect("the expert");
-            let world = funnel_envs::load_shipped(used_on).expect("its env");
-            policy
-                .check_env(world.spec(), &policy_path)
-                .expect("trained on the env's current config");
+            load_checked(used_on, &log, &dir);
             checked += 1;
             continue;
         }
+        let (mut policy, world) = load_checked(&env, &log, &dir);
         if env.starts_with("point-") {
-            assert_eq!(
-                log.env,
-                env,
-                "{}: the directory is named for its env",
-                dir.display()
-            );
             assert!(
                 log.eval.success_rate >= SUCCESS_GATE,
                 "{env}: recorded success {:.3} < {SUCCESS_GATE}",
                 log.eval.success_rate
             );
-            let mut policy = funnel_rl::policy::load(&policy_path).expect("the expert");
-            let world = funnel_envs::load_shipped(&env).expect("its env");
-            policy
-                .check_env(world.spec(), &policy_path)
-                .expect("trained on the env's current config");
             let seed = funnel_core::seed::derive(log.seed, "experts-test");
             let e = run::evaluate(world.as_ref(), &mut policy, SUCCESS_EPISODES, seed)
                 .expect("episodes");
@@ -93,33 +81,34 @@ fn committed_experts_pass_their_gates() {
                 "{env}: success {:.3} over {SUCCESS_EPISODES} new episodes < {SUCCESS_AGAIN}",
                 e.success_rate
             );
-            checked += 1;
-            continue;
+        } else {
+            let gate = gate(&env).unwrap_or_else(|| panic!("{env}: no gate for this expert"));
+            assert!(
+                log.eval.return_mean >= gate,
+                "{env}: recorded return {:.0} < {gate}",
+                log.eval.return_mean
+            );
+            let e = run::evaluate(world.as_ref(), &mut policy, 3, log.seed).expect("episodes");
+            assert!(
+                e.return_mean >= gate,
+                "{env}: 3 episodes return {:.0} < {gate}",
+                e.return_mean
+            );
         }
-        let gate = gate(&env).unwrap_or_else(|| panic!("{env}: no gate for this expert"));
-        assert_eq!(
-            log.env,
-            env,
-            "{}: the directory is named for its env",
-            dir.display()
-        );
-        assert!(
-            log.eval.return_mean >= gate,
-            "{env}: recorded return {:.0} < {gate}",
-            log.eval.return_mean
-        );
-        let mut policy = funnel_rl::policy::load(&policy_path).expect("the expert");
-        let world = funnel_envs::load_shipped(&env).expect("its env");
-        policy
-            .check_env(world.spec(), &policy_path)
-            .expect("trained on the env's current config");
-        let e = run::evaluate(world.as_ref(), &mut policy, 3, log.seed).expect("episodes");
-        assert!(
-            e.return_mean >= gate,
-            "{env}: 3 episodes return {:.0} < {gate}",
-            e.return_mean
-        );
         checked += 1;
     }
     assert!(checked > 0, "no committed expert under {}", root.display());
+}
+
+/// The expert in `dir`, trained on `env` (its log says so), loaded and checked against the
+/// env's config as it is now.
+fn load_checked(env: &str, log: &TrainLog, dir: &Path) -> (RlPolicy, Arc<dyn World>) {
+    assert_eq!(log.env, env, "{}: trained on another env", dir.display());
+    let policy_path = dir.join(run::POLICY_FILE);
+    let policy = funnel_rl::policy::load(&policy_path).expect("the expert");
+    let world = funnel_envs::load_shipped(env).expect("its env");
+    policy
+        .check_env(world.spec(), &policy_path)
+        .expect("trained on the env's current config");
+    (policy, world)
 }
