@@ -3,13 +3,11 @@
 
 set shell := ["bash", "-euo", "pipefail", "-c"]
 
-mazes := "point-umaze point-room5x11 point-corridor7x7"
-
 # List the recipes.
 default:
     @just --list
 
-# Fetch libtorch 2.13.0, MuJoCo 3.17.0 and the gymnasium-robotics assets into .deps/ (idempotent).
+# Fetch libtorch 2.13.0, MuJoCo 3.17.0, the gymnasium-robotics assets and gymnasium's locomotion MJCF into .deps/ (idempotent).
 setup:
     @python3 scripts/setup.py
 

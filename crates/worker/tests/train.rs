@@ -313,7 +313,7 @@ fn a_job_writes_a_loadable_checkpoint_and_paired_results() {
     assert_eq!(again.config_hash, r.config_hash);
 }
 
-/// Full paper budget (800 x 250 policy steps plus the model): minutes of CPU.
+/// Full paper budget (800 x 250 policy steps plus the model): about an hour of CPU.
 #[test]
 #[ignore = "full budget; run with `just test-slow`"]
 fn bmil_full_budget_solves_umaze_from_s0() {
