@@ -21,6 +21,7 @@ pub mod build;
 pub mod fetch;
 pub mod locomotion;
 pub mod maze;
+pub mod planner;
 pub mod point_maze;
 pub mod registry;
 pub mod rollout;

@@ -55,6 +55,15 @@ pub enum ExpertError {
     },
 }
 
+impl From<funnel_envs::planner::PlanError> for ExpertError {
+    fn from(e: funnel_envs::planner::PlanError) -> Self {
+        ExpertError::Plan {
+            env: e.env,
+            message: e.message,
+        }
+    }
+}
+
 /// Names of the experts available for `world`.
 pub fn expert_names(world: &dyn World) -> Vec<&'static str> {
     let mut names = Vec::new();

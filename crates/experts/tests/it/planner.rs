@@ -104,3 +104,61 @@ fn the_two_route_maze_sends_the_demos_down_both_routes() {
     );
     assert_eq!(went_left(Acting::Mean), 20);
 }
+
+#[test]
+fn the_path_still_to_go_shrinks_by_each_step_taken_along_it() {
+    let w = load_world("point-umaze", &funnel_core::paths::configs_dir()).expect("umaze");
+    let task = w.maze_task().expect("maze");
+    let p = GridPlanner::new(task, "point-umaze").expect("planner");
+    let goal = task.goal_target().expect("goal");
+    let (r, c) = task.maze.start_cell();
+    let start = task.maze.cell_center(r, c);
+    // from the start cell's centre: its grid distance in cells to the goal cell's centre,
+    // then inside that cell to the goal target
+    let total = p.remaining(start);
+    let (gr, gc) = task.maze.locate(goal);
+    let centre = task.maze.cell_center(gr as usize, gc as usize);
+    let tail = ((goal[0] - centre[0]).powi(2) + (goal[1] - centre[1]).powi(2)).sqrt();
+    let cells = f64::from(p.distance(r, c).expect("reachable"));
+    assert!(cells >= 4.0, "the U's start is cells away from its goal");
+    let centre_line = cells * task.maze.scale() + tail;
+    assert!(
+        (total - centre_line).abs() < 1e-9,
+        "{total} from the start, not {centre_line}"
+    );
+    // walking towards the aim 0.1 at a time, across every cell boundary of the U
+    let (mut xy, mut before, step) = (start, total, 0.1);
+    let (mut steps, mut rises) = (0, 0.0);
+    while before > step {
+        let aim = p.aim(xy);
+        let (dx, dy) = (aim[0] - xy[0], aim[1] - xy[1]);
+        let n = (dx * dx + dy * dy).sqrt();
+        xy = [xy[0] + step * dx / n, xy[1] + step * dy / n];
+        let now = p.remaining(xy);
+        // a step changes it by at most its length, but where the aim turns a corner ahead,
+        // which takes it along faster than the agent goes (by a quarter of a cell at most)
+        let bound = step + 0.25 * task.maze.scale();
+        assert!(
+            (before - now).abs() <= bound,
+            "step {steps} at {xy:?}: {before} -> {now}"
+        );
+        rises += (now - before).max(0.0);
+        before = now;
+        steps += 1;
+        assert!(
+            steps < 10 * 1000,
+            "never arrived: {now} still to go at {xy:?}"
+        );
+    }
+    // following the aim, the path still to go falls all the way, hardly ever rising
+    assert!(rises < 0.05 * total, "rose by {rises} in all");
+    // cutting the corners, the aim's route is shorter than the centre line, not longer
+    assert!(
+        (steps as f64) * step <= total + step,
+        "{steps} steps for {total}"
+    );
+    assert!(
+        (steps as f64) * step > 0.8 * total,
+        "{steps} steps for {total}"
+    );
+}
