@@ -192,7 +192,7 @@ fn heading(q: [f64; 4]) -> f64 {
 }
 
 /// The z component of the torso's up axis (1 upright, below 0 on its back).
-fn up_z(qpos: &[f64]) -> f64 {
+pub(crate) fn up_z(qpos: &[f64]) -> f64 {
     let [_, x, y, _] = normalized([qpos[3], qpos[4], qpos[5], qpos[6]]);
     1.0 - 2.0 * (x * x + y * y)
 }
@@ -355,8 +355,8 @@ impl AntArenaWorld {
     }
 }
 
-/// The walker's labels: see the module doc.
-fn obs_labels(model: &MjModel) -> Vec<String> {
+/// The walker's labels: see the module doc (also those of an ant maze's walking task).
+pub(crate) fn obs_labels(model: &MjModel) -> Vec<String> {
     let all = crate::ant_maze::obs_labels(model);
     // the ant maze's labels without x, y and time, then the target's
     let mut labels: Vec<String> = all[2..all.len() - 1].to_vec();

@@ -14,6 +14,14 @@
 //! component and `qvel_noise * N(0, 1)` on every qvel one; S_R: the torso's xy uniform in a
 //! free cell shrunk by `cell_margin` on its wall sides, the rest as S_0. Success: the torso's
 //! xy in the goal, first hit. No fall ends an episode (the reference's ant has none).
+//!
+//! Walking task (`[walk]`, e.g. `configs/envs/ant-umaze-walk.toml`): the maze as the task
+//! that trains the ant mazes' walker. The observation is the walker's input of the ant arena
+//! (29: the ant in its heading frame, the target's offset), the target being the maze
+//! planner's aim (what the `planner-walker` expert shows its walker); the reward is the path
+//! still to go ([`GridPlanner::remaining`]) gained per second, minus `ctrl_cost * |a|^2`;
+//! episodes start from a uniformly drawn S_R cell (`starts = "robust"`) or from S_0; the ant
+//! on its back ends one (terminated), reaching the goal ends one with success.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -24,8 +32,10 @@ use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::Deserialize;
 
+use crate::ant_arena::{WALKER_OBS, up_z, walker_input};
 use crate::build::{BuildContext, invalid, parse_toml};
 use crate::maze::{Goal, GoalConfig, Maze, MazeTask, Rect};
+use crate::planner::GridPlanner;
 use crate::point_maze::{
     PlannerConfig, StartNoiseConfig, TIME_FEATURE_SCALE, cell_groups, free_xy_bounds,
 };
@@ -54,10 +64,46 @@ pub struct AntMazeConfig {
     pub planner: PlannerConfig,
     #[serde(default)]
     pub ant: AntConfig,
+    /// The maze as the walker's training task instead of the Table 1 task.
+    #[serde(default)]
+    pub walk: Option<WalkConfig>,
 }
 
 fn default_horizon() -> usize {
     400
+}
+
+/// The walking task of an ant maze (`[walk]`, see the module doc).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WalkConfig {
+    /// The longest target offset the walker sees (the ant arena's `targets.max_distance`,
+    /// which the walker's input must share).
+    pub max_distance: f64,
+    /// Weight of `|a|^2` in the reward.
+    pub ctrl_cost: f64,
+    /// Where episodes start.
+    pub starts: WalkStarts,
+}
+
+impl Default for WalkConfig {
+    fn default() -> Self {
+        Self {
+            max_distance: 6.0,
+            ctrl_cost: 0.001,
+            starts: WalkStarts::Robust,
+        }
+    }
+}
+
+/// The starts of the walking task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WalkStarts {
+    /// A uniformly drawn S_R cell, then S_R's start in it: every stretch of the maze.
+    Robust,
+    /// S_0, the demos' starts.
+    Train,
 }
 
 /// The ant and its walls (`[ant]`); the defaults are the reference's.
@@ -159,6 +205,14 @@ struct Shared {
     task: MazeTask,
     model: Arc<MjModel>,
     frame_skip: usize,
+    walk: Option<Walk>,
+}
+
+/// The walking task: its settings and the planner whose aim is the target.
+struct Walk {
+    cfg: WalkConfig,
+    planner: GridPlanner,
+    step_seconds: f64,
 }
 
 /// An ant maze world: compiled model (ant + walls), layout, goal and start distributions.
@@ -210,6 +264,33 @@ impl AntMazeWorld {
                 ));
             }
         }
+        let walk = match &cfg.walk {
+            None => None,
+            Some(w) => {
+                for (field, v, min) in [
+                    ("walk.max_distance", w.max_distance, f64::MIN_POSITIVE),
+                    ("walk.ctrl_cost", w.ctrl_cost, 0.0),
+                ] {
+                    if !(v.is_finite() && v >= min) {
+                        return Err(invalid(
+                            path,
+                            field,
+                            format!(
+                                "must be a non-negative number (max_distance: positive), got {v}"
+                            ),
+                        ));
+                    }
+                }
+                let planner = GridPlanner::new(&task, ctx.id)
+                    .map_err(|e| invalid(path, "layout", e.message))?
+                    .with_ties(cfg.planner.ties);
+                Some(Walk {
+                    cfg: w.clone(),
+                    planner,
+                    step_seconds: a.step_seconds(),
+                })
+            }
+        };
         let height = a.wall_height * task.maze.scale() / 2.0;
         let (model, walls) = compile(ctx, a, &task.maze.wall_rects(), height, assets)?;
         let ngeom = model.ffi().ngeom as usize;
@@ -217,7 +298,10 @@ impl AntMazeWorld {
             .filter(|g| model.geom_bodyid()[*g] != 0)
             .collect();
         let qpos0 = MjData::new(Arc::new(model.clone())).qpos().to_vec();
-        let labels = obs_labels(&model);
+        let labels = match walk {
+            Some(_) => crate::ant_arena::obs_labels(&model),
+            None => obs_labels(&model),
+        };
         let spec = EnvSpec {
             id: ctx.id.to_string(),
             obs_dim: labels.len(),
@@ -235,6 +319,7 @@ impl AntMazeWorld {
                 task,
                 model: Arc::new(model),
                 frame_skip: a.frame_skip,
+                walk,
             }),
             ant: a.clone(),
             noise: n.clone(),
@@ -260,6 +345,11 @@ impl AntMazeWorld {
     /// The planner's settings (the look-ahead of the ant's expert).
     pub fn planner(&self) -> PlannerConfig {
         self.planner
+    }
+
+    /// The walking task's settings, when the maze is the walker's task (`[walk]`).
+    pub fn walk(&self) -> Option<&WalkConfig> {
+        self.shared.walk.as_ref().map(|w| &w.cfg)
     }
 
     /// The ids of the wall geoms and of the ant's geoms (for contact checks).
@@ -398,6 +488,18 @@ impl World for AntMazeWorld {
     }
 
     fn sample_train_start(&self, rng: &mut Rng) -> StartState {
+        if let Some(Walk {
+            cfg:
+                WalkConfig {
+                    starts: WalkStarts::Robust,
+                    ..
+                },
+            ..
+        }) = &self.shared.walk
+        {
+            let group = rng.random_range(0..self.groups.len());
+            return self.sample_robust_start(group, rng);
+        }
         let (r, c) = self.shared.task.maze.start_cell();
         let origin = self.shared.task.maze.cell_center(r, c);
         self.noisy_start(origin, rng)
@@ -431,11 +533,15 @@ impl World for AntMazeWorld {
         s
     }
 
-    /// x and y within the free cells' bounding box; the rest unbounded.
+    /// x and y within the free cells' bounding box; the rest unbounded (all of the walking
+    /// task's).
     fn obs_bounds(&self) -> (Vec<f32>, Vec<f32>) {
         let (lo, hi) = free_xy_bounds(&self.shared.task.maze);
         let n = self.shared.spec.obs_dim;
         let (mut low, mut high) = (vec![f32::MIN; n], vec![f32::MAX; n]);
+        if self.shared.walk.is_some() {
+            return (low, high);
+        }
         low[..2].copy_from_slice(&[lo[0] as f32, lo[1] as f32]);
         high[..2].copy_from_slice(&[hi[0] as f32, hi[1] as f32]);
         (low, high)
@@ -445,8 +551,12 @@ impl World for AntMazeWorld {
         Some(&self.shared.task)
     }
 
-    /// The torso's x, y and the point of the goal it aims for.
+    /// The torso's x, y and the point of the goal it aims for (none for the walking task,
+    /// whose observation has no position).
     fn task_goal(&self) -> Option<TaskGoal> {
+        if self.shared.walk.is_some() {
+            return None;
+        }
         let xy = self.shared.task.goal_target()?;
         Some(TaskGoal {
             indices: vec![0, 1],
@@ -457,7 +567,7 @@ impl World for AntMazeWorld {
 
     fn with_goal_at(&self, cell: (usize, usize), radius: f64) -> Option<Arc<dyn World>> {
         let s = &self.shared;
-        if !(radius.is_finite() && radius > 0.0 && self.cells.contains(&cell)) {
+        if !(radius.is_finite() && radius > 0.0 && self.cells.contains(&cell)) || s.walk.is_some() {
             return None;
         }
         let task = MazeTask {
@@ -473,6 +583,7 @@ impl World for AntMazeWorld {
                 task,
                 model: s.model.clone(),
                 frame_skip: s.frame_skip,
+                walk: None,
             }),
             ant: self.ant.clone(),
             noise: self.noise.clone(),
@@ -516,20 +627,34 @@ impl Env for AntMazeEnv {
     }
 
     fn step(&mut self, action: &[f32]) -> Step {
+        let walk = self.shared.walk.as_ref();
+        let before = walk.map(|w| w.planner.remaining(self.xy()));
+        let mut ctrl = 0.0;
         for (c, &a) in self.data.ctrl_mut().iter_mut().zip(action) {
             *c = clip_action(a);
+            ctrl += *c * *c;
         }
         for _ in 0..self.shared.frame_skip {
             self.data.step();
         }
         self.t += 1;
         let success = self.success();
+        let (reward, fell) = match (walk, before) {
+            (Some(w), Some(before)) => {
+                let gained = before - w.planner.remaining(self.xy());
+                (
+                    gained / w.step_seconds - w.cfg.ctrl_cost * ctrl,
+                    up_z(self.data.qpos()) < 0.0,
+                )
+            }
+            _ => (if success { 1.0 } else { 0.0 }, false),
+        };
         Step {
             obs: self.observe(),
-            reward: if success { 1.0 } else { 0.0 },
+            reward,
             success,
-            terminated: success,
-            done: success || self.t >= self.shared.spec.horizon,
+            terminated: success || fell,
+            done: success || fell || self.t >= self.shared.spec.horizon,
         }
     }
 
@@ -540,6 +665,12 @@ impl Env for AntMazeEnv {
     fn observe(&self) -> Vec<f32> {
         let q = self.data.qpos();
         let v = self.data.qvel();
+        if let Some(w) = &self.shared.walk {
+            let mut out = Vec::with_capacity(WALKER_OBS);
+            let aim = w.planner.aim(self.xy());
+            walker_input(q, v, aim, w.cfg.max_distance, &mut out);
+            return out;
+        }
         q[..NQ]
             .iter()
             .chain(&v[..NV])

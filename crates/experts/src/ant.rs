@@ -1,7 +1,8 @@
 //! The ant mazes' expert: the point mazes' BFS planner gives the point to head for (its
 //! pure-pursuit look-ahead on the shortest path), and a walker trained by `funnel rl train` in
-//! the ant arena (`configs/rl/ant-arena-ppo.toml`, committed under
-//! `experts/ant-locomotion/`) walks the ant towards it. Both act from the observation alone
+//! the ant arena (`configs/rl/ant-arena-path-ppo.toml`) or on an ant maze's walking task
+//! (`[walk]`, `configs/rl/ant-umaze-walk-ppo.toml`), read from `experts/ant-locomotion/`,
+//! walks the ant towards it. Both act from the observation alone
 //! (the torso's xy for the planner; the ant's joints and velocities for the walker, in its
 //! heading frame), so the expert can label any state of a maze.
 
@@ -71,7 +72,7 @@ impl AntMazeExpert {
         };
         if !path.is_file() {
             return Err(walker_err(funnel_rl::RlError::Config(format!(
-                "the ant's walker is not at {} (train it: `just rl-train ant-arena-ppo 0 experts/{WALKER_DIR}`)",
+                "the ant's walker is not at {} (train one: `just rl-train ant-umaze-walk-ppo 0 experts/{WALKER_DIR}`, or in the ant arena: docs/rl.md, the ant mazes' walker)",
                 path.display()
             ))));
         }
@@ -85,18 +86,25 @@ impl AntMazeExpert {
         walker
             .check_env(arena_world.spec(), path)
             .map_err(walker_err)?;
-        let arena = arena_world
+        // the walker's training env: the ant arena, or an ant maze's walking task
+        let (ant, max_distance) = if let Some(arena) =
+            arena_world.as_any().downcast_ref::<AntArenaWorld>()
+        {
+            (arena.ant(), arena.targets().max_distance)
+        } else if let Some((walk_maze, walk)) = arena_world
             .as_any()
-            .downcast_ref::<AntArenaWorld>()
-            .ok_or_else(|| {
-                walker_err(funnel_rl::RlError::Config(format!(
-                    "the walker was trained on '{arena_id}', which is not an ant arena"
-                )))
-            })?;
-        if !arena.ant().same_ant(maze.ant()) {
+            .downcast_ref::<AntMazeWorld>()
+            .and_then(|m| m.walk().map(|w| (m, w)))
+        {
+            (walk_maze.ant(), walk.max_distance)
+        } else {
             return Err(walker_err(funnel_rl::RlError::Config(format!(
-                "the walker's ant ('{arena_id}': {:?}) is not this maze's ({:?})",
-                arena.ant(),
+                "the walker was trained on '{arena_id}', which is neither an ant arena nor an ant maze's walking task"
+            ))));
+        };
+        if !ant.same_ant(maze.ant()) {
+            return Err(walker_err(funnel_rl::RlError::Config(format!(
+                "the walker's ant ('{arena_id}': {ant:?}) is not this maze's ({:?})",
                 maze.ant()
             ))));
         }
@@ -115,7 +123,7 @@ impl AntMazeExpert {
         Ok(Self {
             planner: GridPlanner::new(&task, &env)?.with_ties(maze.planner().ties),
             walker,
-            max_distance: arena.targets().max_distance,
+            max_distance,
             task,
             env,
             name,

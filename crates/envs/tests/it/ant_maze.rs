@@ -147,3 +147,76 @@ fn the_same_start_and_actions_give_the_same_episode() {
     let step = env.step(&[0.0; 8]);
     assert!(step.success && step.done);
 }
+
+/// The walking task: the walker's input with the planner's aim, the path gained per second
+/// as the reward (a potential: the rewards of an episode add up to the path gained), starts
+/// in every cell, success at the goal.
+#[test]
+fn the_walking_task_rewards_the_path_gained() {
+    use funnel_envs::ant_arena::{WALKER_OBS, walker_input};
+    use funnel_envs::planner::GridPlanner;
+    let w = world("ant-umaze-walk");
+    let a = ant(w.as_ref());
+    let walk = a.walk().expect("a walking task").clone();
+    assert_eq!(w.spec().obs_dim, WALKER_OBS);
+    assert!(w.task_goal().is_none(), "no position in its observation");
+    let task = w.maze_task().expect("maze").clone();
+    let planner = GridPlanner::new(&task, "ant-umaze-walk").expect("planner");
+    let dt = a.ant().step_seconds();
+    let mut rng = seed::rng(7);
+    // starts from every part of the maze, not only S_0's cell
+    let cells: std::collections::BTreeSet<_> = (0..60)
+        .map(|_| {
+            let s = w.sample_train_start(&mut rng);
+            task.maze.locate([s.qpos[0], s.qpos[1]])
+        })
+        .collect();
+    assert!(cells.len() >= 8, "starts in {} cells", cells.len());
+    let start = w.sample_train_start(&mut rng);
+    let mut env = w.make_env();
+    let obs = env.reset(&start);
+    let aim = planner.aim([start.qpos[0], start.qpos[1]]);
+    let mut want = Vec::new();
+    walker_input(&start.qpos, &start.qvel, aim, walk.max_distance, &mut want);
+    assert_eq!(obs, want, "the walker's input with the planner's aim");
+    let before = planner.remaining([start.qpos[0], start.qpos[1]]);
+    let (mut sum, mut ctrl, mut actions) = (0.0, 0.0, Vec::new());
+    for t in 0..40 {
+        let action: Vec<f32> = (0..8)
+            .map(|i| if (t / 5 + i) % 2 == 0 { 0.8 } else { -0.8 })
+            .collect();
+        let step = env.step(&action);
+        sum += step.reward * dt;
+        ctrl += walk.ctrl_cost * action.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>() * dt;
+        assert!(!step.success, "not at the goal yet");
+        actions.push(action);
+        if step.done {
+            break;
+        }
+    }
+    // the same start and actions in the Table 1 maze (the same physics) show where it went
+    let plain = world("ant-umaze");
+    let mut replay = plain.make_env();
+    let mut last = replay.reset(&start);
+    for action in &actions {
+        last = replay.step(action).obs;
+    }
+    let xy = [f64::from(last[0]), f64::from(last[1])];
+    let gained = before - planner.remaining(xy);
+    assert!(
+        gained.abs() > 1e-3,
+        "the ant moved along the path: {gained}"
+    );
+    assert!(
+        (sum + ctrl - gained).abs() < 1e-4,
+        "rewards {sum} + ctrl cost {ctrl} != path gained {gained}"
+    );
+    // a start inside the goal: success at once, which ends the episode
+    let goal = task.goal_target().expect("goal");
+    let mut inside = start.clone();
+    inside.qpos[0] = goal[0];
+    inside.qpos[1] = goal[1];
+    env.reset(&inside);
+    let step = env.step(&[0.0; 8]);
+    assert!(step.success && step.terminated && step.done);
+}

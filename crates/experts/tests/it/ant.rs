@@ -1,4 +1,5 @@
-//! The ant mazes' expert: a missing or foreign walker is refused with what to do.
+//! The ant mazes' expert: a missing or foreign walker is refused with what to do; a walker
+//! trained on a maze's walking task walks every ant maze.
 
 use funnel_envs::load_shipped;
 use funnel_experts::ExpertError;
@@ -26,7 +27,7 @@ fn a_missing_or_foreign_walker_is_refused() {
     let text = chain(&e);
     assert!(
         text.contains(&missing.display().to_string())
-            && text.contains("just rl-train ant-arena-ppo"),
+            && text.contains("just rl-train ant-umaze-walk-ppo"),
         "{text}"
     );
     let hopper = funnel_core::paths::experts_dir()
@@ -37,8 +38,55 @@ fn a_missing_or_foreign_walker_is_refused() {
     };
     let text = chain(&e);
     assert!(
-        text.contains("'hopper'") && text.contains("not an ant arena"),
+        text.contains("'hopper'")
+            && text.contains("neither an ant arena nor an ant maze's walking task"),
         "{text}"
     );
     assert!(default_walker().ends_with("ant-locomotion/policy.safetensors"));
+}
+
+/// A walker of the walking task (a few PPO updates: what matters is where it may come from)
+/// is the walker of every ant maze with the same ant, and acts on their observations.
+#[test]
+fn a_walker_of_a_mazes_walking_task_walks_every_ant_maze() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let text = r#"
+env = "ant-umaze-walk"
+algorithm = "ppo"
+total_steps = 256
+eval_episodes = 1
+
+[ppo]
+num_steps = 128
+num_minibatches = 2
+update_epochs = 1
+"#;
+    let cfg = funnel_config::rl::RlConfig::parse(text, std::path::Path::new("walk.toml"))
+        .expect("config");
+    let world = load_shipped("ant-umaze-walk").expect("walking task");
+    let opts = funnel_rl::run::RunOptions {
+        config: cfg,
+        seed: 0,
+        out: dir.path().to_path_buf(),
+        checkpoint_every: 1,
+    };
+    funnel_rl::run::train(world, &opts, &mut |_| std::ops::ControlFlow::Continue(()))
+        .expect("train");
+    let walker = dir.path().join(funnel_rl::run::POLICY_FILE);
+    for id in ["ant-umaze", "ant-corridor7x7"] {
+        let maze = load_shipped(id).expect("ant maze");
+        let mut expert = AntMazeExpert::load(maze.as_ref(), &walker)
+            .unwrap_or_else(|e| panic!("{id}: {}", chain(&e)));
+        let mut rng = funnel_core::seed::rng(1);
+        let mut env = maze.make_env();
+        let obs = env.reset(&maze.sample_train_start(&mut rng));
+        let batch = funnel_envs::Batch {
+            rows: 1,
+            cols: obs.len(),
+            data: obs,
+        };
+        use funnel_envs::Actor as _;
+        let a = expert.act(&batch).expect("act");
+        assert_eq!((a.rows, a.cols), (1, 8), "{id}");
+    }
 }
