@@ -205,6 +205,7 @@ pub async fn store_report(
     };
     let rows = store_runs(&pool, sweep).await.map_err(store_err)?;
     let grid_rows = store_grid_runs(&pool, sweep).await.map_err(store_err)?;
+    let goal_rows = store_goal_runs(&pool, sweep).await.map_err(store_err)?;
     pool.close().await;
     let mut by_sweep: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
     let versions = rows
@@ -225,7 +226,7 @@ pub async fn store_report(
         versions.sort_unstable();
         one_version(&format!("sweep '{name}'"), &versions, allow_mixed)?;
     }
-    Ok(match (rows.is_empty(), grid_rows.is_empty()) {
+    let mut out = match (rows.is_empty(), grid_rows.is_empty()) {
         (_, true) => render(&rows, &papers.bmil, markdown),
         (true, false) => render_grid(&grid_rows, &papers.rime, markdown),
         (false, false) => format!(
@@ -233,7 +234,12 @@ pub async fn store_report(
             render(&rows, &papers.bmil, markdown),
             render_grid(&grid_rows, &papers.rime, markdown)
         ),
-    })
+    };
+    if !goal_rows.is_empty() {
+        out.push('\n');
+        out.push_str(&render_goals(&goal_rows, markdown));
+    }
+    Ok(out)
 }
 
 /// The report of a study folder: its `store.db`, else its `runs/*/result.json`.
@@ -445,6 +451,106 @@ pub async fn store_runs(
     .bind(sweep)
     .fetch_all(pool)
     .await
+}
+
+/// A finished run's multi-goal evaluation (`[eval] goal_trials`): its success towards every
+/// other free cell, and the env's default expert's on the same starts and goals.
+#[derive(Debug, Clone, PartialEq, sqlx::FromRow)]
+pub struct StoreGoalRun {
+    pub sweep: String,
+    pub sweep_id: i64,
+    pub env: String,
+    pub method: String,
+    pub seed: i64,
+    pub goals: f64,
+    pub expert_goals: f64,
+}
+
+/// The runs with a multi-goal evaluation, of one sweep (by name or id) or of all; read from
+/// the runs' results themselves, so that a store of any age answers.
+pub async fn store_goal_runs(
+    pool: &SqlitePool,
+    sweep: Option<&str>,
+) -> Result<Vec<StoreGoalRun>, sqlx::Error> {
+    sqlx::query_as(
+        "SELECT s.name AS sweep, j.sweep_id, j.env, j.method, j.seed,
+                1.0 * json_extract(r.result_json, '$.goals.policy.success.rate') AS goals,
+                1.0 * json_extract(r.result_json, '$.goals.expert.success.rate') AS expert_goals
+         FROM runs r JOIN jobs j ON j.id = r.job_id JOIN sweeps s ON s.id = j.sweep_id
+         WHERE json_valid(r.result_json)
+           AND json_extract(r.result_json, '$.goals.policy.success.rate') IS NOT NULL
+           AND json_extract(r.result_json, '$.goals.expert.success.rate') IS NOT NULL
+           AND (? IS NULL OR s.name = ? OR CAST(j.sweep_id AS TEXT) = ?)
+         ORDER BY j.sweep_id, j.env, j.method, j.seed",
+    )
+    .bind(sweep)
+    .bind(sweep)
+    .bind(sweep)
+    .fetch_all(pool)
+    .await
+}
+
+/// The multi-goal table, one per sweep: per env and method the success towards every other
+/// free cell from S_0 (mean and t-interval over seeds), beside the env's default expert on
+/// the same starts and goals.
+pub fn render_goals(runs: &[StoreGoalRun], markdown: bool) -> String {
+    let mut s = String::new();
+    for (i, id) in distinct(runs.iter().map(|r| r.sweep_id))
+        .into_iter()
+        .enumerate()
+    {
+        let of_sweep: Vec<&StoreGoalRun> = runs.iter().filter(|r| r.sweep_id == id).collect();
+        let mut keys = distinct(of_sweep.iter().map(|r| (r.env.as_str(), r.method.as_str())));
+        keys.sort_by(|a, b| (a.0, method_rank(a.1), a.1).cmp(&(b.0, method_rank(b.1), b.1)));
+        let pct = |v: Option<(f64, f64)>, n: usize| match v {
+            Some((m, _)) if n < 2 => format!("{:.1}", 100.0 * m),
+            Some((m, h)) => format!("{:.1} +- {:.1}", 100.0 * m, 100.0 * h),
+            None => "-".into(),
+        };
+        let cells: Vec<Vec<String>> = keys
+            .iter()
+            .map(|&(env, method)| {
+                let of: Vec<&&StoreGoalRun> = of_sweep
+                    .iter()
+                    .filter(|r| r.env == env && r.method == method)
+                    .collect();
+                let goals: Vec<f64> = of.iter().map(|r| r.goals).collect();
+                let expert: Vec<f64> = of.iter().map(|r| r.expert_goals).collect();
+                vec![
+                    env.to_string(),
+                    method.to_string(),
+                    of.len().to_string(),
+                    pct(funnel_eval::stats::mean_t95(&goals), of.len()),
+                    pct(funnel_eval::stats::mean_t95(&expert), of.len()),
+                ]
+            })
+            .collect();
+        if i > 0 {
+            s.push('\n');
+        }
+        let _ = writeln!(
+            s,
+            "sweep '{}': towards every other free cell (multi-goal)",
+            of_sweep[0].sweep
+        );
+        if markdown {
+            s.push('\n');
+        }
+        s.push_str(&table::grid(
+            &["env", "method", "seeds", "goals %", "expert goals %"],
+            &cells,
+            2,
+            markdown,
+        ));
+        if markdown {
+            s.push('\n');
+        }
+    }
+    let _ = writeln!(
+        s,
+        "(goals: S_0 trials towards the centre of every free cell but the start cell, success within `[eval] goal_radius`, first hit; mean +- t(0.975, n-1) s / sqrt(n) over seeds; expert: the env's default expert on the same starts and goals)"
+    );
+    s
 }
 
 /// The values of `items` in the order they first appear, each once.

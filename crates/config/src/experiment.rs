@@ -299,6 +299,12 @@ fn validate_mixing(
 pub struct EvalSection {
     pub trials_per_group: usize,
     pub in_distribution_trials: usize,
+    /// Trials from S_0 towards every other free cell of a maze (the multi-goal evaluation of
+    /// a goal-conditioned policy, beside the env's default expert on the same starts and
+    /// goals); 0: none.
+    pub goal_trials: usize,
+    /// With `goal_trials`: success within this distance of a goal cell's centre.
+    pub goal_radius: f64,
 }
 
 impl Default for EvalSection {
@@ -306,6 +312,8 @@ impl Default for EvalSection {
         Self {
             trials_per_group: 100,
             in_distribution_trials: 100,
+            goal_trials: 0,
+            goal_radius: 0.6,
         }
     }
 }
@@ -519,6 +527,12 @@ impl ExperimentConfig {
         }
         if self.eval.trials_per_group == 0 || self.eval.in_distribution_trials == 0 {
             return Err(FieldError::new("eval", "trial counts must be at least 1"));
+        }
+        if !(self.eval.goal_radius.is_finite() && self.eval.goal_radius > 0.0) {
+            return Err(FieldError::new(
+                "eval.goal_radius",
+                format!("must be a positive distance, got {}", self.eval.goal_radius),
+            ));
         }
         if let Some(b) = &self.bmil {
             validate_mixing(

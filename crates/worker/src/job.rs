@@ -66,6 +66,10 @@ pub enum JobError {
         #[source]
         source: PlotError,
     },
+    #[error(
+        "env '{env}' is not a maze: `[eval] goal_trials` (the multi-goal evaluation) needs one"
+    )]
+    GoalsWithoutMaze { env: String },
     #[error("cannot resume from {path}")]
     Resume {
         path: PathBuf,
@@ -226,7 +230,18 @@ pub struct JobResult {
     pub policy: EvalReport,
     /// The expert on the same start states (the upper bound).
     pub expert: EvalReport,
+    /// The multi-goal evaluation (`[eval] goal_trials`), when asked for.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub goals: Option<GoalResults>,
     pub seconds: f64,
+}
+
+/// The policy and the env's default expert towards every other free cell of a maze, on the
+/// same starts and goals (`funnel_eval::goals`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GoalResults {
+    pub policy: funnel_eval::GoalReport,
+    pub expert: funnel_eval::GoalReport,
 }
 
 impl JobResult {
@@ -570,12 +585,56 @@ fn evaluate_paired(
     Ok((policy_report, expert_report))
 }
 
+/// Step 4b: with `[eval] goal_trials`, the policy and the env's default expert towards every
+/// other free cell (the seed's own starts and goals: paired across the methods of a seed).
+fn evaluate_goals(
+    spec: &JobSpec,
+    world: &Arc<dyn World>,
+    policy: &mut dyn funnel_policy::Policy,
+    progress: &dyn Progress,
+) -> Result<Option<GoalResults>, JobError> {
+    let eval = &spec.config.eval;
+    if eval.goal_trials == 0 {
+        return Ok(None);
+    }
+    let cfg = funnel_eval::GoalEvalConfig {
+        seed: seed::derive(spec.seed, "eval-goals"),
+        trials_per_goal: eval.goal_trials,
+        radius: eval.goal_radius,
+    };
+    let goals = world
+        .maze_task()
+        .map_or(0, |t| t.maze.free_cells().len().saturating_sub(1));
+    let total = (goals * cfg.trials_per_goal) as u64;
+    progress.phase("goals policy", total);
+    let policy_report = funnel_eval::evaluate_goals(world.as_ref(), policy, &cfg, &|n| {
+        progress.advance(n as u64)
+    })?;
+    progress.done();
+    let mut expert = make_expert(world, "expert")?;
+    progress.phase("goals expert", total);
+    let expert_report = funnel_eval::evaluate_goals(world.as_ref(), expert.as_mut(), &cfg, &|n| {
+        progress.advance(n as u64)
+    })?;
+    progress.done();
+    Ok(Some(GoalResults {
+        policy: policy_report,
+        expert: expert_report,
+    }))
+}
+
 /// Runs one job and writes `policy.safetensors`, `train_log.json`, `result.json` and the heat
 /// maps (mazes) into `spec.out_dir`.
 pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobError> {
     let started = Instant::now();
     let cfg = spec.config;
     let world = load_world(&cfg.env, spec.configs_dir)?;
+    // refused before any training: the multi-goal evaluation needs a maze's cells
+    if cfg.eval.goal_trials > 0 && world.maze_task().is_none() {
+        return Err(JobError::GoalsWithoutMaze {
+            env: cfg.env.clone(),
+        });
+    }
     std::fs::create_dir_all(spec.out_dir).map_err(|source| JobError::Write {
         path: spec.out_dir.to_path_buf(),
         source,
@@ -629,6 +688,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
 
     // 4. evaluate the policy and the expert on the same starts
     let (policy_report, expert_report) = evaluate_paired(spec, &world, policy.as_mut(), progress)?;
+    let goals = evaluate_goals(spec, &world, policy.as_mut(), progress)?;
 
     // 5. the result
     let result = JobResult {
@@ -658,6 +718,7 @@ pub fn run(spec: &JobSpec, progress: &dyn Progress) -> Result<JobResult, JobErro
         },
         policy: policy_report,
         expert: expert_report,
+        goals,
         seconds: started.elapsed().as_secs_f64(),
     };
     write_json(&spec.out_dir.join("result.json"), &result)?;

@@ -959,10 +959,37 @@ fn gcbc_acts_with_the_task_goal_and_restores_with_it() {
     c.demos.episodes = 2;
     c.eval.trials_per_group = 2;
     c.eval.in_distribution_trials = 4;
+    // the shipped config asks for the multi-goal evaluation: fewer trials here
+    assert!(
+        c.eval.goal_trials > 0,
+        "the gcbc configs evaluate towards every cell"
+    );
+    c.eval.goal_trials = 2;
     let dir = tempfile::tempdir().expect("tmp");
     let r = job::run(&job_spec(&c, 0, dir.path(), Resume::Never), &Quiet).expect("gcbc job");
     assert_eq!(r.method, Method::Gcbc);
     assert_eq!(r.train.policy_steps, 20);
+    // towards every free cell but the start's, the policy and the planner on the same goals
+    let goals = r.goals.as_ref().expect("the multi-goal evaluation");
+    let cells = w.maze_task().expect("maze").maze.free_cells().len() - 1;
+    for report in [&goals.policy, &goals.expert] {
+        assert_eq!(report.goals.len(), cells);
+        assert_eq!(report.success.trials, 2 * cells as u64);
+        assert_eq!(
+            report.eval_seed, goals.policy.eval_seed,
+            "the same starts and goals"
+        );
+    }
+    assert!(
+        goals.expert.success.rate >= 0.9,
+        "the planner reaches the cells: {:?}",
+        goals.expert.success
+    );
+    let saved: job::JobResult = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("result.json")).expect("result.json"),
+    )
+    .expect("parse");
+    assert_eq!(saved.goals.as_ref(), Some(goals), "result.json keeps it");
     let ckpt = dir.path().join("policy.safetensors");
     let meta = funnel_models::checkpoint::metadata(&ckpt).expect("metadata");
     let goal = w.task_goal().expect("the maze has a goal");
@@ -1096,4 +1123,24 @@ fn a_learner_that_hides_the_velocities_acts_on_positions_only() {
     .expect_err("an unknown component is refused");
     let msg = funnel_core::error_chain(&e);
     assert!(msg.contains("speed") && msg.contains("vheading"), "{msg}");
+}
+
+/// The multi-goal evaluation needs a maze: asked for elsewhere, the job stops before it trains.
+#[test]
+fn goal_trials_outside_a_maze_are_refused_before_training() {
+    let mut c = config("bc", "fetch-push");
+    c.eval.goal_trials = 2;
+    let dir = tempfile::tempdir().expect("tmp");
+    let Err(e) = job::run(&job_spec(&c, 0, dir.path(), Resume::Never), &Quiet) else {
+        panic!("goal trials on Fetch")
+    };
+    assert!(matches!(e, job::JobError::GoalsWithoutMaze { .. }), "{e}");
+    assert!(
+        e.to_string().contains("fetch-push") && e.to_string().contains("goal_trials"),
+        "{e}"
+    );
+    assert!(
+        !dir.path().join("policy.safetensors").exists(),
+        "nothing trained"
+    );
 }

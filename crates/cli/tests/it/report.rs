@@ -298,3 +298,57 @@ async fn a_mixed_store_reports_robustness_and_grid_tables() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// Runs with a multi-goal evaluation get its table: per env and method the mean success
+/// towards every other cell over seeds with its t-interval, beside the expert's; runs
+/// without one add nothing.
+#[tokio::test]
+async fn the_multi_goal_table_follows_the_runs_goal_results() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let db = dir.path().join("r.db");
+    let store = Store::open(&db).await.expect("open");
+    store.submit(&plan(SWEEP), 0).await.expect("submit");
+    // bmil's seeds (standing in for a goal-conditioned row) carry goal results: 25, 50, 60 %
+    // of the goals, the expert 100, 95, 100 %
+    let goals = [(0.25, 1.0), (0.5, 0.95), (0.6, 1.0)];
+    while let Some(j) = store
+        .lease("w", "v", &[], &[], 10)
+        .await
+        .expect("lease")
+        .job
+    {
+        let mut r = report(&j.lease_id, "w", 30);
+        if j.method == "bmil" {
+            let (p, e) = goals[j.seed as usize];
+            r.result_json = format!(
+                r#"{{"goals": {{"policy": {{"success": {{"rate": {p}}}}}, "expert": {{"success": {{"rate": {e}}}}}}}}}"#
+            );
+        }
+        store.report_result(&r, 20).await.expect("report");
+    }
+    let runs = funnel::report::store_goal_runs(store.pool(), None)
+        .await
+        .expect("goal runs");
+    assert_eq!(runs.len(), 3, "only the runs that have goal results");
+    assert!(runs.iter().all(|r| r.method == "bmil"));
+    let text = funnel::report::render_goals(&runs, false);
+    let (m, h) = funnel_eval::stats::mean_t95(&[0.25, 0.5, 0.6]).expect("ci");
+    let (em, eh) = funnel_eval::stats::mean_t95(&[1.0, 0.95, 1.0]).expect("ci");
+    let cell = format!("{:.1} +- {:.1}", 100.0 * m, 100.0 * h);
+    let expert = format!("{:.1} +- {:.1}", 100.0 * em, 100.0 * eh);
+    assert!(
+        text.contains(&cell) && text.contains(&expert),
+        "{text}\nwithout {cell} / {expert}"
+    );
+    assert!(text.contains("multi-goal"), "{text}");
+    // and the store's whole report carries it after the robustness table
+    let papers = funnel::report::Papers::default();
+    let whole = funnel::report::store_report(&db, None, &papers, false, true)
+        .await
+        .expect("report");
+    let (robust, rest) = whole
+        .split_once("towards every other free cell")
+        .expect("goals table");
+    assert!(robust.contains("sweep 's' (code "), "{whole}");
+    assert!(rest.contains(&cell), "{whole}");
+}
