@@ -441,7 +441,8 @@ async fn a_job_dir_with_its_own_checkpoint_is_evaluated_without_training_again()
 /// The link between a worker and the coordinator cut mid-job for longer than the lease (a
 /// relay that stops carrying bytes; traffic stays on this machine): the lease expires, a
 /// second worker does the job, the cut-off worker's job process runs to its end, and its
-/// report, which gets through once the link is back, is refused. One run, the live lease's.
+/// report, which gets through once the link is back, is refused (or, when a heartbeat gets
+/// through first, never sent: the lease is over). One run, the live lease's.
 #[tokio::test]
 async fn a_worker_cut_off_mid_job_has_its_late_report_refused_and_the_job_done_once() {
     let _heavy = HEAVY.lock().await;
@@ -482,9 +483,14 @@ async fn a_worker_cut_off_mid_job_has_its_late_report_refused_and_the_job_done_o
             assert!(log.contains("lease"), "{log}");
             break;
         }
+        // or a heartbeat got through first and told it the lease is over, so it never sent
+        // the result (on a loaded machine the heartbeat can win the race to the coordinator)
+        if log.contains("lease lost") {
+            break;
+        }
         assert!(
             t.elapsed() < Duration::from_secs(120),
-            "the late report was not refused:\n{log}"
+            "the late report was neither refused nor dropped for the lost lease:\n{log}"
         );
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
