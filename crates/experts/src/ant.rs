@@ -44,9 +44,13 @@ pub struct AntMazeExpert {
 impl AntMazeExpert {
     pub const NAME: &'static str = "planner-walker";
 
-    /// Whether `world` is an ant maze.
+    /// Whether `world` is an ant maze (its Table 1 task: a walking task's observation is
+    /// already the walker's input).
     pub fn supports(world: &dyn World) -> bool {
-        world.as_any().is::<AntMazeWorld>()
+        world
+            .as_any()
+            .downcast_ref::<AntMazeWorld>()
+            .is_some_and(|m| m.walk().is_none())
     }
 
     /// The expert of the ant maze `world` with the walker at `path`; an error when the walker
@@ -61,6 +65,11 @@ impl AntMazeExpert {
             .as_any()
             .downcast_ref::<AntMazeWorld>()
             .ok_or_else(|| plan_err("not an ant maze".into()))?;
+        if maze.walk().is_some() {
+            return Err(plan_err(
+                "a walking task ([walk]): its observation is the walker's own input, so it has no planner-walker expert; a walker trained on it acts there itself (`funnel rl eval`)".into(),
+            ));
+        }
         let task = maze
             .maze_task()
             .ok_or_else(|| plan_err("no maze".into()))?

@@ -43,6 +43,13 @@ fn a_missing_or_foreign_walker_is_refused() {
         "{text}"
     );
     assert!(default_walker().ends_with("ant-locomotion/policy.safetensors"));
+    // a walking task has no planner-walker: its observation is the walker's input already
+    let walk = load_shipped("ant-umaze-walk").expect("walking task");
+    assert!(!AntMazeExpert::supports(walk.as_ref()));
+    let Err(e) = AntMazeExpert::load(walk.as_ref(), &hopper) else {
+        panic!("a walking task has no planner-walker")
+    };
+    assert!(chain(&e).contains("walking task"), "{}", chain(&e));
 }
 
 /// A walker of the walking task (a few PPO updates: what matters is where it may come from)
