@@ -267,19 +267,19 @@ impl AntMazeWorld {
         let walk = match &cfg.walk {
             None => None,
             Some(w) => {
-                for (field, v, min) in [
-                    ("walk.max_distance", w.max_distance, f64::MIN_POSITIVE),
-                    ("walk.ctrl_cost", w.ctrl_cost, 0.0),
-                ] {
-                    if !(v.is_finite() && v >= min) {
-                        return Err(invalid(
-                            path,
-                            field,
-                            format!(
-                                "must be a non-negative number (max_distance: positive), got {v}"
-                            ),
-                        ));
-                    }
+                if !(w.max_distance.is_finite() && w.max_distance > 0.0) {
+                    return Err(invalid(
+                        path,
+                        "walk.max_distance",
+                        format!("must be a positive distance, got {}", w.max_distance),
+                    ));
+                }
+                if !(w.ctrl_cost.is_finite() && w.ctrl_cost >= 0.0) {
+                    return Err(invalid(
+                        path,
+                        "walk.ctrl_cost",
+                        format!("must be a non-negative number, got {}", w.ctrl_cost),
+                    ));
                 }
                 let planner = GridPlanner::new(&task, ctx.id)
                     .map_err(|e| invalid(path, "layout", e.message))?

@@ -220,3 +220,35 @@ fn the_walking_task_rewards_the_path_gained() {
     let step = env.step(&[0.0; 8]);
     assert!(step.success && step.terminated && step.done);
 }
+
+#[test]
+fn bad_walking_task_settings_are_refused_by_name() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::create_dir_all(dir.path().join("envs")).expect("mkdir");
+    let umaze =
+        std::fs::read_to_string(funnel_core::paths::configs_dir().join("envs/point-umaze.toml"))
+            .expect("point-umaze");
+    let cases = [
+        ("max_distance = 0.0", "walk.max_distance"),
+        ("ctrl_cost = -1.0", "walk.ctrl_cost"),
+        ("starts = \"anywhere\"", "starts"),
+    ];
+    for (i, (line, field)) in cases.iter().enumerate() {
+        let id = format!("walk{i}");
+        // the point maze's layout and goal as an ant maze with a [walk] section
+        let text = umaze.replace("kind = \"point-maze\"", "kind = \"ant-maze\"");
+        std::fs::write(
+            dir.path().join("envs").join(format!("{id}.toml")),
+            format!("{text}\n[walk]\n{line}\n"),
+        )
+        .expect("write");
+        let Err(e) = funnel_envs::load_world(&id, dir.path()) else {
+            panic!("{line} accepted")
+        };
+        let chain = format!(
+            "{e} {:?}",
+            std::error::Error::source(&e).map(|s| s.to_string())
+        );
+        assert!(chain.contains(field), "{line}: {chain}");
+    }
+}
