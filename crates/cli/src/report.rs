@@ -183,11 +183,36 @@ pub fn results_report(
     let versions = sorted_versions(results.iter().map(|r| r.code_version.as_str()));
     one_version(&format!("{} runs", rows.len()), &versions, allow_mixed)?;
     let head = format!("{} runs (code {})\n", rows.len(), versions.join(", "));
-    Ok(if markdown {
+    let mut out = if markdown {
         format!("{head}\n{}", table::render_markdown(&rows, paper))
     } else {
         format!("{head}{}", table::render(&rows, paper))
-    })
+    };
+    let goal_rows = result_goal_runs(&results);
+    if !goal_rows.is_empty() {
+        out.push('\n');
+        out.push_str(&render_goals(&goal_rows, markdown));
+    }
+    Ok(out)
+}
+
+/// The multi-goal evaluations of result files, as one "sweep" named `result files`.
+fn result_goal_runs(results: &[JobResult]) -> Vec<StoreGoalRun> {
+    results
+        .iter()
+        .filter_map(|r| {
+            let g = r.goals.as_ref()?;
+            Some(StoreGoalRun {
+                sweep: "result files".into(),
+                sweep_id: 0,
+                env: r.env.clone(),
+                method: r.row(),
+                seed: i64::try_from(r.seed).unwrap_or(i64::MAX),
+                goals: g.policy.success.rate,
+                expert_goals: g.expert.success.rate,
+            })
+        })
+        .collect()
 }
 
 /// The report of one store (of one sweep, by name or id, or of all).

@@ -50,6 +50,25 @@ pub struct GoalReport {
     pub seconds: f64,
 }
 
+/// The goal cells of `world`'s multi-goal evaluation, in the order goal `k` is seeded: every
+/// free cell of its maze but the start cell (row-major). An error when `world` is not a maze
+/// or has no cell besides the start.
+pub fn goal_cells(world: &dyn World) -> Result<Vec<(usize, usize)>, EvalError> {
+    let no_goals = || EvalError::NoGoals {
+        env: world.spec().id.clone(),
+    };
+    let maze = &world.maze_task().ok_or_else(no_goals)?.maze;
+    let cells: Vec<(usize, usize)> = maze
+        .free_cells()
+        .into_iter()
+        .filter(|&c| c != maze.start_cell())
+        .collect();
+    if cells.is_empty() {
+        return Err(no_goals());
+    }
+    Ok(cells)
+}
+
 /// Evaluates `actor` towards every goal cell of `world` (see the module docs); afterwards the
 /// actor is told `world`'s own goal again.
 pub fn evaluate_goals(
@@ -68,15 +87,7 @@ pub fn evaluate_goals(
     let no_goals = || EvalError::NoGoals {
         env: spec.id.clone(),
     };
-    let maze = &world.maze_task().ok_or_else(no_goals)?.maze;
-    let cells: Vec<(usize, usize)> = maze
-        .free_cells()
-        .into_iter()
-        .filter(|&c| c != maze.start_cell())
-        .collect();
-    if cells.is_empty() {
-        return Err(no_goals());
-    }
+    let cells = goal_cells(world)?;
     let (mut goals, mut episodes, mut env_steps) = (Vec::new(), 0u64, 0u64);
     for (k, &cell) in cells.iter().enumerate() {
         let there = world.with_goal_at(cell, cfg.radius).ok_or_else(no_goals)?;

@@ -21,6 +21,6 @@ pub mod robustness;
 pub mod stats;
 pub mod table;
 
-pub use goals::{GoalEvalConfig, GoalReport, evaluate_goals, goals_table};
+pub use goals::{GoalEvalConfig, GoalReport, evaluate_goals, goal_cells, goals_table};
 pub use report::{Counts, EvalReport, GroupCounts, Reached};
 pub use robustness::{EvalConfig, EvalError, evaluate};

@@ -602,10 +602,7 @@ fn evaluate_goals(
         trials_per_goal: eval.goal_trials,
         radius: eval.goal_radius,
     };
-    let goals = world
-        .maze_task()
-        .map_or(0, |t| t.maze.free_cells().len().saturating_sub(1));
-    let total = (goals * cfg.trials_per_goal) as u64;
+    let total = (funnel_eval::goal_cells(world.as_ref())?.len() * cfg.trials_per_goal) as u64;
     progress.phase("goals policy", total);
     let policy_report = funnel_eval::evaluate_goals(world.as_ref(), policy, &cfg, &|n| {
         progress.advance(n as u64)

@@ -164,11 +164,7 @@ fn goals(
     anyhow::ensure!(cfg.trials_per_goal > 0, "--trials must be at least 1");
     let mut actors = vec![actor];
     actors.extend(expert);
-    // every free cell but the start cell is a goal
-    let episodes = world
-        .maze_task()
-        .map_or(0, |t| t.maze.free_cells().len().saturating_sub(1))
-        * cfg.trials_per_goal;
+    let episodes = funnel_eval::goal_cells(world.as_ref())?.len() * cfg.trials_per_goal;
     let mut reports = Vec::new();
     for a in &mut actors {
         info!(env = %world.spec().id, actor = a.name(), eval_seed = cfg.seed, "evaluating towards every goal cell");

@@ -342,6 +342,44 @@ fn train_then_report() {
         "{t}"
     );
 
+    // a result with a multi-goal evaluation gets the goals table after the robustness table
+    let mut with_goals = serde_json::from_str::<serde_json::Value>(
+        &std::fs::read_to_string(dir.path().join("run/result.json")).expect("read"),
+    )
+    .expect("json");
+    let goal_report = |actor: &str, successes: u64| {
+        serde_json::json!({
+            "env": "point-umaze", "config_hash": "h", "actor": actor, "eval_seed": 1,
+            "code_version": "v", "horizon": 300, "radius": 0.6, "trials_per_goal": 4,
+            "success": {"successes": successes, "trials": 8, "rate": successes as f64 / 8.0,
+                        "ci_low": 0.0, "ci_high": 1.0},
+            "goals": [], "episodes": 8, "env_steps": 800, "seconds": 1.0
+        })
+    };
+    with_goals["goals"] =
+        serde_json::json!({"policy": goal_report("bc", 3), "expert": goal_report("planner", 8)});
+    std::fs::create_dir_all(dir.path().join("goals")).expect("mkdir");
+    std::fs::write(
+        dir.path().join("goals/result.json"),
+        serde_json::to_string(&with_goals).expect("json"),
+    )
+    .expect("write");
+    let out = funnel(&["report", "goals/result.json"], dir.path());
+    assert!(out.status.success(), "{}", text(&out));
+    let t = text(&out);
+    let (robust, goals) = t
+        .split_once("towards every other free cell")
+        .unwrap_or_else(|| panic!("no goals table: {t}"));
+    assert!(robust.contains("49.0 +- 1.9"), "{t}");
+    let row = goals
+        .lines()
+        .find(|l| l.starts_with("point-umaze"))
+        .unwrap_or_else(|| panic!("{t}"));
+    assert!(
+        row.contains(" bc ") && row.contains("37.5") && row.contains("100.0"),
+        "3 of 8 towards the goals, the expert 8 of 8: {row}"
+    );
+
     // the same run twice: refused, naming both files
     std::fs::create_dir_all(dir.path().join("copy")).expect("mkdir");
     std::fs::copy(
