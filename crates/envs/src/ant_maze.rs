@@ -242,6 +242,7 @@ impl AntMazeWorld {
         a.check(path)?;
         let n = &cfg.start;
         n.check(path, cfg.scale)?;
+        cfg.planner.check(path, cfg.scale)?;
         let task = MazeTask {
             maze,
             goal,
@@ -283,7 +284,7 @@ impl AntMazeWorld {
                 }
                 let planner = GridPlanner::new(&task, ctx.id)
                     .map_err(|e| invalid(path, "layout", e.message))?
-                    .with_ties(cfg.planner.ties);
+                    .configured(&cfg.planner);
                 Some(Walk {
                     cfg: w.clone(),
                     planner,

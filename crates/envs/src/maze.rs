@@ -249,6 +249,52 @@ impl Maze {
         }
         false
     }
+
+    /// How far `xy` is from the nearest wall square in `collides`'s measure (the largest
+    /// radius that does not collide), at most half a cell (the walls beyond the neighbouring
+    /// cells are farther).
+    pub fn clearance(&self, xy: [f64; 2]) -> f64 {
+        let (row, col) = self.locate(xy);
+        let mut gap = self.scale / 2.0;
+        for dr in -1..=1 {
+            for dc in -1..=1 {
+                let (r, c) = (row + dr, col + dc);
+                if self.is_wall(r, c) {
+                    let [cx, cy] = self.square_centre(r, c);
+                    let d = (xy[0] - cx).abs().max((xy[1] - cy).abs()) - self.scale / 2.0;
+                    gap = gap.min(d);
+                }
+            }
+        }
+        gap
+    }
+
+    /// Whether the segment `a -> b` keeps clear of every wall square grown by `radius` (the
+    /// squares `collides` tests a point against).
+    pub fn segment_clear(&self, a: [f64; 2], b: [f64; 2], radius: f64) -> bool {
+        let h = self.scale / 2.0 + radius;
+        let (ra, ca) = self.locate(a);
+        let (rb, cb) = self.locate(b);
+        // cells whose grown square can meet the segment: its cells' box plus one (radius is
+        // below half a cell where it matters; a larger one only widens the search)
+        let reach = 1 + (radius / self.scale).ceil() as i64;
+        for r in ra.min(rb) - reach..=ra.max(rb) + reach {
+            for c in ca.min(cb) - reach..=ca.max(cb) + reach {
+                if self.is_wall(r, c) && segment_meets_box(a, b, self.square_centre(r, c), h) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// The centre of cell `(row, col)`'s square, for cells outside the grid too.
+    fn square_centre(&self, row: i64, col: i64) -> [f64; 2] {
+        [
+            (col - self.start.1 as i64) as f64 * self.scale,
+            (row - self.start.0 as i64) as f64 * self.scale,
+        ]
+    }
 }
 
 /// The walls as the reference's manual collision sees them: for every wall cell and every
@@ -473,6 +519,32 @@ impl MazeTask {
             }),
         }
     }
+}
+
+/// Whether segment `a -> b` meets the closed square of half-size `h` around `centre`
+/// (Liang-Barsky clipping).
+fn segment_meets_box(a: [f64; 2], b: [f64; 2], centre: [f64; 2], h: f64) -> bool {
+    let (mut t0, mut t1) = (0.0_f64, 1.0_f64);
+    for axis in 0..2 {
+        let d = b[axis] - a[axis];
+        let (lo, hi) = (centre[axis] - h - a[axis], centre[axis] + h - a[axis]);
+        if d == 0.0 {
+            if lo > 0.0 || hi < 0.0 {
+                return false;
+            }
+            continue;
+        }
+        let (mut e0, mut e1) = (lo / d, hi / d);
+        if e0 > e1 {
+            std::mem::swap(&mut e0, &mut e1);
+        }
+        t0 = t0.max(e0);
+        t1 = t1.min(e1);
+        if t0 > t1 {
+            return false;
+        }
+    }
+    true
 }
 
 #[cfg(test)]

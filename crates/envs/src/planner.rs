@@ -5,7 +5,10 @@
 //! it (where a circle of that radius around the agent last crosses the polyline: pure
 //! pursuit), or at the nearest point of the polyline when it is farther away than that. With a
 //! lookahead above half a cell the aim moves continuously as the agent passes from cell to
-//! cell.
+//! cell. With `[planner] aim = { kind = "visible", clearance = c }` it aims instead at the
+//! farthest point of the polyline it can see with `c` to spare (walls grown by `c`): it cuts
+//! the corners it can, as a taut string would, and the line it walks is close to the
+//! shortest one through the maze rather than the cells' centre lines.
 //!
 //! The point mazes' expert steers the point agent towards the aim; the ant mazes' expert has
 //! a walker walk to it (`funnel-experts`); [`GridPlanner::remaining`] is the path length
@@ -15,7 +18,7 @@ use std::collections::VecDeque;
 
 use crate::TaskGoal;
 use crate::maze::{Goal, Maze, MazeTask};
-use crate::point_maze::TieRule;
+use crate::point_maze::{AimRule, PlannerConfig, TieRule};
 
 /// A maze the planner cannot plan in: the goal in a wall or outside every free cell, or a
 /// free cell that cannot reach it.
@@ -39,6 +42,7 @@ pub struct GridPlanner {
     target: [f64; 2],
     lookahead: f64,
     ties: TieRule,
+    aim: AimRule,
 }
 
 impl GridPlanner {
@@ -92,7 +96,17 @@ impl GridPlanner {
             target,
             lookahead,
             ties: TieRule::First,
+            aim: AimRule::Pursuit,
         })
+    }
+
+    /// The same planner with the tie and aim rules of `cfg` (`[planner]`).
+    pub fn configured(self, cfg: &PlannerConfig) -> Self {
+        Self {
+            ties: cfg.ties,
+            aim: cfg.aim,
+            ..self
+        }
     }
 
     /// The same planner breaking ties between equally short next cells by `ties`.
@@ -107,7 +121,7 @@ impl GridPlanner {
     }
 
     /// Plans in `task`'s maze of env `env` towards `goal`, a point given as observation
-    /// components 0 and 1 (`x`, `y`), keeping its tie rule; `false` (and the plan unchanged)
+    /// components 0 and 1 (`x`, `y`), keeping its tie and aim rules; `false` (and the plan unchanged)
     /// for another kind of goal or a point it cannot reach.
     pub fn retarget(&mut self, task: &MazeTask, env: &str, goal: &TaskGoal) -> bool {
         let [x, y] = goal.value[..] else {
@@ -125,7 +139,11 @@ impl GridPlanner {
         };
         match GridPlanner::new(&task, env) {
             Ok(planner) => {
-                *self = planner.with_ties(self.ties);
+                *self = Self {
+                    ties: self.ties,
+                    aim: self.aim,
+                    ..planner
+                };
                 true
             }
             Err(_) => false,
@@ -227,7 +245,7 @@ impl GridPlanner {
         }
     }
 
-    /// The point the agent at `xy` should head for now (pure pursuit on [`Self::polyline`]).
+    /// The point the agent at `xy` should head for now on [`Self::polyline`] (by the aim rule).
     pub fn aim(&self, xy: [f64; 2]) -> [f64; 2] {
         self.aim_taking(xy, false)
     }
@@ -243,6 +261,11 @@ impl GridPlanner {
         let Some(&last) = line.last() else {
             return (self.target, None);
         };
+        if let AimRule::Visible { clearance, within } = self.aim
+            && let Some(aim) = self.farthest_visible(line, xy, clearance, within)
+        {
+            return aim;
+        }
         if dist(xy, last) <= self.lookahead || line.len() == 1 {
             return (last, None);
         }
@@ -261,6 +284,54 @@ impl GridPlanner {
                 .min_by(|a, b| dist(xy, a.0).total_cmp(&dist(xy, b.0)))
                 .unwrap_or((last, None))
         })
+    }
+}
+
+impl GridPlanner {
+    /// The farthest point of `line` (by the order along it) before the first one the agent
+    /// at `xy` cannot see with `clearance` to spare or that is farther than `within`, and
+    /// its segment (`None`: the line's end);
+    /// points are tried every `scale / 16` along the line. The clearance shrinks to the
+    /// agent's own when it is closer to a wall. `None` when not even the line's start is in
+    /// sight (the pure-pursuit aim is used then).
+    fn farthest_visible(
+        &self,
+        line: &[[f64; 2]],
+        xy: [f64; 2],
+        clearance: f64,
+        within: f64,
+    ) -> Option<([f64; 2], Option<usize>)> {
+        let margin = clearance.min(self.maze.clearance(xy) * (1.0 - 1e-9));
+        if margin <= 0.0 {
+            return None;
+        }
+        let seen = |p: [f64; 2]| dist(xy, p) <= within && self.maze.segment_clear(xy, p, margin);
+        let step = self.maze.scale() / 16.0;
+        let mut best = None;
+        for (k, seg) in line.windows(2).enumerate() {
+            let n = (dist(seg[0], seg[1]) / step).ceil().max(1.0) as usize;
+            let first = usize::from(k > 0);
+            for i in first..=n {
+                let t = i as f64 / n as f64;
+                let p = [
+                    seg[0][0] + t * (seg[1][0] - seg[0][0]),
+                    seg[0][1] + t * (seg[1][1] - seg[0][1]),
+                ];
+                if !seen(p) {
+                    return best;
+                }
+                best = Some(if k + 2 == line.len() && i == n {
+                    (p, None)
+                } else {
+                    (p, Some(k))
+                });
+            }
+        }
+        // a line of one point: its end, if in sight
+        match (best, line) {
+            (None, [only]) if seen(*only) => Some((*only, None)),
+            _ => best,
+        }
     }
 }
 

@@ -52,10 +52,61 @@ pub struct PointMazeConfig {
 }
 
 /// The planner expert's settings (`[planner]`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlannerConfig {
     pub ties: TieRule,
+    pub aim: AimRule,
+}
+
+fn unbounded() -> f64 {
+    f64::INFINITY
+}
+
+impl PlannerConfig {
+    /// An error naming the field when the aim's clearance is not a distance below half a
+    /// cell (with more, no line of sight fits between two walls a cell apart).
+    pub fn check(&self, path: &Path, scale: f64) -> Result<(), EnvError> {
+        let AimRule::Visible { clearance, within } = self.aim else {
+            return Ok(());
+        };
+        if !(clearance.is_finite() && clearance > 0.0 && clearance < scale / 2.0) {
+            return Err(invalid(
+                path,
+                "planner.aim.clearance",
+                format!(
+                    "must be a distance in (0, {}) (half a cell), got {clearance}",
+                    scale / 2.0
+                ),
+            ));
+        }
+        if within.is_nan() || within <= 0.0 {
+            return Err(invalid(
+                path,
+                "planner.aim.within",
+                format!("must be a positive distance, got {within}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Where on its path the planner has the agent head.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum AimRule {
+    /// Pure pursuit: the point of the path 0.75 cells ahead (the point mazes' expert).
+    #[default]
+    Pursuit,
+    /// The farthest point of the path the agent sees with `clearance` to spare on both
+    /// sides of its line of sight (walls grown by `clearance`, or by the agent's own
+    /// clearance when it is closer to a wall than that), no farther from it than `within`:
+    /// the agent cuts the corners it can, as a taut string would (the ant mazes' walker).
+    Visible {
+        clearance: f64,
+        #[serde(default = "unbounded")]
+        within: f64,
+    },
 }
 
 /// Which of several equally short next cells the planner takes.
@@ -256,6 +307,7 @@ impl PointMazeWorld {
         }
         let n = &cfg.start;
         n.check(path, cfg.scale)?;
+        cfg.planner.check(path, cfg.scale)?;
         let task = MazeTask {
             maze,
             goal,

@@ -130,7 +130,7 @@ impl AntMazeExpert {
             &funnel_core::hash::short_hash(&bytes)[..8]
         );
         Ok(Self {
-            planner: GridPlanner::new(&task, &env)?.with_ties(maze.planner().ties),
+            planner: GridPlanner::new(&task, &env)?.configured(&maze.planner()),
             walker,
             max_distance,
             task,

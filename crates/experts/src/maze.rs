@@ -83,7 +83,7 @@ impl PointMazeExpert {
             message: "no maze".into(),
         })?;
         Ok(Self {
-            planner: GridPlanner::new(task, &env)?.with_ties(point.planner().ties),
+            planner: GridPlanner::new(task, &env)?.configured(&point.planner()),
             agent: point.agent().clone(),
             task: task.clone(),
             env,

@@ -161,7 +161,10 @@ fn the_walking_task_rewards_the_path_gained() {
     assert_eq!(w.spec().obs_dim, WALKER_OBS);
     assert!(w.task_goal().is_none(), "no position in its observation");
     let task = w.maze_task().expect("maze").clone();
-    let planner = GridPlanner::new(&task, "ant-umaze-walk").expect("planner");
+    // the maze's own planner settings (`[planner]`: the visible aim)
+    let planner = GridPlanner::new(&task, "ant-umaze-walk")
+        .expect("planner")
+        .configured(&a.planner());
     let dt = a.ant().step_seconds();
     let mut rng = seed::rng(7);
     // starts from every part of the maze, not only S_0's cell

@@ -162,3 +162,87 @@ fn the_path_still_to_go_shrinks_by_each_step_taken_along_it() {
         "{steps} steps for {total}"
     );
 }
+
+/// `[planner] aim = { kind = "visible", clearance }`: following the farthest point of the path
+/// in sight, an agent cuts the U's corners as a taut string would: it keeps the clearance
+/// from every wall and walks about three quarters of the centre line; the path still to go
+/// (straight to the aim, then along the centres) is shorter than the centre line from the
+/// start.
+#[test]
+fn the_visible_aim_cuts_the_corners_it_can_see_past() {
+    use funnel_envs::point_maze::{AimRule, PlannerConfig};
+    let w = load_world("point-umaze", &funnel_core::paths::configs_dir()).expect("umaze");
+    let task = w.maze_task().expect("maze");
+    let maze = &task.maze;
+    let pursuit = GridPlanner::new(task, "point-umaze").expect("planner");
+    let clearance = 1.5;
+    let p = pursuit.clone().configured(&PlannerConfig {
+        aim: AimRule::Visible {
+            clearance,
+            within: f64::INFINITY,
+        },
+        ..PlannerConfig::default()
+    });
+    let (r, c) = maze.start_cell();
+    let start = maze.cell_center(r, c);
+    let centre_line = pursuit.remaining(start);
+    let total = p.remaining(start);
+    assert!(
+        total < centre_line - 0.5 * maze.scale(),
+        "{total} to go from the start by sight, {centre_line} along the centres"
+    );
+    // from the start it sees past the first corner, down the U's right arm (x = 16)
+    let aim = p.aim(start);
+    assert!(aim[0] > 12.0 && aim[1] > 4.0, "aim {aim:?}");
+    assert!(maze.segment_clear(start, aim, clearance * (1.0 - 1e-6)));
+    assert!(
+        !maze.segment_clear(start, [0.0, 32.0], 0.0),
+        "not through the U's wall"
+    );
+    let goal = task.goal_target().expect("goal");
+    let (mut xy, step, mut walked) = (start, 0.1_f64, 0.0);
+    while !task.goal.contains(xy) {
+        let aim = p.aim(xy);
+        let (dx, dy) = (aim[0] - xy[0], aim[1] - xy[1]);
+        let n = (dx * dx + dy * dy).sqrt().max(1e-12);
+        let s = step.min(n);
+        xy = [xy[0] + s * dx / n, xy[1] + s * dy / n];
+        walked += s;
+        assert!(
+            maze.clearance(xy) >= clearance - 0.01,
+            "{:.3} from a wall at {xy:?}",
+            maze.clearance(xy)
+        );
+        assert!(
+            walked < centre_line,
+            "never arrived: at {xy:?} after {walked}"
+        );
+    }
+    let straight = ((goal[0] - start[0]).powi(2) + (goal[1] - start[1]).powi(2)).sqrt();
+    assert!(
+        walked < 0.8 * centre_line && walked > straight,
+        "walked {walked}: centre line {centre_line}, straight {straight}"
+    );
+}
+
+/// The clearance is a distance below half a cell.
+#[test]
+fn a_visible_aim_without_room_is_refused() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let configs = dir.path();
+    std::fs::create_dir_all(configs.join("envs")).expect("mkdir");
+    let umaze =
+        std::fs::read_to_string(funnel_core::paths::configs_dir().join("envs/point-umaze.toml"))
+            .expect("umaze");
+    std::fs::write(
+        configs.join("envs/tight.toml"),
+        format!("{umaze}\n[planner]\naim = {{ kind = \"visible\", clearance = 4.0 }}\n"),
+    )
+    .expect("write");
+    let err = load_world("tight", configs).err().expect("refused");
+    let text = format!("{err:#}");
+    assert!(
+        text.contains("planner.aim.clearance") && text.contains("tight.toml"),
+        "{text}"
+    );
+}
