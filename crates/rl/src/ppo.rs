@@ -447,6 +447,47 @@ impl Ppo {
 }
 
 impl Ppo {
+    /// Replaces the fresh actor-critic and observation normaliser by those of the PPO policy
+    /// in `path` (written by `save_gaussian`); its shapes must be this run's.
+    pub fn start_from(&mut self, path: &Path) -> Result<(), RlError> {
+        let meta = funnel_models::checkpoint::metadata(path).map_err(|source| RlError::Load {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let bad = |message: String| RlError::Checkpoint {
+            path: path.to_path_buf(),
+            message,
+        };
+        if meta.get("algorithm").map(String::as_str) != Some("ppo") {
+            return Err(bad("not a PPO policy (its `algorithm` is not ppo)".into()));
+        }
+        let want = [
+            ("obs_dim", self.ac.obs_dim.to_string()),
+            ("act_dim", self.ac.act_dim.to_string()),
+            ("hidden", run::to_json(&self.ac.hidden)),
+        ];
+        for (key, value) in want {
+            let got = meta.get(key).map(String::as_str).unwrap_or("none");
+            if got != value {
+                return Err(bad(format!("its `{key}` is {got}, this run's {value}")));
+            }
+        }
+        funnel_models::checkpoint::load(&mut self.ac.vs, path).map_err(|source| RlError::Load {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let norm: ObsNormalizer = run::json_field(&meta, "obs_norm", path)?;
+        if norm.stats.dim() != self.ac.obs_dim {
+            return Err(bad(format!(
+                "its observation normaliser has {} components, this run's policy {}",
+                norm.stats.dim(),
+                self.ac.obs_dim
+            )));
+        }
+        self.obs_norm = norm;
+        Ok(())
+    }
+
     /// The run saved in `path` (its metadata `meta`, checked to be this run's) after
     /// `update` updates.
     pub(crate) fn from_state(

@@ -128,6 +128,10 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// Write the resume state every this many updates.
     pub checkpoint_every: usize,
+    /// A PPO policy (`policy.safetensors` of another run, of the same shapes) to start from
+    /// instead of fresh networks: its actor-critic and observation normaliser (fine-tuning).
+    /// Recorded in the run's metadata with the file's hash; a resume must name the same.
+    pub init: Option<PathBuf>,
 }
 
 /// The deterministic policy's episodes after training.
@@ -240,6 +244,21 @@ pub fn train(
         funnel_core::code_version().to_string(),
     );
 
+    if let Some(init) = &opts.init {
+        if cfg.algorithm != Algorithm::Ppo {
+            return Err(RlError::Config(format!(
+                "--init {}: only a PPO run starts from a policy",
+                init.display()
+            )));
+        }
+        let bytes = std::fs::read(init).map_err(|source| RlError::Io {
+            path: init.clone(),
+            source,
+        })?;
+        meta.insert("init".into(), init.display().to_string());
+        meta.insert("init_hash".into(), funnel_core::hash::short_hash(&bytes));
+    }
+
     let log_path = opts.out.join(LOG_FILE);
     if let Some(done) = finished_log(&log_path, &meta)? {
         return Ok(RunOutcome {
@@ -276,7 +295,12 @@ pub fn train(
         let run: Box<dyn Learner> = match cfg.algorithm {
             Algorithm::Ppo => {
                 let p = cfg.ppo().ok_or_else(|| missing("ppo"))?;
-                Box::new(Ppo::new(task_world.clone(), p, cfg.total_steps, opts.seed))
+                let mut ppo = Ppo::new(task_world.clone(), p, cfg.total_steps, opts.seed);
+                if let Some(init) = &opts.init {
+                    ppo.start_from(init)?;
+                    tracing::info!(init = %init.display(), "starting from a policy");
+                }
+                Box::new(ppo)
             }
             Algorithm::Sac => {
                 let s = cfg.sac().ok_or_else(|| missing("sac"))?;

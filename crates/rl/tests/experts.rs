@@ -4,8 +4,8 @@
 //! that over the first 3 of them. The point mazes' SAC demonstrators are gated by success
 //! from S_0 instead: at least 99% of their recorded final episodes (100), and 95% of 50
 //! more here (seeded, so the same every run).
-//! The ant mazes' walker (`experts/ant-locomotion`, trained in
-//! the ant arena) is gated by the mazes themselves: funnel-experts' `ant` tests.
+//! The ant mazes' walker (`experts/ant-locomotion`, trained in an ant arena or on a maze's
+//! walking task) is gated by the mazes themselves: funnel-experts' `ant` tests.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -33,8 +33,18 @@ const SUCCESS_GATE: f64 = 0.99;
 const SUCCESS_EPISODES: usize = 50;
 const SUCCESS_AGAIN: f64 = 0.95;
 
-/// Experts whose directory is not named for their env: (directory, env).
-const NAMED_FOR_USE: [(&str, &str); 1] = [("ant-locomotion", "ant-arena")];
+/// Experts whose directory is not named for their env: (directory, the envs it may have
+/// been trained on).
+const NAMED_FOR_USE: [(&str, &[&str]); 1] = [(
+    "ant-locomotion",
+    &[
+        "ant-arena",
+        "ant-arena-path",
+        "ant-umaze-walk",
+        "ant-room5x11-walk",
+        "ant-corridor7x7-walk",
+    ],
+)];
 
 #[test]
 fn committed_experts_pass_their_gates() {
@@ -61,8 +71,13 @@ fn committed_experts_pass_their_gates() {
             Path::new(&dir.join("command.txt")).is_file(),
             "{env}: no command.txt"
         );
-        if let Some((_, used_on)) = NAMED_FOR_USE.iter().find(|(d, _)| *d == env) {
-            load_checked(used_on, &log, &dir);
+        if let Some((_, trained_on)) = NAMED_FOR_USE.iter().find(|(d, _)| *d == env) {
+            assert!(
+                trained_on.contains(&log.env.as_str()),
+                "{env}: trained on '{}', not one of {trained_on:?}",
+                log.env
+            );
+            load_checked(&log.env, &log, &dir);
             checked += 1;
             continue;
         }

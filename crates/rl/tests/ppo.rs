@@ -198,3 +198,60 @@ fn pick_writes_the_best_snapshot_scored_on_episodes_of_its_own() {
     // into its own run directory: refused
     assert!(funnel_rl::pick::pick(world.as_ref(), &out, &out, 2, &|_, _| {}).is_err());
 }
+
+/// `--init`: a run started from another run's policy starts from its networks (with a
+/// learning rate too small to move them, its policy is the other's) and records which file
+/// it started from; a policy of other shapes is refused, naming the shape.
+#[test]
+fn a_run_started_from_a_policy_starts_from_its_networks() {
+    let dir = tempfile::tempdir().expect("tmp");
+    run::train(
+        hopper(),
+        &options(config(2), 3, &dir.path().join("a")),
+        &mut go,
+    )
+    .expect("run a");
+    let a_policy = dir.path().join("a").join(run::POLICY_FILE);
+    let still = |extra: &str| {
+        let text = format!(
+            "env = \"hopper\"\nalgorithm = \"ppo\"\ntotal_steps = 1024\neval_episodes = 1\n[ppo]\nnum_steps = 1024\nnum_minibatches = 16\nlearning_rate = 1e-12\n{extra}"
+        );
+        RlConfig::parse(&text, Path::new("still.toml")).expect("config")
+    };
+    let mut opts = options(still(""), 5, &dir.path().join("b"));
+    opts.init = Some(a_policy.clone());
+    run::train(hopper(), &opts, &mut go).expect("run b");
+    let a = funnel_models::checkpoint::load_named(&a_policy).expect("a");
+    let b = funnel_models::checkpoint::load_named(&dir.path().join("b").join(run::POLICY_FILE))
+        .expect("b");
+    assert_eq!(
+        a.tensors.keys().collect::<Vec<_>>(),
+        b.tensors.keys().collect::<Vec<_>>()
+    );
+    for (name, t) in &a.tensors {
+        let diff = (t - &b.tensors[name]).abs().max().double_value(&[]);
+        assert!(diff < 1e-6, "{name} moved by {diff}");
+    }
+    assert_eq!(b.metadata["init"], a_policy.display().to_string());
+    assert_eq!(
+        b.metadata["init_hash"].len(),
+        a.metadata["config_hash"].len()
+    );
+    // a fresh run of the same seed does not start there
+    let fresh = dir.path().join("c");
+    run::train(hopper(), &options(still(""), 5, &fresh), &mut go).expect("run c");
+    let c = funnel_models::checkpoint::load_named(&fresh.join(run::POLICY_FILE)).expect("c");
+    let moved = a
+        .tensors
+        .iter()
+        .map(|(n, t)| (t - &c.tensors[n]).abs().max().double_value(&[]))
+        .fold(0.0, f64::max);
+    assert!(moved > 1e-3, "fresh networks are not run a's");
+    // other shapes: refused before training
+    let mut wide = options(still("hidden = [32, 32]\n"), 5, &dir.path().join("d"));
+    wide.init = Some(a_policy);
+    let Err(e) = run::train(hopper(), &wide, &mut go) else {
+        panic!("a policy of other shapes")
+    };
+    assert!(e.to_string().contains("hidden"), "{e}");
+}

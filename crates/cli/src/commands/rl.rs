@@ -63,6 +63,10 @@ struct TrainArgs {
     /// Write the resume state every this many updates.
     #[arg(long, default_value_t = 10)]
     checkpoint_every: usize,
+    /// Start from this PPO policy (a run's policy.safetensors, the same shapes) instead of
+    /// fresh networks: fine-tuning, e.g. the ant arena's walker on a maze's walking task.
+    #[arg(long)]
+    init: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -122,6 +126,7 @@ impl TrainArgs {
             seed: self.seed,
             out: out.clone(),
             checkpoint_every: self.checkpoint_every,
+            init: self.init.clone(),
         };
         let mut progress = UpdateProgress::new(total);
         let mut on_update = |p: &run::Progress| {

@@ -76,6 +76,7 @@ update_epochs = 1
         seed: 0,
         out: dir.path().to_path_buf(),
         checkpoint_every: 1,
+        init: None,
     };
     funnel_rl::run::train(world, &opts, &mut |_| std::ops::ControlFlow::Continue(()))
         .expect("train");

@@ -19,6 +19,7 @@ pub fn options(config: RlConfig, seed: u64, out: &Path) -> RunOptions {
         seed,
         out: out.to_path_buf(),
         checkpoint_every: 1,
+        init: None,
     }
 }
 
