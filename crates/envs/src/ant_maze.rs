@@ -19,7 +19,8 @@
 //! that trains the ant mazes' walker. The observation is the walker's input of the ant arena
 //! (29: the ant in its heading frame, the target's offset), the target being the maze
 //! planner's aim (what the `planner-walker` expert shows its walker); the reward is the path
-//! still to go ([`GridPlanner::remaining`]) gained per second, minus `ctrl_cost * |a|^2`;
+//! still to go ([`GridPlanner::remaining`]) gained per second, minus `ctrl_cost * |a|^2`,
+//! plus `goal_bonus` on the step that reaches the goal;
 //! episodes start from a uniformly drawn S_R cell (`starts = "robust"`) or from S_0; the ant
 //! on its back ends one (terminated), reaching the goal ends one with success.
 
@@ -82,6 +83,9 @@ pub struct WalkConfig {
     pub max_distance: f64,
     /// Weight of `|a|^2` in the reward.
     pub ctrl_cost: f64,
+    /// Reward of the step that reaches the goal (on top of its path gained): without it, an
+    /// ant near a point goal gains as little by entering its radius as by hovering outside.
+    pub goal_bonus: f64,
     /// Where episodes start.
     pub starts: WalkStarts,
 }
@@ -91,6 +95,7 @@ impl Default for WalkConfig {
         Self {
             max_distance: 6.0,
             ctrl_cost: 0.001,
+            goal_bonus: 0.0,
             starts: WalkStarts::Robust,
         }
     }
@@ -275,12 +280,17 @@ impl AntMazeWorld {
                         format!("must be a positive distance, got {}", w.max_distance),
                     ));
                 }
-                if !(w.ctrl_cost.is_finite() && w.ctrl_cost >= 0.0) {
-                    return Err(invalid(
-                        path,
-                        "walk.ctrl_cost",
-                        format!("must be a non-negative number, got {}", w.ctrl_cost),
-                    ));
+                for (field, v) in [
+                    ("walk.ctrl_cost", w.ctrl_cost),
+                    ("walk.goal_bonus", w.goal_bonus),
+                ] {
+                    if !(v.is_finite() && v >= 0.0) {
+                        return Err(invalid(
+                            path,
+                            field,
+                            format!("must be a non-negative number, got {v}"),
+                        ));
+                    }
                 }
                 let planner = GridPlanner::new(&task, ctx.id)
                     .map_err(|e| invalid(path, "layout", e.message))?
@@ -643,8 +653,9 @@ impl Env for AntMazeEnv {
         let (reward, fell) = match (walk, before) {
             (Some(w), Some(before)) => {
                 let gained = before - w.planner.remaining(self.xy());
+                let bonus = if success { w.cfg.goal_bonus } else { 0.0 };
                 (
-                    gained / w.step_seconds - w.cfg.ctrl_cost * ctrl,
+                    gained / w.step_seconds - w.cfg.ctrl_cost * ctrl + bonus,
                     up_z(self.data.qpos()) < 0.0,
                 )
             }

@@ -222,6 +222,30 @@ fn the_walking_task_rewards_the_path_gained() {
     env.reset(&inside);
     let step = env.step(&[0.0; 8]);
     assert!(step.success && step.terminated && step.done);
+    assert_eq!(walk.goal_bonus, 0.0, "umaze's task has no goal bonus");
+    // corridor7x7's task from S_0 pays its goal bonus on the step that reaches the goal
+    let s0 = world("ant-corridor7x7-walk-s0");
+    let bonus = ant(s0.as_ref()).walk().expect("a walking task").goal_bonus;
+    assert!(bonus > 0.0);
+    let goal = s0.maze_task().expect("maze").goal_target().expect("goal");
+    let mut start = s0.sample_train_start(&mut rng);
+    let mut env = s0.make_env();
+    env.reset(&start);
+    let away = env.step(&[0.0; 8]);
+    assert!(
+        !away.success && away.reward.abs() < 0.5 * bonus,
+        "{}",
+        away.reward
+    );
+    start.qpos[0] = goal[0];
+    start.qpos[1] = goal[1];
+    env.reset(&start);
+    let there = env.step(&[0.0; 8]);
+    assert!(
+        there.success && there.reward > 0.9 * bonus,
+        "{}",
+        there.reward
+    );
 }
 
 #[test]
@@ -234,6 +258,7 @@ fn bad_walking_task_settings_are_refused_by_name() {
     let cases = [
         ("max_distance = 0.0", "walk.max_distance"),
         ("ctrl_cost = -1.0", "walk.ctrl_cost"),
+        ("goal_bonus = -1.0", "walk.goal_bonus"),
         ("starts = \"anywhere\"", "starts"),
     ];
     for (i, (line, field)) in cases.iter().enumerate() {
