@@ -222,12 +222,17 @@ pub fn save_squashed(
     })
 }
 
-/// Opens a policy checkpoint (acting by its mean).
-pub fn load(path: &Path) -> Result<RlPolicy, RlError> {
-    let meta = funnel_models::checkpoint::metadata(path).map_err(|source| RlError::Load {
+/// The metadata of the checkpoint at `path`.
+pub(crate) fn checkpoint_metadata(path: &Path) -> Result<BTreeMap<String, String>, RlError> {
+    funnel_models::checkpoint::metadata(path).map_err(|source| RlError::Load {
         path: path.to_path_buf(),
         source,
-    })?;
+    })
+}
+
+/// Opens a policy checkpoint (acting by its mean).
+pub fn load(path: &Path) -> Result<RlPolicy, RlError> {
+    let meta = checkpoint_metadata(path)?;
     let bad = |message: String| RlError::Checkpoint {
         path: path.to_path_buf(),
         message,

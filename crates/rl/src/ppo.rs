@@ -450,10 +450,7 @@ impl Ppo {
     /// Replaces the fresh actor-critic and observation normaliser by those of the PPO policy
     /// in `path` (written by `save_gaussian`); its shapes must be this run's.
     pub fn start_from(&mut self, path: &Path) -> Result<(), RlError> {
-        let meta = funnel_models::checkpoint::metadata(path).map_err(|source| RlError::Load {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let meta = crate::policy::checkpoint_metadata(path)?;
         let bad = |message: String| RlError::Checkpoint {
             path: path.to_path_buf(),
             message,
