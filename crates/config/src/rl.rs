@@ -37,6 +37,11 @@ impl std::fmt::Display for Algorithm {
 pub struct RlConfig {
     /// The env id (`configs/envs/<env>.toml`); its reward and termination are the task.
     pub env: String,
+    /// More envs the run also trains in (PPO), of `env`'s observation and action shapes:
+    /// `num_envs` envs of each beside `env`'s, their episodes in every rollout (one walker
+    /// for several mazes). The policy is `env`'s and is evaluated there.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub also: Vec<String>,
     pub algorithm: Algorithm,
     /// Env steps over all parallel envs.
     pub total_steps: u64,
@@ -432,6 +437,28 @@ impl RlConfig {
         if let Some(task) = &self.task {
             task.validate().map_err(|e| e.under("task"))?;
         }
+        if !self.also.is_empty() {
+            if self.algorithm != Algorithm::Ppo {
+                return Err(FieldError::new(
+                    "also",
+                    "only a PPO run trains in several envs",
+                ));
+            }
+            if self.task.is_some() {
+                return Err(FieldError::new(
+                    "also",
+                    "a [task] is one env's shaped task; a run with `also` trains the envs' own",
+                ));
+            }
+            for (i, id) in self.also.iter().enumerate() {
+                if id.is_empty() || *id == self.env || self.also[..i].contains(id) {
+                    return Err(FieldError::new(
+                        "also",
+                        format!("'{id}' is empty, `env` or named twice"),
+                    ));
+                }
+            }
+        }
         for (section, present, owner) in [
             ("ppo", self.ppo.is_some(), Algorithm::Ppo),
             ("sac", self.sac.is_some(), Algorithm::Sac),
@@ -509,6 +536,40 @@ mod tests {
         );
         assert_eq!(p.hidden, vec![64, 64]);
         assert_eq!(c.eval_episodes, 10);
+    }
+
+    #[test]
+    fn also_names_other_envs_of_a_ppo_run() {
+        let base = "env = \"a\"\ntotal_steps = 1000\n";
+        let c = parse(&format!(
+            "{base}algorithm = \"ppo\"\nalso = [\"b\", \"c\"]\n"
+        ))
+        .expect("valid");
+        assert_eq!(c.also, ["b", "c"]);
+        assert!(c.to_toml().contains("also"));
+        let plain = parse(&format!("{base}algorithm = \"ppo\"\n")).expect("valid");
+        assert!(
+            !plain.to_toml().contains("also"),
+            "old configs keep their hash"
+        );
+        for (extra, says) in [
+            ("algorithm = \"sac\"\nalso = [\"b\"]\n", "only a PPO run"),
+            (
+                "algorithm = \"ppo\"\nalso = [\"a\"]\n",
+                "'a' is empty, `env`",
+            ),
+            (
+                "algorithm = \"ppo\"\nalso = [\"b\", \"b\"]\n",
+                "named twice",
+            ),
+            (
+                "algorithm = \"ppo\"\nalso = [\"b\"]\n[task]\ngoal = [1.0, 2.0]\n",
+                "one env's shaped task",
+            ),
+        ] {
+            let e = parse(&format!("{base}{extra}")).expect_err(extra);
+            assert!(e.contains("also") && e.contains(says), "{extra}: {e}");
+        }
     }
 
     #[test]

@@ -60,27 +60,33 @@ pub struct Ppo {
 }
 
 impl Ppo {
-    /// A fresh run on `world`.
-    pub fn new(world: Arc<dyn World>, cfg: &PpoConfig, total_steps: u64, seed: u64) -> Self {
-        let spec = world.spec().clone();
+    /// A fresh run on `worlds` (one, or several of one observation and action shape:
+    /// `num_envs` envs of each, [`VecEnv::mixed`]).
+    pub fn new(
+        worlds: Vec<Arc<dyn World>>,
+        cfg: &PpoConfig,
+        total_steps: u64,
+        seed: u64,
+    ) -> Result<Self, RlError> {
+        let (obs_dim, act_dim) = shape(&worlds)?;
         let mut init = seed::rng(seed::derive(seed, "ppo-init"));
-        let ac = ActorCritic::new(spec.obs_dim, spec.act_dim, &cfg.hidden, &mut init);
-        Self::assemble(world, cfg, total_steps, seed, ac, "starts", 0)
+        let ac = ActorCritic::new(obs_dim, act_dim, &cfg.hidden, &mut init);
+        Self::assemble(worlds, cfg, total_steps, seed, ac, "starts", 0)
     }
 
     /// A run continued after `update` updates with these networks (the caller restores the
     /// optimiser, normalisers and counters). The episodes that were running when the state
     /// was saved are not: every env starts a new episode, from starts of their own stream.
     pub fn resumed(
-        world: Arc<dyn World>,
+        worlds: Vec<Arc<dyn World>>,
         cfg: &PpoConfig,
         total_steps: u64,
         seed: u64,
         ac: ActorCritic,
         update: usize,
-    ) -> Self {
+    ) -> Result<Self, RlError> {
         Self::assemble(
-            world,
+            worlds,
             cfg,
             total_steps,
             seed,
@@ -91,16 +97,17 @@ impl Ppo {
     }
 
     fn assemble(
-        world: Arc<dyn World>,
+        worlds: Vec<Arc<dyn World>>,
         cfg: &PpoConfig,
         total_steps: u64,
         seed: u64,
         ac: ActorCritic,
         starts: &str,
         update: usize,
-    ) -> Self {
-        let envs = VecEnv::new(world, cfg.num_envs, seed, starts);
-        Self::on_envs(envs, cfg, total_steps, seed, ac, update)
+    ) -> Result<Self, RlError> {
+        let envs = VecEnv::mixed(worlds, cfg.num_envs, seed, starts)
+            .map_err(|e| RlError::Config(e.to_string()))?;
+        Ok(Self::on_envs(envs, cfg, total_steps, seed, ac, update))
     }
 
     /// A run on `envs` (of one world or several, [`VecEnv::mixed`]) after `update` updates
@@ -488,7 +495,7 @@ impl Ppo {
     /// The run saved in `path` (its metadata `meta`, checked to be this run's) after
     /// `update` updates.
     pub(crate) fn from_state(
-        world: Arc<dyn World>,
+        worlds: Vec<Arc<dyn World>>,
         cfg: &RlConfig,
         seed: u64,
         update: usize,
@@ -498,14 +505,14 @@ impl Ppo {
         let ppo = cfg
             .ppo()
             .ok_or_else(|| RlError::Config("no [ppo] section".into()))?;
-        let spec = world.spec().clone();
-        let mut ac = ActorCritic::shaped(spec.obs_dim, spec.act_dim, &ppo.hidden);
+        let (obs_dim, act_dim) = shape(&worlds)?;
+        let mut ac = ActorCritic::shaped(obs_dim, act_dim, &ppo.hidden);
         funnel_models::checkpoint::load(&mut ac.vs, path).map_err(|source| RlError::Load {
             path: path.to_path_buf(),
             source,
         })?;
         let adam = run::load_adam("adam", &run::shapes(&ac.vs), meta, path)?;
-        let mut run = Self::resumed(world, ppo, cfg.total_steps, seed, ac, update);
+        let mut run = Self::resumed(worlds, ppo, cfg.total_steps, seed, ac, update)?;
         run.opt.restore(adam).map_err(|e| RlError::Checkpoint {
             path: path.to_path_buf(),
             message: e.to_string(),
@@ -514,6 +521,15 @@ impl Ppo {
         run.rewards = run::json_field(meta, "rewards", path)?;
         Ok(run)
     }
+}
+
+/// The observation and action dimensions of the first of `worlds` (the others are checked
+/// against it when their envs are made).
+fn shape(worlds: &[Arc<dyn World>]) -> Result<(usize, usize), RlError> {
+    worlds
+        .first()
+        .map(|w| (w.spec().obs_dim, w.spec().act_dim))
+        .ok_or_else(|| RlError::Config("a run needs at least one env".into()))
 }
 
 impl Learner for Ppo {

@@ -202,20 +202,39 @@ pub fn train(
     opts: &RunOptions,
     on_update: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
 ) -> Result<RunOutcome, RlError> {
+    train_in(vec![world], opts, on_update)
+}
+
+/// Trains `opts.config` in `worlds`: the config's `env` first, then its `also` envs in their
+/// order (a PPO run over several envs). The policy is the first world's.
+pub fn train_in(
+    worlds: Vec<Arc<dyn World>>,
+    opts: &RunOptions,
+    on_update: &mut dyn FnMut(&Progress) -> ControlFlow<()>,
+) -> Result<RunOutcome, RlError> {
     let cfg = &opts.config;
-    let spec = world.spec().clone();
-    if spec.id != cfg.env {
+    let ids: Vec<&str> = worlds.iter().map(|w| w.spec().id.as_str()).collect();
+    let want: Vec<&str> = std::iter::once(cfg.env.as_str())
+        .chain(cfg.also.iter().map(String::as_str))
+        .collect();
+    if ids != want {
         return Err(RlError::Config(format!(
-            "the config trains env '{}', the world is '{}'",
-            cfg.env, spec.id
+            "the config trains in {want:?} (env, then also), the worlds are {ids:?}"
         )));
     }
+    let world = worlds[0].clone();
+    let spec = world.spec().clone();
     let missing = |section: &str| RlError::Config(format!("no [{section}] section"));
     // what the learner trains on: the env's own task, or the config's shaped one
     let task_world: Arc<dyn World> = match &cfg.task {
         Some(task) => Arc::new(ShapedWorld::new(world.clone(), task)?),
         None => world.clone(),
     };
+    // the envs the learner acts in: the task's, then the `also` envs' own (a config with
+    // `also` has no [task])
+    let task_worlds: Vec<Arc<dyn World>> = std::iter::once(task_world.clone())
+        .chain(worlds[1..].iter().cloned())
+        .collect();
     // what a goal-conditioned policy needs to rebuild its input on the env itself (the task
     // is in the config)
     let goal_meta = match cfg.task.as_ref().filter(|t| t.goal_input) {
@@ -236,6 +255,13 @@ pub fn train(
     meta.insert("algorithm".into(), cfg.algorithm.to_string());
     meta.insert("env".into(), spec.id.clone());
     meta.insert("env_config_hash".into(), spec.config_hash.clone());
+    if worlds.len() > 1 {
+        let hashes: Vec<&str> = worlds[1..]
+            .iter()
+            .map(|w| w.spec().config_hash.as_str())
+            .collect();
+        meta.insert("also_config_hashes".into(), hashes.join(","));
+    }
     meta.insert("seed".into(), opts.seed.to_string());
     meta.insert("config".into(), cfg.to_toml());
     meta.insert("config_hash".into(), cfg.hash());
@@ -273,7 +299,7 @@ pub fn train(
         let pos = position(&saved, &state_path)?;
         let run: Box<dyn Learner> = match cfg.algorithm {
             Algorithm::Ppo => Box::new(Ppo::from_state(
-                task_world.clone(),
+                task_worlds.clone(),
                 cfg,
                 opts.seed,
                 pos.update,
@@ -295,7 +321,7 @@ pub fn train(
         let run: Box<dyn Learner> = match cfg.algorithm {
             Algorithm::Ppo => {
                 let p = cfg.ppo().ok_or_else(|| missing("ppo"))?;
-                let mut ppo = Ppo::new(task_world.clone(), p, cfg.total_steps, opts.seed);
+                let mut ppo = Ppo::new(task_worlds.clone(), p, cfg.total_steps, opts.seed)?;
                 if let Some(init) = &opts.init {
                     ppo.start_from(init)?;
                     tracing::info!(init = %init.display(), "starting from a policy");
@@ -410,12 +436,23 @@ fn state_meta(
         path: path.to_path_buf(),
         source,
     })?;
-    for key in ["config_hash", "seed", "env_config_hash"] {
+    for key in [
+        "config_hash",
+        "seed",
+        "env_config_hash",
+        "also_config_hashes",
+    ] {
         if meta.get(key) != want.get(key) {
             return Err(RlError::OtherRun {
                 dir: path.parent().map(Path::to_path_buf).unwrap_or_default(),
-                found: format!("{key} {}", meta.get(key).map(String::as_str).unwrap_or("?")),
-                wanted: format!("{key} {}", want[key]),
+                found: format!(
+                    "{key} {}",
+                    meta.get(key).map(String::as_str).unwrap_or("none")
+                ),
+                wanted: format!(
+                    "{key} {}",
+                    want.get(key).map(String::as_str).unwrap_or("none")
+                ),
             });
         }
     }

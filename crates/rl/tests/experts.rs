@@ -43,6 +43,8 @@ const NAMED_FOR_USE: [(&str, &[&str]); 1] = [(
         "ant-umaze-walk",
         "ant-room5x11-walk",
         "ant-corridor7x7-walk",
+        "ant-umaze-walk-s0",
+        "ant-room5x11-walk-s0",
         "ant-corridor7x7-walk-s0",
     ],
 )];

@@ -255,3 +255,86 @@ fn a_run_started_from_a_policy_starts_from_its_networks() {
     };
     assert!(e.to_string().contains("hidden"), "{e}");
 }
+
+#[test]
+fn a_run_in_several_envs_acts_in_each_and_resumes_only_in_the_same_ones() {
+    let configs = funnel_core::paths::configs_dir();
+    let load = |id: &str| funnel_envs::load_shipped(id).expect(id);
+    let cfg = |also: &str, num_envs: usize| {
+        let text = format!(
+            "env = \"hopper\"\n{also}algorithm = \"ppo\"\ntotal_steps = 1024\neval_episodes = 1\n[ppo]\nnum_envs = {num_envs}\nnum_steps = 256\nnum_minibatches = 4\n"
+        );
+        RlConfig::parse(&text, Path::new("also.toml")).expect("config")
+    };
+    let dir = tempfile::tempdir().expect("tmp");
+    let both = vec![hopper(), load("hopper-gravity0.5")];
+    let mixed = run::train_in(
+        both.clone(),
+        &options(
+            cfg("also = [\"hopper-gravity0.5\"]\n", 1),
+            3,
+            &dir.path().join("a"),
+        ),
+        &mut go,
+    )
+    .expect("run in two envs");
+    // one env of each world, 256 steps each per update: two updates of 512
+    assert_eq!((mixed.log.updates, mixed.log.steps), (2, 1024));
+    // the same seeds and batch in Hopper alone: the second env's episodes are not the same
+    let alone = run::train(
+        hopper(),
+        &options(cfg("", 2), 3, &dir.path().join("b")),
+        &mut go,
+    )
+    .expect("run in Hopper");
+    assert_eq!(alone.log.steps, 1024);
+    assert_ne!(
+        mixed.log.curve[0].return_mean, alone.log.curve[0].return_mean,
+        "the second env is of half gravity"
+    );
+
+    // a stopped run resumes only in envs of the same configs
+    let out = dir.path().join("c");
+    let two = cfg("also = [\"hopper-gravity0.5\"]\n", 1);
+    let mut stop = |p: &run::Progress| {
+        if p.log.update == 1 {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    };
+    assert!(matches!(
+        run::train_in(both.clone(), &options(two.clone(), 3, &out), &mut stop),
+        Err(RlError::Stopped { update: 1, .. })
+    ));
+    let mut over = toml::Table::new();
+    over.insert("gravity_scale".into(), toml::Value::Float(0.6));
+    let other = funnel_envs::load_world_with("hopper-gravity0.5", &configs, &over).expect("env");
+    let Err(e) = run::train_in(
+        vec![hopper(), other],
+        &options(two.clone(), 3, &out),
+        &mut go,
+    ) else {
+        panic!("resumed in an env of another config")
+    };
+    assert!(e.to_string().contains("also_config_hashes"), "{e}");
+    let resumed = run::train_in(both, &options(two.clone(), 3, &out), &mut go).expect("resumed");
+    assert_eq!(resumed.log.resumed_at_updates, vec![1]);
+
+    // worlds that are not the config's, or of another shape, are refused by name
+    let Err(e) = run::train(hopper(), &options(two, 3, &dir.path().join("d")), &mut go) else {
+        panic!("the also env is missing")
+    };
+    assert!(e.to_string().contains("hopper-gravity0.5"), "{e}");
+    let Err(e) = run::train_in(
+        vec![hopper(), load("walker2d")],
+        &options(cfg("also = [\"walker2d\"]\n", 1), 3, &dir.path().join("e")),
+        &mut go,
+    ) else {
+        panic!("a walker2d env for a hopper policy")
+    };
+    assert!(
+        e.to_string().contains("walker2d") && e.to_string().contains("one policy"),
+        "{e}"
+    );
+}

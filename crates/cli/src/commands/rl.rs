@@ -119,7 +119,10 @@ impl TrainArgs {
         let out = self.out.unwrap_or_else(|| {
             PathBuf::from(format!("runs/rl/{stem}{env_stem}-seed{}", self.seed))
         });
-        let world = ctx.load(&config.env)?;
+        let worlds = std::iter::once(&config.env)
+            .chain(&config.also)
+            .map(|id| ctx.load(id))
+            .collect::<Result<Vec<_>>>()?;
         let total = config.total_steps;
         let opts = RunOptions {
             config,
@@ -133,7 +136,7 @@ impl TrainArgs {
             progress.update(p, &format!("episodes {}", p.log.episodes));
             std::ops::ControlFlow::Continue(())
         };
-        let outcome = run::train(world, &opts, &mut on_update)
+        let outcome = run::train_in(worlds, &opts, &mut on_update)
             .with_context(|| format!("training into {}", out.display()))?;
         progress.finish();
         let log = &outcome.log;

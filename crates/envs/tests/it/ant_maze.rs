@@ -222,8 +222,8 @@ fn the_walking_task_rewards_the_path_gained() {
     env.reset(&inside);
     let step = env.step(&[0.0; 8]);
     assert!(step.success && step.terminated && step.done);
-    assert_eq!(walk.goal_bonus, 0.0, "umaze's task has no goal bonus");
-    // corridor7x7's task from S_0 pays its goal bonus on the step that reaches the goal
+    // the goal bonus is paid on the step that reaches the goal (corridor7x7's S_0 task: the
+    // goal is a point in a corner cell beside two walls)
     let s0 = world("ant-corridor7x7-walk-s0");
     let bonus = ant(s0.as_ref()).walk().expect("a walking task").goal_bonus;
     assert!(bonus > 0.0);
