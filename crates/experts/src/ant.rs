@@ -1,8 +1,8 @@
-//! The ant mazes' expert: the point mazes' BFS planner gives the point to head for (its
-//! pure-pursuit look-ahead on the shortest path), and a walker trained by `funnel rl train` in
-//! the ant arena (`configs/rl/ant-arena-path-ppo.toml`) or on an ant maze's walking task
-//! (`[walk]`, `configs/rl/ant-umaze-walk-ppo.toml`), read from `experts/ant-locomotion/`,
-//! walks the ant towards it. Both act from the observation alone
+//! The ant mazes' expert: the point mazes' BFS planner gives the point to head for (on the
+//! shortest path: its look-ahead, or the farthest point in sight), and a walker trained by
+//! `funnel rl train` in the ant arena (`configs/rl/ant-arena-path-ppo.toml`) or on the ant
+//! mazes' walking tasks (`[walk]`, `configs/rl/ant-mazes-walk-ppo.toml`), read from
+//! `experts/ant-locomotion/`, walks the ant towards it. Both act from the observation alone
 //! (the torso's xy for the planner; the ant's joints and velocities for the walker, in its
 //! heading frame), so the expert can label any state of a maze.
 
@@ -81,7 +81,7 @@ impl AntMazeExpert {
         };
         if !path.is_file() {
             return Err(walker_err(funnel_rl::RlError::Config(format!(
-                "the ant's walker is not at {} (train one: `just rl-train ant-umaze-walk-ppo 0 experts/{WALKER_DIR}`, or in the ant arena: docs/rl.md, the ant mazes' walker)",
+                "the ant's walker is not at {} (the committed one is experts/{WALKER_DIR}; experts/{WALKER_DIR}/command.txt trains it again: docs/rl.md, the ant mazes' walker)",
                 path.display()
             ))));
         }

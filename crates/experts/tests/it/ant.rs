@@ -1,5 +1,6 @@
 //! The ant mazes' expert: a missing or foreign walker is refused with what to do; a walker
-//! trained on a maze's walking task walks every ant maze.
+//! trained on a maze's walking task walks every ant maze; the committed walker meets the
+//! mazes' gate.
 
 use funnel_envs::load_shipped;
 use funnel_experts::ExpertError;
@@ -27,7 +28,7 @@ fn a_missing_or_foreign_walker_is_refused() {
     let text = chain(&e);
     assert!(
         text.contains(&missing.display().to_string())
-            && text.contains("just rl-train ant-umaze-walk-ppo"),
+            && text.contains("ant-locomotion/command.txt"),
         "{text}"
     );
     let hopper = funnel_core::paths::experts_dir()
@@ -97,4 +98,40 @@ update_epochs = 1
         let a = expert.act(&batch).expect("act");
         assert_eq!((a.rows, a.cols), (1, 8), "{id}");
     }
+}
+
+/// The gate of the committed walker (`experts/ant-locomotion`): the planner-walker expert
+/// reaches the goal from at least 19 of 20 S_0 starts on each ant maze (`funnel eval --env
+/// ant-<maze> --actor expert` runs 100).
+#[test]
+fn the_committed_walker_reaches_every_ant_mazes_goal_from_s0() {
+    const STARTS: u64 = 20;
+    const AT_LEAST: usize = 19;
+    let walker = default_walker();
+    let mut failed = Vec::new();
+    for id in ["ant-umaze", "ant-room5x11", "ant-corridor7x7"] {
+        let maze = load_shipped(id).expect("ant maze");
+        let mut expert = AntMazeExpert::load(maze.as_ref(), &walker)
+            .unwrap_or_else(|e| panic!("{id}: {}", chain(&e)));
+        let starts: Vec<_> = (0..STARTS)
+            .map(|i| {
+                let seed = funnel_core::seed::derive_indexed(0, "walker-gate", i);
+                maze.sample_train_start(&mut funnel_core::seed::rng(seed))
+            })
+            .collect();
+        let results = funnel_envs::run_episodes(
+            maze.as_ref(),
+            &mut expert,
+            &starts,
+            funnel_envs::RolloutOptions::default(),
+            &|_| {},
+        )
+        .expect("episodes");
+        let reached = results.iter().filter(|r| r.success).count();
+        println!("{id}: {reached}/{STARTS} from S_0");
+        if reached < AT_LEAST {
+            failed.push(format!("{id} {reached}/{STARTS}"));
+        }
+    }
+    assert!(failed.is_empty(), "below {AT_LEAST}/{STARTS}: {failed:?}");
 }
