@@ -1,8 +1,9 @@
 //! The `funnel` command line as a library: [`commands`] holds one module per subcommand (its
 //! flags and its `run`), [`report`] the summary tables the `report` command prints and the
-//! docs are generated from. The binary is [`main`].
+//! docs are generated from, [`heatmaps`] its per-cell pictures of a store. The binary is [`main`].
 
 pub mod commands;
+pub mod heatmaps;
 pub mod plan;
 pub mod report;
 

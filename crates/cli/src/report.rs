@@ -56,6 +56,14 @@ pub enum ReportError {
         versions.join(", ")
     )]
     MixedVersions { what: String, versions: Vec<String> },
+    #[error("cannot load env '{env}' (for its maze)")]
+    Env {
+        env: String,
+        #[source]
+        source: Box<funnel_envs::EnvError>,
+    },
+    #[error("cannot draw a heat map")]
+    Plot(#[source] Box<funnel_eval::plot::PlotError>),
 }
 
 /// The published numbers printed beside ours: BMIL's Tables 1-2 (robustness per env) and
@@ -78,7 +86,7 @@ impl Papers {
 }
 
 /// Refuses a table of runs of several code versions unless `allow` says otherwise.
-fn one_version(what: &str, versions: &[&str], allow: bool) -> Result<(), ReportError> {
+pub(crate) fn one_version(what: &str, versions: &[&str], allow: bool) -> Result<(), ReportError> {
     if versions.len() > 1 && !allow {
         return Err(ReportError::MixedVersions {
             what: what.to_string(),

@@ -89,6 +89,25 @@ pub fn maze_heatmap(task: &MazeTask, report: &EvalReport, path: &Path) -> Result
     write_png(path, |tmp| draw(task, &cells, tmp))
 }
 
+/// Writes a per-cell heat map of `groups` (counts per S_R cell, e.g. pooled over the seeds of
+/// a results store's runs) on the maze `task` to `path` (PNG), with a title and a caption of
+/// the caller's.
+pub fn cells_heatmap(
+    task: &MazeTask,
+    groups: &[GroupCounts],
+    title: &str,
+    caption: &str,
+    path: &Path,
+) -> Result<(), PlotError> {
+    let cells = Cells {
+        groups,
+        title: title.to_string(),
+        sub: caption.to_string(),
+        mark_goal: true,
+    };
+    write_png(path, |tmp| draw(task, &cells, tmp))
+}
+
 /// Writes the multi-goal picture of `report` (an evaluation towards every goal cell of the
 /// maze `task`) to `path` (PNG): each goal cell coloured by the share of its trials that
 /// reached it.

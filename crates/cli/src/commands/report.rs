@@ -43,6 +43,11 @@ pub struct Args {
     /// table is made by one).
     #[arg(long)]
     allow_mixed_versions: bool,
+    /// Also write the store's heat maps into this directory: per sweep, maze env and method
+    /// (and the expert), every S_R cell's success pooled over seeds, as
+    /// `<sweep>-<env>-<method>.png` (with --db or --study).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["files", "update_docs"])]
+    heatmaps: Option<PathBuf>,
 }
 
 /// The store `funnel report` reads when given nothing else.
@@ -59,6 +64,26 @@ impl Args {
             bail!("--per-seed needs result.json files");
         }
         let rt = runtime()?;
+        if let Some(out) = &self.heatmaps {
+            let db = match (&self.study, &self.db) {
+                (Some(study), _) => study.join("store.db"),
+                (None, Some(db)) => db.clone(),
+                (None, None) => PathBuf::from(DEFAULT_DB),
+            };
+            let written = rt.block_on(crate::heatmaps::write_heatmaps(
+                &db,
+                self.sweep.as_deref(),
+                &ctx.configs,
+                out,
+                self.allow_mixed_versions,
+            ))?;
+            if written.is_empty() {
+                bail!("{} has no finished runs on a maze", db.display());
+            }
+            for path in &written {
+                eprintln!("wrote {}", path.display());
+            }
+        }
         if let Some(dir) = &self.study {
             print!(
                 "{}",

@@ -352,3 +352,71 @@ async fn the_multi_goal_table_follows_the_runs_goal_results() {
     assert!(robust.contains("sweep 's' (code "), "{whole}");
     assert!(rest.contains(&cell), "{whole}");
 }
+
+/// `funnel report --heatmaps`: one picture per method and one of the expert per maze env, the
+/// cells pooled over seeds, from a store of real cell labels; a sweep of two code versions is
+/// refused as its table is.
+#[tokio::test]
+async fn the_stores_heat_maps_pool_each_methods_cells_over_seeds() {
+    let dir = tempfile::tempdir().expect("tmp");
+    let db = dir.path().join("r.db");
+    let store = Store::open(&db).await.expect("open");
+    store.submit(&plan(SWEEP), 0).await.expect("submit");
+    let mut n = 0;
+    while let Some(j) = store
+        .lease("w", "v", &[], &[], 10)
+        .await
+        .expect("lease")
+        .job
+    {
+        let mut r = report(&j.lease_id, "w", 40);
+        for counts in [r.policy.as_mut(), r.expert.as_mut()].into_iter().flatten() {
+            for (cell, label) in counts.cells.iter_mut().zip(["r1c1", "r3c3"]) {
+                cell.group = label.into();
+            }
+        }
+        if n == 5 {
+            r.code_version = "other".into();
+        }
+        store.report_result(&r, 20).await.expect("report");
+        n += 1;
+    }
+    store.close().await;
+    let configs = funnel_core::paths::configs_dir();
+    let out = dir.path().join("maps");
+    let e = funnel::heatmaps::write_heatmaps(&db, None, &configs, &out, false)
+        .await
+        .expect_err("two versions");
+    assert!(e.to_string().contains("--allow-mixed-versions"), "{e}");
+    let written = funnel::heatmaps::write_heatmaps(&db, None, &configs, &out, true)
+        .await
+        .expect("heat maps");
+    let names: Vec<String> = written
+        .iter()
+        .map(|p| p.file_name().expect("name").to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "s-point-umaze-bc.png",
+            "s-point-umaze-bmil.png",
+            "s-point-umaze-expert.png"
+        ]
+    );
+    for path in &written {
+        let bytes = std::fs::read(path).expect("png");
+        assert!(bytes.starts_with(b"\x89PNG"), "{}", path.display());
+    }
+    // the pooled counts behind them: 3 seeds x 20 of 50 per cell for each method
+    let pool = funnel::report::open_read_only(&db).await.expect("open");
+    let cells = funnel::heatmaps::store_cells(&pool, Some("s"))
+        .await
+        .expect("cells");
+    let pooled = funnel::heatmaps::pool(&cells);
+    let bc = pooled.iter().find(|p| p.actor == "bc").expect("bc");
+    assert_eq!(bc.seeds, [0, 1, 2]);
+    assert_eq!(bc.groups["r1c1"], (60, 150));
+    let expert = pooled.iter().find(|p| p.actor == "expert").expect("expert");
+    // the expert's 99 of 100 split 49 + 50 in each of 3 seeds, counted once per seed
+    assert_eq!(expert.groups["r1c1"], (3 * 49, 150));
+}
