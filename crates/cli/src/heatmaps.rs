@@ -126,6 +126,10 @@ pub async fn write_heatmaps(
         })?;
     pool_db.close().await;
     let pictures = pool(&cells);
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::CreateDir {
+        path: dir.to_path_buf(),
+        source,
+    })?;
     let mut worlds = BTreeMap::new();
     let mut written = Vec::new();
     for p in &pictures {
@@ -177,14 +181,15 @@ pub async fn write_heatmaps(
             p.sweep
         );
         let per_cell = p.groups.values().map(|&(_, n)| n).max().unwrap_or(0);
+        let seeds = if p.seeds.len() == 1 {
+            format!("of seed {seeds}")
+        } else {
+            format!("pooled over seeds {seeds}")
+        };
         let caption = format!(
-            "per-cell success % pooled over seeds {seeds} (up to {per_cell} trials/cell); blue frame: start cell, black: goal"
+            "per-cell success % {seeds} (up to {per_cell} trials/cell); blue frame: start cell, black: goal"
         );
         let path = dir.join(format!("{}-{}-{}.png", p.sweep, p.env, p.actor));
-        std::fs::create_dir_all(dir).map_err(|source| ReportError::Read {
-            path: dir.to_path_buf(),
-            source,
-        })?;
         funnel_eval::plot::cells_heatmap(task, &groups, &title, &caption, &path)
             .map_err(|source| ReportError::Plot(Box::new(source)))?;
         written.push(path);

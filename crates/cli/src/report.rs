@@ -24,6 +24,12 @@ pub enum ReportError {
         #[source]
         source: std::io::Error,
     },
+    #[error("cannot create the directory {path}")]
+    CreateDir {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{path} is not a training result (result.json)")]
     NotAResult {
         path: PathBuf,

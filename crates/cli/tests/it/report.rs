@@ -388,6 +388,16 @@ async fn the_stores_heat_maps_pool_each_methods_cells_over_seeds() {
         .await
         .expect_err("two versions");
     assert!(e.to_string().contains("--allow-mixed-versions"), "{e}");
+    // an output path that is a file is refused by name, before any picture is drawn
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, b"").expect("write");
+    let e = funnel::heatmaps::write_heatmaps(&db, None, &configs, &file, true)
+        .await
+        .expect_err("a file for a directory");
+    assert!(
+        e.to_string().contains("cannot create the directory") && e.to_string().contains("a-file"),
+        "{e}"
+    );
     let written = funnel::heatmaps::write_heatmaps(&db, None, &configs, &out, true)
         .await
         .expect("heat maps");
